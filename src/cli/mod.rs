@@ -1,0 +1,78 @@
+//! Subcommands of the binary. Application code: errors are `anyhow` with context here only.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+
+mod calib;
+
+#[derive(Debug, Parser)]
+#[command(name = "fisheye-depth", version, about = "On-device streaming depth for fisheye cameras")]
+pub struct Args {
+    /// Log line format (the level comes from RUST_LOG, default `info`).
+    #[arg(long, value_enum, default_value_t = LogFormat::Text, global = true)]
+    pub log_format: LogFormat,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum LogFormat {
+    Text,
+    Json,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Configuration files.
+    #[command(subcommand)]
+    Config(ConfigCommand),
+    /// Calibration files.
+    #[command(subcommand)]
+    Calib(CalibCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ConfigCommand {
+    /// Print the default configuration (the built-in synthetic camera) as TOML.
+    PrintDefault,
+    /// Validate a configuration file and print what it resolves to.
+    Check { file: PathBuf },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum CalibCommand {
+    /// Check a calibration file of any supported format: model, field of view, valid range,
+    /// share of valid pixels and the worst round-trip error; exits non-zero when invalid.
+    Check {
+        file: PathBuf,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+pub fn init_logging(format: LogFormat) -> anyhow::Result<()> {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    let result = match format {
+        LogFormat::Text => builder.try_init(),
+        LogFormat::Json => builder.json().try_init(),
+    };
+    result.map_err(|error| anyhow::anyhow!(error))
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    match args.command {
+        Command::Config(ConfigCommand::PrintDefault) => {
+            print!("{}", fisheye_depth::config::Config::default_text());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Config(ConfigCommand::Check { file }) => calib::check_config(&file),
+        Command::Calib(CalibCommand::Check { file, json }) => calib::check(&file, json),
+    }
+}

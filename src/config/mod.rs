@@ -1,0 +1,429 @@
+//! The service's TOML configuration: parsed into raw structs that mirror the file (kebab-case,
+//! unknown fields refused, every section defaulted), then validated into what the pipeline uses.
+
+use std::path::{Path, PathBuf};
+
+use glam::{DAffine3, DQuat, DVec3};
+use serde::{Deserialize, Serialize};
+
+use crate::calibration::{self, CalibrationError, RigCamera};
+use crate::camera::{KannalaBrandt, KannalaBrandtParams};
+
+/// A quaternion whose norm is this far from 1 is refused rather than silently normalised.
+const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+
+/// The config file as written.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct RawConfig {
+    /// The cameras of the rig; the first is the default for single-camera commands.
+    #[serde(default = "default_cameras", rename = "camera")]
+    pub cameras: Vec<RawCamera>,
+}
+
+impl Default for RawConfig {
+    fn default() -> Self {
+        Self {
+            cameras: default_cameras(),
+        }
+    }
+}
+
+/// One `[[camera]]` section: inline Kannala-Brandt intrinsics, or a calibration file to read them
+/// from (any format that `calib check` reads, resolved relative to the config file).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct RawCamera {
+    /// Name used in service names and datasets (`cam0`, `cam1`, ...).
+    pub name: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calibration_file: Option<PathBuf>,
+    /// Which camera of `calibration-file` (by name); default: the one at this section's index.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calibration_camera: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub width: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub height: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fx_px: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fy_px: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cx_px: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cy_px: Option<f64>,
+    /// Kannala-Brandt k1..k4.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<[f64; 4]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub body_from_camera: Option<RawPose>,
+}
+
+/// A rigid transform: rotation as a unit quaternion (w, x, y, z, EuRoC's order), then translation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct RawPose {
+    pub translation_m: [f64; 3],
+    pub rotation_wxyz: [f64; 4],
+}
+
+/// The built-in synthetic camera: 640x400, about 150 degrees diagonal.
+pub fn synthetic_camera_params() -> KannalaBrandtParams {
+    KannalaBrandtParams {
+        fx: 294.0,
+        fy: 294.0,
+        cx: 319.2,
+        cy: 200.4,
+        k: [-0.013, 0.0021, -0.0005, 0.00003],
+        width: 640,
+        height: 400,
+    }
+}
+
+fn default_cameras() -> Vec<RawCamera> {
+    let p = synthetic_camera_params();
+    vec![RawCamera {
+        name: "cam0".to_owned(),
+        width: Some(p.width),
+        height: Some(p.height),
+        fx_px: Some(p.fx),
+        fy_px: Some(p.fy),
+        cx_px: Some(p.cx),
+        cy_px: Some(p.cy),
+        distortion: Some(p.k),
+        body_from_camera: Some(RawPose {
+            translation_m: [0.0; 3],
+            rotation_wxyz: [1.0, 0.0, 0.0, 0.0],
+        }),
+        ..RawCamera::default()
+    }]
+}
+
+/// The validated configuration.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Config {
+    /// Where it was read from, `None` for the defaults.
+    pub path: Option<PathBuf>,
+    pub cameras: Vec<RigCamera>,
+}
+
+/// Why a config file could not be used. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Syntax { path: PathBuf, message: String },
+    #[error("{path}: missing field `{field}` (expected {expected})")]
+    MissingField {
+        path: PathBuf,
+        field: String,
+        expected: &'static str,
+    },
+    #[error("{path}: field `{field}`: expected {expected}, found {found}")]
+    BadField {
+        path: PathBuf,
+        field: String,
+        expected: &'static str,
+        found: String,
+    },
+    #[error("{path}: camera `{camera}`: {source}")]
+    InvalidCamera {
+        path: PathBuf,
+        camera: String,
+        source: crate::camera::CameraError,
+    },
+    #[error("{path}: camera `{camera}`: calibration-file: {source}")]
+    Calibration {
+        path: PathBuf,
+        camera: String,
+        source: Box<CalibrationError>,
+    },
+}
+
+impl Config {
+    /// Reads and validates a config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates config text; `path` names it in errors and anchors relative paths.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let raw: RawConfig = toml::from_str(text).map_err(|error| ConfigError::Syntax {
+            path: path.to_owned(),
+            message: error.to_string().trim_end().to_owned(),
+        })?;
+        Self::validate(&raw, Some(path))
+    }
+
+    /// The defaults: the built-in synthetic camera.
+    pub fn synthetic_default() -> Self {
+        Self::validate(&RawConfig::default(), None).expect("the built-in defaults are valid")
+    }
+
+    /// Validates a raw config; `path` is the file it came from, if any.
+    pub fn validate(raw: &RawConfig, path: Option<&Path>) -> Result<Self, ConfigError> {
+        let shown = path.map_or_else(|| PathBuf::from("<defaults>"), Path::to_owned);
+        let base_dir = path.and_then(Path::parent).unwrap_or(Path::new("."));
+        if raw.cameras.is_empty() {
+            return Err(ConfigError::MissingField {
+                path: shown,
+                field: "camera".to_owned(),
+                expected: "at least one [[camera]] section",
+            });
+        }
+        let mut cameras = Vec::with_capacity(raw.cameras.len());
+        for (index, camera) in raw.cameras.iter().enumerate() {
+            let validated = validate_camera(camera, index, &shown, base_dir)?;
+            if cameras.iter().any(|c: &RigCamera| c.name == validated.name) {
+                return Err(ConfigError::BadField {
+                    path: shown,
+                    field: format!("camera[{index}].name"),
+                    expected: "a name no other camera has",
+                    found: format!("`{}` twice", validated.name),
+                });
+            }
+            cameras.push(validated);
+        }
+        Ok(Self {
+            path: path.map(Path::to_owned),
+            cameras,
+        })
+    }
+
+    /// The default text of a config file, as `config print-default` prints it.
+    pub fn default_text() -> String {
+        let body = toml::to_string(&RawConfig::default())
+            .expect("the default config serialises to TOML");
+        format!(
+            "# fisheye-depth configuration (defaults). Every field shown can be changed; unknown fields are refused.\n\
+             # A [[camera]] section holds inline Kannala-Brandt intrinsics (pixels) or\n\
+             # `calibration-file = \"...\"` naming a Kalibr, EuRoC, OpenCV, ROS or Basalt calibration.\n\n{body}"
+        )
+    }
+}
+
+fn validate_camera(
+    raw: &RawCamera,
+    index: usize,
+    path: &Path,
+    base_dir: &Path,
+) -> Result<RigCamera, ConfigError> {
+    let field = |name: &str| format!("camera[{index}].{name}");
+    if raw.name.trim().is_empty()
+        || !raw
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(ConfigError::BadField {
+            path: path.to_owned(),
+            field: field("name"),
+            expected: "a non-empty name of letters, digits, '_' and '-'",
+            found: format!("{:?}", raw.name),
+        });
+    }
+    let body_from_camera = raw
+        .body_from_camera
+        .map(|pose| validate_pose(&pose, &field("body-from-camera"), path))
+        .transpose()?;
+    if let Some(file) = &raw.calibration_file {
+        return camera_from_file(raw, index, file, path, base_dir, body_from_camera);
+    }
+    let require = |value: Option<f64>, name: &str| {
+        value.ok_or_else(|| ConfigError::MissingField {
+            path: path.to_owned(),
+            field: field(name),
+            expected: "a number of pixels (or `calibration-file`)",
+        })
+    };
+    let require_size = |value: Option<u32>, name: &str| {
+        value.ok_or_else(|| ConfigError::MissingField {
+            path: path.to_owned(),
+            field: field(name),
+            expected: "the image size in pixels (or `calibration-file`)",
+        })
+    };
+    let params = KannalaBrandtParams {
+        fx: require(raw.fx_px, "fx-px")?,
+        fy: require(raw.fy_px, "fy-px")?,
+        cx: require(raw.cx_px, "cx-px")?,
+        cy: require(raw.cy_px, "cy-px")?,
+        k: raw.distortion.ok_or_else(|| ConfigError::MissingField {
+            path: path.to_owned(),
+            field: field("distortion"),
+            expected: "the Kannala-Brandt coefficients [k1, k2, k3, k4]",
+        })?,
+        width: require_size(raw.width, "width")?,
+        height: require_size(raw.height, "height")?,
+    };
+    let model = KannalaBrandt::new(params).map_err(|source| ConfigError::InvalidCamera {
+        path: path.to_owned(),
+        camera: raw.name.clone(),
+        source,
+    })?;
+    Ok(RigCamera {
+        name: raw.name.clone(),
+        model,
+        body_from_camera: Some(body_from_camera.unwrap_or(DAffine3::IDENTITY)),
+    })
+}
+
+fn camera_from_file(
+    raw: &RawCamera,
+    index: usize,
+    file: &Path,
+    path: &Path,
+    base_dir: &Path,
+    body_from_camera: Option<DAffine3>,
+) -> Result<RigCamera, ConfigError> {
+    let inline = [
+        raw.width.is_some(),
+        raw.height.is_some(),
+        raw.fx_px.is_some(),
+        raw.fy_px.is_some(),
+        raw.cx_px.is_some(),
+        raw.cy_px.is_some(),
+        raw.distortion.is_some(),
+    ];
+    if inline.into_iter().any(|given| given) {
+        return Err(ConfigError::BadField {
+            path: path.to_owned(),
+            field: format!("camera[{index}]"),
+            expected: "either `calibration-file` or inline intrinsics, not both",
+            found: "both".to_owned(),
+        });
+    }
+    let resolved = base_dir.join(file);
+    let calibration_error = |source: CalibrationError| ConfigError::Calibration {
+        path: path.to_owned(),
+        camera: raw.name.clone(),
+        source: Box::new(source),
+    };
+    if resolved.extension().is_some_and(|e| e == "toml") {
+        return Err(ConfigError::BadField {
+            path: path.to_owned(),
+            field: format!("camera[{index}].calibration-file"),
+            expected: "a Kalibr, EuRoC, OpenCV, ROS or Basalt calibration (not another config)",
+            found: resolved.display().to_string(),
+        });
+    }
+    let rig = calibration::load(&resolved).map_err(calibration_error)?;
+    let chosen = match &raw.calibration_camera {
+        Some(name) => rig.cameras.iter().find(|c| &c.name == name),
+        None => rig.cameras.get(index).or(rig.cameras.first()),
+    };
+    let Some(chosen) = chosen else {
+        let names: Vec<_> = rig.cameras.iter().map(|c| c.name.as_str()).collect();
+        return Err(ConfigError::BadField {
+            path: path.to_owned(),
+            field: format!("camera[{index}].calibration-camera"),
+            expected: "the name of a camera in the calibration file",
+            found: format!(
+                "{:?}; the file has {}",
+                raw.calibration_camera.as_deref().unwrap_or_default(),
+                names.join(", ")
+            ),
+        });
+    };
+    Ok(RigCamera {
+        name: raw.name.clone(),
+        model: chosen.model,
+        body_from_camera: Some(
+            body_from_camera
+                .or(chosen.body_from_camera)
+                .unwrap_or(DAffine3::IDENTITY),
+        ),
+    })
+}
+
+fn validate_pose(pose: &RawPose, field: &str, path: &Path) -> Result<DAffine3, ConfigError> {
+    let bad = |name: &str, expected: &'static str, found: String| ConfigError::BadField {
+        path: path.to_owned(),
+        field: format!("{field}.{name}"),
+        expected,
+        found,
+    };
+    if pose.translation_m.iter().any(|v| !v.is_finite()) {
+        return Err(bad(
+            "translation-m",
+            "three finite numbers (metres)",
+            format!("{:?}", pose.translation_m),
+        ));
+    }
+    let [w, x, y, z] = pose.rotation_wxyz;
+    let norm = (w * w + x * x + y * y + z * z).sqrt();
+    if !norm.is_finite() || (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+        return Err(bad(
+            "rotation-wxyz",
+            "a unit quaternion [w, x, y, z]",
+            format!("{:?} (norm {norm})", pose.rotation_wxyz),
+        ));
+    }
+    let rotation = DQuat::from_xyzw(x, y, z, w).normalize();
+    Ok(DAffine3::from_rotation_translation(
+        rotation,
+        DVec3::from_array(pose.translation_m),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_text_parses_back_to_the_defaults() {
+        let parsed = Config::parse(&Config::default_text(), Path::new("default.toml"))
+            .expect("defaults parse");
+        assert_eq!(parsed.cameras, Config::synthetic_default().cameras);
+    }
+
+    #[test]
+    fn unknown_field_is_refused_with_its_name() {
+        let text = "[[camera]]\nname = \"cam0\"\nfocal = 3\n";
+        let error = Config::parse(text, Path::new("x.toml")).expect_err("must fail");
+        let message = error.to_string();
+        assert!(message.contains("x.toml") && message.contains("focal"), "{message}");
+    }
+
+    #[test]
+    fn missing_intrinsic_names_the_field() {
+        let text = "[[camera]]\nname = \"cam0\"\nwidth = 640\nheight = 400\nfx-px = 300.0\n";
+        let message = Config::parse(text, Path::new("x.toml"))
+            .expect_err("must fail")
+            .to_string();
+        assert!(message.contains("camera[0].fy-px"), "{message}");
+    }
+
+    #[test]
+    fn non_unit_quaternion_is_refused() {
+        let mut raw = RawConfig::default();
+        raw.cameras[0].body_from_camera = Some(RawPose {
+            translation_m: [0.0; 3],
+            rotation_wxyz: [2.0, 0.0, 0.0, 0.0],
+        });
+        let message = Config::validate(&raw, Some(Path::new("x.toml")))
+            .expect_err("must fail")
+            .to_string();
+        assert!(message.contains("rotation-wxyz"), "{message}");
+    }
+
+    #[test]
+    fn invalid_camera_names_camera_and_field() {
+        let mut raw = RawConfig::default();
+        raw.cameras[0].fx_px = Some(f64::NAN);
+        let message = Config::validate(&raw, Some(Path::new("x.toml")))
+            .expect_err("must fail")
+            .to_string();
+        assert!(message.contains("cam0") && message.contains("fx"), "{message}");
+    }
+}

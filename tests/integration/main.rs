@@ -1,0 +1,3 @@
+//! Integration tests: one binary, helpers in `common`.
+
+mod common;
