@@ -4,4 +4,5 @@
 
 pub mod calibration;
 pub mod camera;
+pub mod capture;
 pub mod config;

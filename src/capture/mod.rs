@@ -1,0 +1,60 @@
+//! Frame sources: everything that yields camera frames (the synthetic camera, replays of
+//! recordings, and V4L2 devices). A source writes each frame into a buffer the caller provides
+//! (in the daemon, a loaned shared-memory sample), so no source allocates per frame.
+
+use std::path::PathBuf;
+
+/// What a source knows about one frame besides its pixels.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FrameMeta {
+    /// Frame counter of this source, from 0, without gaps unless frames were skipped.
+    pub sequence: u64,
+    /// Capture time in nanoseconds (the recording's timestamps for a replay).
+    pub timestamp_ns: u64,
+    pub exposure_us: Option<f32>,
+    pub gain: Option<f32>,
+}
+
+/// The result of asking a source for its next frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Next {
+    /// A frame was written into the caller's buffer.
+    Frame(FrameMeta),
+    /// The source has no more frames.
+    EndOfStream,
+}
+
+/// A source of 8-bit grayscale frames of a fixed size.
+pub trait FrameSource: Send {
+    /// Frame width in pixels.
+    fn width(&self) -> u32;
+    /// Frame height in pixels.
+    fn height(&self) -> u32;
+    /// Writes the next frame, row-major with stride = width, into `pixels` (exactly
+    /// `width * height` bytes) and returns its metadata.
+    fn next_frame(&mut self, pixels: &mut [u8]) -> Result<Next, SourceError>;
+    /// Starts again from the first frame (for `loop` pacing); sources that cannot say so.
+    fn rewind(&mut self) -> Result<(), SourceError> {
+        Err(SourceError::CannotRewind)
+    }
+}
+
+/// Why a source could not deliver a frame. Variants name the file and what was expected.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SourceError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("frame buffer holds {found} bytes, expected {expected} ({width}x{height})")]
+    BufferSize {
+        expected: usize,
+        found: usize,
+        width: u32,
+        height: u32,
+    },
+    #[error("this source cannot start again from its first frame")]
+    CannotRewind,
+}
