@@ -7,6 +7,7 @@ use super::KannalaBrandt;
 
 /// Below this z a ray is treated as perpendicular to the optical axis: z-depth is undefined there.
 const MIN_RAY_Z: f64 = 1e-6;
+const INVALID: [f32; 3] = [f32::NAN; 3];
 
 /// Unit rays and validity of every pixel of one camera, row-major.
 #[derive(Clone, Debug)]
@@ -28,7 +29,6 @@ impl RayTable {
         let mut unit_rays = Vec::with_capacity(pixel_count);
         let mut z_plane_rays = Vec::with_capacity(pixel_count);
         let mut valid = Vec::with_capacity(pixel_count);
-        const INVALID: [f32; 3] = [f32::NAN; 3];
         for v in 0..height {
             for u in 0..width {
                 let pixel = DVec2::new(f64::from(u), f64::from(v));
@@ -37,21 +37,18 @@ impl RayTable {
                 } else {
                     None
                 };
-                match ray {
-                    Some(ray) => {
-                        unit_rays.push([ray.x as f32, ray.y as f32, ray.z as f32]);
-                        z_plane_rays.push(if ray.z > MIN_RAY_Z {
-                            [(ray.x / ray.z) as f32, (ray.y / ray.z) as f32, 1.0]
-                        } else {
-                            INVALID
-                        });
-                        valid.push(true);
-                    }
-                    None => {
-                        unit_rays.push(INVALID);
-                        z_plane_rays.push(INVALID);
-                        valid.push(false);
-                    }
+                if let Some(ray) = ray {
+                    unit_rays.push([ray.x as f32, ray.y as f32, ray.z as f32]);
+                    z_plane_rays.push(if ray.z > MIN_RAY_Z {
+                        [(ray.x / ray.z) as f32, (ray.y / ray.z) as f32, 1.0]
+                    } else {
+                        INVALID
+                    });
+                    valid.push(true);
+                } else {
+                    unit_rays.push(INVALID);
+                    z_plane_rays.push(INVALID);
+                    valid.push(false);
                 }
             }
         }

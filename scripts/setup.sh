@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Installs what the build, the tests and the main command need on a fresh Debian machine, and
+# nothing twice: system packages, the Python environment of the reference scripts, the models.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+cache="${FISHEYE_DEPTH_CACHE:-$HOME/.cache/fisheye-depth}"
+mkdir -p "$cache"
+
+# System packages the build needs (none yet beyond a C compiler; the V4L2 source will add
+# libclang-dev for its bindings).
+apt_packages=()
+need_apt=()
+for package in "${apt_packages[@]}"; do
+    dpkg-query -W -f='${Status}' "$package" 2>/dev/null | grep -q "install ok installed" || need_apt+=("$package")
+done
+if ((${#need_apt[@]})); then
+    sudo=""; [ "$(id -u)" -eq 0 ] || sudo="sudo"
+    $sudo apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq "${need_apt[@]}" >/dev/null
+fi
+
+# Python environment of the reference scripts (goldens, model generation, ONNX Runtime library).
+venv="$cache/venv"
+if [ ! -x "$venv/bin/python" ]; then
+    python3 -m venv "$venv"
+fi
+if ! cmp -s scripts/requirements.txt "$venv/requirements.installed"; then
+    "$venv/bin/pip" install -q --disable-pip-version-check -r scripts/requirements.txt
+    cp scripts/requirements.txt "$venv/requirements.installed"
+fi

@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# The test command: sets up a fresh machine if needed, then runs every test of the workspace.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/fisheye-depth/target}"
+./scripts/setup.sh
+cargo test --workspace --locked "$@"
