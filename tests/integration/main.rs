@@ -1,4 +1,5 @@
 //! Integration tests: one binary, helpers in `common`.
 
 mod camera_golden;
+mod camera_roundtrip;
 mod common;
