@@ -1,1 +1,57 @@
 //! Helpers shared by the integration tests.
+
+use std::path::{Path, PathBuf};
+
+use fisheye_depth::calibration::RigCamera;
+use fisheye_depth::config::Config;
+
+/// The example configs whose cameras the camera-model tests cover.
+pub const EXAMPLE_CONFIGS: [&str; 3] = [
+    "configs/synthetic.toml",
+    "configs/glasses.toml",
+    "configs/tum-vi-512.toml",
+];
+
+/// A path relative to the repository root.
+pub fn repo_path(relative: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(relative)
+}
+
+/// Every camera of every example config, with the config it came from.
+pub fn example_cameras() -> Vec<(&'static str, RigCamera)> {
+    let mut cameras = Vec::new();
+    for config_path in EXAMPLE_CONFIGS {
+        let config = Config::load(&repo_path(config_path))
+            .unwrap_or_else(|error| panic!("{config_path}: {error}"));
+        cameras.extend(
+            config
+                .cameras
+                .into_iter()
+                .map(|camera| (config_path, camera)),
+        );
+    }
+    cameras
+}
+
+/// A small seeded generator (SplitMix64), so that sampled test inputs are the same on every run.
+pub struct SeededRng(u64);
+
+impl SeededRng {
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [lo, hi).
+    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        let unit = (self.next_u64() >> 11) as f64 / (1_u64 << 53) as f64;
+        lo + (hi - lo) * unit
+    }
+}
