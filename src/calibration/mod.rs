@@ -2,13 +2,24 @@
 //! (Kalibr camchain / EuRoC sensor.yaml, OpenCV FileStorage YAML, ROS camera_info YAML, Basalt
 //! JSON), all read into one [`Rig`] of Kannala-Brandt cameras.
 
+mod basalt;
+mod euroc;
+mod fields;
+mod kalibr;
+mod opencv;
+mod project;
 pub mod report;
+mod ros;
 
 use std::path::{Path, PathBuf};
 
 use glam::DAffine3;
 
+use serde_yaml::Value;
+
 use crate::camera::{CameraError, KannalaBrandt};
+use crate::config::ConfigError;
+use fields::Fields;
 
 /// One camera read from a calibration file.
 #[derive(Clone, Debug, PartialEq)]
@@ -97,8 +108,16 @@ pub enum CalibrationError {
         field: String,
         model: String,
     },
+    #[error("{path}: the file is empty (expected a calibration: {expected})")]
+    Empty {
+        path: PathBuf,
+        expected: &'static str,
+    },
     #[error("{path}: holds no camera")]
     NoCamera { path: PathBuf },
+    /// The project's own TOML config was refused; its error names the file and field.
+    #[error(transparent)]
+    Config(#[from] Box<ConfigError>),
     #[error("{path}: camera `{camera}`: {source}")]
     InvalidCamera {
         path: PathBuf,
@@ -124,8 +143,146 @@ pub fn is_kannala_brandt_name(name: &str) -> bool {
     KANNALA_BRANDT_NAMES.contains(&lower.as_str())
 }
 
+/// What every format reader is told when a file is empty or unknown.
+const FORMATS_READ: &str = "a fisheye-depth TOML, Kalibr camchain, EuRoC sensor.yaml, OpenCV \
+                            FileStorage YAML, ROS camera_info YAML or Basalt JSON file";
+
 /// Reads any supported calibration file, detecting its format from the extension and content.
 pub fn load(path: &Path) -> Result<Rig, CalibrationError> {
-    let _ = path;
-    todo!("calibration formats")
+    let text = read_text(path)?;
+    let format = detect(path, &text)?;
+    parse(path, &text, format)
+}
+
+/// Reads a calibration file of a known format.
+pub fn load_with_format(path: &Path, format: CalibrationFormat) -> Result<Rig, CalibrationError> {
+    let text = read_text(path)?;
+    parse(path, &text, format)
+}
+
+/// Parses calibration text of a known format; `path` names it in errors (and anchors the
+/// relative paths of a TOML config).
+pub fn parse(path: &Path, text: &str, format: CalibrationFormat) -> Result<Rig, CalibrationError> {
+    let fields = Fields::new(path);
+    let cameras = match format {
+        CalibrationFormat::ProjectToml => project::read(path, text)?,
+        CalibrationFormat::BasaltJson => basalt::read(&parse_json(path, text)?, fields)?,
+        CalibrationFormat::KalibrCamchain => kalibr::read(&parse_yaml(path, text)?, fields)?,
+        CalibrationFormat::EurocSensor => euroc::read(&parse_yaml(path, text)?, fields)?,
+        CalibrationFormat::OpencvYaml => opencv::read(&parse_yaml(path, text)?, fields)?,
+        CalibrationFormat::RosCameraInfo => ros::read(&parse_yaml(path, text)?, fields)?,
+    };
+    if cameras.is_empty() {
+        return Err(CalibrationError::NoCamera {
+            path: path.to_owned(),
+        });
+    }
+    Ok(Rig {
+        path: path.to_owned(),
+        format,
+        cameras,
+    })
+}
+
+fn read_text(path: &Path) -> Result<String, CalibrationError> {
+    let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let has_content = text.lines().any(|line| {
+        let line = line.trim();
+        !line.is_empty() && !line.starts_with('#')
+    });
+    if has_content {
+        Ok(text)
+    } else {
+        Err(CalibrationError::Empty {
+            path: path.to_owned(),
+            expected: FORMATS_READ,
+        })
+    }
+}
+
+/// The format of a file: by extension for TOML and JSON, else by the YAML document's content.
+pub fn detect(path: &Path, text: &str) -> Result<CalibrationFormat, CalibrationError> {
+    let extension = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match extension.as_deref() {
+        Some("toml") => return Ok(CalibrationFormat::ProjectToml),
+        Some("json") => return Ok(CalibrationFormat::BasaltJson),
+        _ => {}
+    }
+    // serde_yaml drops `!!` tags on maps, so OpenCV's `!!opencv-matrix` is only seen in the text.
+    let first_line = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
+    if first_line.starts_with("%YAML:") || text.contains("!!opencv-matrix") {
+        return Ok(CalibrationFormat::OpencvYaml);
+    }
+    let document = parse_yaml(path, text)?;
+    let unknown = |reason: String| CalibrationError::UnknownFormat {
+        path: path.to_owned(),
+        reason,
+    };
+    let Some(map) = document.as_mapping() else {
+        return Err(unknown(format!(
+            "expected {FORMATS_READ}; found {} at the top level",
+            fields::describe(&document)
+        )));
+    };
+    let has = |key: &str| map.contains_key(key);
+    if has("sensor_type") || has("T_BS") {
+        return Ok(CalibrationFormat::EurocSensor);
+    }
+    if has("camera_matrix") && has("distortion_model") {
+        return Ok(CalibrationFormat::RosCameraInfo);
+    }
+    if map
+        .iter()
+        .any(|(key, value)| key.as_str().is_some_and(kalibr::is_camera_key) && value.is_mapping())
+    {
+        return Ok(CalibrationFormat::KalibrCamchain);
+    }
+    if (has("K") || has("camera_matrix")) && (has("D") || has("distortion_coefficients")) {
+        return Ok(CalibrationFormat::OpencvYaml);
+    }
+    let keys: Vec<String> = map
+        .keys()
+        .take(8)
+        .map(|k| {
+            k.as_str()
+                .map_or_else(|| fields::describe(k), str::to_owned)
+        })
+        .collect();
+    Err(unknown(format!(
+        "expected {FORMATS_READ}; found top-level keys {}",
+        keys.join(", ")
+    )))
+}
+
+/// Parses YAML, first turning a `%YAML` directive into a comment: OpenCV writes `%YAML:1.0`,
+/// which is not valid YAML, and blanking the line keeps the parser's line numbers right.
+fn parse_yaml(path: &Path, text: &str) -> Result<Value, CalibrationError> {
+    let cleaned: String = text
+        .lines()
+        .map(|line| if line.starts_with("%YAML") { "#" } else { line })
+        .collect::<Vec<_>>()
+        .join("\n");
+    serde_yaml::from_str(&cleaned).map_err(|error| CalibrationError::Syntax {
+        path: path.to_owned(),
+        format: "YAML",
+        message: error.to_string(),
+    })
+}
+
+/// Parses JSON into the same value tree as YAML, so one set of field readers serves both.
+fn parse_json(path: &Path, text: &str) -> Result<Value, CalibrationError> {
+    let syntax = |message: String| CalibrationError::Syntax {
+        path: path.to_owned(),
+        format: "JSON",
+        message,
+    };
+    let json: serde_json::Value =
+        serde_json::from_str(text).map_err(|error| syntax(error.to_string()))?;
+    serde_yaml::to_value(json).map_err(|error| syntax(error.to_string()))
 }

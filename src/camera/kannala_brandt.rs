@@ -274,7 +274,13 @@ impl KannalaBrandt {
 
     /// The same lens seen through a `width` x `height` crop whose top-left pixel is
     /// (`left`, `top`) of this image.
-    pub fn cropped(&self, left: u32, top: u32, width: u32, height: u32) -> Result<Self, CameraError> {
+    pub fn cropped(
+        &self,
+        left: u32,
+        top: u32,
+        width: u32,
+        height: u32,
+    ) -> Result<Self, CameraError> {
         let p = &self.params;
         let fits = u64::from(left) + u64::from(width) <= u64::from(p.width)
             && u64::from(top) + u64::from(height) <= u64::from(p.height);
@@ -363,7 +369,10 @@ mod tests {
         let camera = strong_lens();
         let ray = camera.unproject(DVec2::new(319.5, 199.5)).expect("valid");
         assert_eq!(ray, DVec3::Z);
-        assert_eq!(camera.project(DVec3::Z * 3.0), Some(DVec2::new(319.5, 199.5)));
+        assert_eq!(
+            camera.project(DVec3::Z * 3.0),
+            Some(DVec2::new(319.5, 199.5))
+        );
     }
 
     #[test]
@@ -402,22 +411,44 @@ mod tests {
         let far = camera.theta_d_max() * 1.01;
         assert!(camera.undistort_theta(far).is_none());
         let ray = DVec3::new(camera.theta_max().sin(), 0.0, camera.theta_max().cos());
-        assert!(camera.project(ray * 1.0001 + DVec3::new(0.01, 0.0, -0.01)).is_none());
+        assert!(camera
+            .project(ray * 1.0001 + DVec3::new(0.01, 0.0, -0.01))
+            .is_none());
     }
 
     #[test]
     fn rejects_bad_parameters() {
         let good = *strong_lens().params();
         let cases = [
-            (KannalaBrandtParams { fx: f64::NAN, ..good }, "fx"),
-            (KannalaBrandtParams { k: [0.0, f64::INFINITY, 0.0, 0.0], ..good }, "k2"),
+            (
+                KannalaBrandtParams {
+                    fx: f64::NAN,
+                    ..good
+                },
+                "fx",
+            ),
+            (
+                KannalaBrandtParams {
+                    k: [0.0, f64::INFINITY, 0.0, 0.0],
+                    ..good
+                },
+                "k2",
+            ),
             (KannalaBrandtParams { fy: -1.0, ..good }, "fy"),
             (KannalaBrandtParams { cx: 700.0, ..good }, "principal point"),
             (KannalaBrandtParams { width: 0, ..good }, "empty"),
-            (KannalaBrandtParams { k: [-0.5, 0.0, 0.0, 0.0], ..good }, "folds"),
+            (
+                KannalaBrandtParams {
+                    k: [-0.5, 0.0, 0.0, 0.0],
+                    ..good
+                },
+                "folds",
+            ),
         ];
         for (params, expected) in cases {
-            let message = KannalaBrandt::new(params).expect_err("must fail").to_string();
+            let message = KannalaBrandt::new(params)
+                .expect_err("must fail")
+                .to_string();
             assert!(message.contains(expected), "{message}");
         }
     }

@@ -8,7 +8,11 @@ use clap::{Parser, Subcommand, ValueEnum};
 mod calib;
 
 #[derive(Debug, Parser)]
-#[command(name = "fisheye-depth", version, about = "On-device streaming depth for fisheye cameras")]
+#[command(
+    name = "fisheye-depth",
+    version,
+    about = "On-device streaming depth for fisheye cameras"
+)]
 pub struct Args {
     /// Log line format (the level comes from RUST_LOG, default `info`).
     #[arg(long, value_enum, default_value_t = LogFormat::Text, global = true)]

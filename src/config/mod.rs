@@ -202,8 +202,8 @@ impl Config {
 
     /// The default text of a config file, as `config print-default` prints it.
     pub fn default_text() -> String {
-        let body = toml::to_string(&RawConfig::default())
-            .expect("the default config serialises to TOML");
+        let body =
+            toml::to_string(&RawConfig::default()).expect("the default config serialises to TOML");
         format!(
             "# fisheye-depth configuration (defaults). Every field shown can be changed; unknown fields are refused.\n\
              # A [[camera]] section holds inline Kannala-Brandt intrinsics (pixels) or\n\
@@ -392,7 +392,10 @@ mod tests {
         let text = "[[camera]]\nname = \"cam0\"\nfocal = 3\n";
         let error = Config::parse(text, Path::new("x.toml")).expect_err("must fail");
         let message = error.to_string();
-        assert!(message.contains("x.toml") && message.contains("focal"), "{message}");
+        assert!(
+            message.contains("x.toml") && message.contains("focal"),
+            "{message}"
+        );
     }
 
     #[test]
@@ -424,6 +427,9 @@ mod tests {
         let message = Config::validate(&raw, Some(Path::new("x.toml")))
             .expect_err("must fail")
             .to_string();
-        assert!(message.contains("cam0") && message.contains("fx"), "{message}");
+        assert!(
+            message.contains("cam0") && message.contains("fx"),
+            "{message}"
+        );
     }
 }

@@ -1,0 +1,11 @@
+//! The project's own TOML config: its `[[camera]]` sections are the rig.
+
+use std::path::Path;
+
+use super::{CalibrationError, RigCamera};
+use crate::config::Config;
+
+pub(crate) fn read(path: &Path, text: &str) -> Result<Vec<RigCamera>, CalibrationError> {
+    let config = Config::parse(text, path).map_err(Box::new)?;
+    Ok(config.cameras)
+}
