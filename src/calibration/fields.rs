@@ -312,10 +312,10 @@ impl<'a> Fields<'a> {
         body_from_camera: Option<DAffine3>,
     ) -> Result<RigCamera, CalibrationError> {
         let model =
-            KannalaBrandt::new(params).map_err(|source| CalibrationError::InvalidCamera {
+            KannalaBrandt::new(params).map_err(|error| CalibrationError::InvalidCamera {
                 path: self.path_buf(),
                 camera: name.to_owned(),
-                source,
+                error,
             })?;
         Ok(RigCamera {
             name: name.to_owned(),

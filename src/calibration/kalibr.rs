@@ -126,3 +126,36 @@ fn intrinsics(
         height,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn camera_keys_are_cam_and_digits() {
+        assert_eq!(camera_index("cam0"), Some(0));
+        assert_eq!(camera_index("cam12"), Some(12));
+        for key in ["cam", "cam-1", "camera0", "cam0a", "imu0"] {
+            assert_eq!(camera_index(key), None, "{key}");
+        }
+    }
+
+    #[test]
+    fn cameras_are_ordered_by_number_not_by_text() {
+        let text: String = [10, 2, 0, 1, 3, 4, 5, 6, 7, 8, 9]
+            .iter()
+            .map(|index| {
+                format!(
+                "cam{index}:\n  camera_model: pinhole\n  distortion_model: equidistant\n  \
+                 intrinsics: [300, 300, 320, 200]\n  distortion_coeffs: [0, 0, 0, 0]\n  \
+                 resolution: [640, 400]\n  T_cam_imu: [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n"
+                )
+            })
+            .collect();
+        let document: Value = serde_yaml::from_str(&text).expect("test YAML parses");
+        let cameras = read(&document, Fields::new(std::path::Path::new("c.yaml"))).expect("reads");
+        let names: Vec<_> = cameras.iter().map(|c| c.name.clone()).collect();
+        let expected: Vec<_> = (0..=10).map(|i| format!("cam{i}")).collect();
+        assert_eq!(names, expected);
+    }
+}

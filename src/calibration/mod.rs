@@ -69,14 +69,16 @@ impl CalibrationFormat {
     }
 }
 
-/// Why a calibration file could not be read. Every variant names the file.
+/// Why a calibration file could not be read. Every variant names the file. Each message is
+/// complete in itself (it includes the underlying error), so the underlying error is a plain field
+/// rather than `source()`: printing the chain would otherwise say everything twice.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum CalibrationError {
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {error}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}: {format} syntax error: {message}")]
     Syntax {
@@ -116,13 +118,13 @@ pub enum CalibrationError {
     #[error("{path}: holds no camera")]
     NoCamera { path: PathBuf },
     /// The project's own TOML config was refused; its error names the file and field.
-    #[error(transparent)]
-    Config(#[from] Box<ConfigError>),
-    #[error("{path}: camera `{camera}`: {source}")]
+    #[error("{0}")]
+    Config(Box<ConfigError>),
+    #[error("{path}: camera `{camera}`: {error}")]
     InvalidCamera {
         path: PathBuf,
         camera: String,
-        source: CameraError,
+        error: CameraError,
     },
 }
 
@@ -185,9 +187,9 @@ pub fn parse(path: &Path, text: &str, format: CalibrationFormat) -> Result<Rig, 
 }
 
 fn read_text(path: &Path) -> Result<String, CalibrationError> {
-    let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Io {
+    let text = std::fs::read_to_string(path).map_err(|error| CalibrationError::Io {
         path: path.to_owned(),
-        source,
+        error,
     })?;
     let has_content = text.lines().any(|line| {
         let line = line.trim();

@@ -6,6 +6,7 @@ use super::{CalibrationError, RigCamera};
 use crate::config::Config;
 
 pub(crate) fn read(path: &Path, text: &str) -> Result<Vec<RigCamera>, CalibrationError> {
-    let config = Config::parse(text, path).map_err(Box::new)?;
+    let config =
+        Config::parse(text, path).map_err(|error| CalibrationError::Config(Box::new(error)))?;
     Ok(config.cameras)
 }

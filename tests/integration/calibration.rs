@@ -459,13 +459,15 @@ fn non_positive_focal_length_is_an_invalid_camera() {
         matches!(
             error,
             CalibrationError::InvalidCamera {
-                source: CameraError::NonPositiveFocalLength { field: "fx", .. },
+                error: CameraError::NonPositiveFocalLength { field: "fx", .. },
                 ..
             }
         ),
         "{error:?}"
     );
     assert_mentions(&message, &["camera `cam0`", "fx"]);
+    // The message is complete; no source chain would repeat it when printed with `{:#}`.
+    assert!(std::error::Error::source(&error).is_none());
 }
 
 #[test]
@@ -476,7 +478,7 @@ fn principal_point_outside_the_image_is_an_invalid_camera() {
         matches!(
             error,
             CalibrationError::InvalidCamera {
-                source: CameraError::PrincipalPointOutsideImage { .. },
+                error: CameraError::PrincipalPointOutsideImage { .. },
                 ..
             }
         ),
@@ -498,7 +500,7 @@ fn distortion_that_folds_inside_the_image_is_an_invalid_camera() {
         matches!(
             error,
             CalibrationError::InvalidCamera {
-                source: CameraError::FoldsInsideImage { .. },
+                error: CameraError::FoldsInsideImage { .. },
                 ..
             }
         ),
