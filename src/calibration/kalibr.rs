@@ -129,6 +129,8 @@ fn intrinsics(
 
 #[cfg(test)]
 mod tests {
+    use std::fmt::Write as _;
+
     use super::*;
 
     #[test]
@@ -142,16 +144,16 @@ mod tests {
 
     #[test]
     fn cameras_are_ordered_by_number_not_by_text() {
-        let text: String = [10, 2, 0, 1, 3, 4, 5, 6, 7, 8, 9]
-            .iter()
-            .map(|index| {
-                format!(
+        let mut text = String::new();
+        for index in [10, 2, 0, 1, 3, 4, 5, 6, 7, 8, 9] {
+            write!(
+                text,
                 "cam{index}:\n  camera_model: pinhole\n  distortion_model: equidistant\n  \
                  intrinsics: [300, 300, 320, 200]\n  distortion_coeffs: [0, 0, 0, 0]\n  \
                  resolution: [640, 400]\n  T_cam_imu: [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n"
-                )
-            })
-            .collect();
+            )
+            .expect("writing to a String cannot fail");
+        }
         let document: Value = serde_yaml::from_str(&text).expect("test YAML parses");
         let cameras = read(&document, Fields::new(std::path::Path::new("c.yaml"))).expect("reads");
         let names: Vec<_> = cameras.iter().map(|c| c.name.clone()).collect();
