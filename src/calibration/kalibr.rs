@@ -37,6 +37,7 @@ pub(crate) fn read(document: &Value, fields: Fields) -> Result<Vec<RigCamera>, C
         .collect();
     named.sort_by_key(|(index, _, _)| *index);
     let mut cameras: Vec<RigCamera> = Vec::with_capacity(named.len());
+    let mut imu_is_body = false;
     for (position, (index, name, value)) in named.into_iter().enumerate() {
         // T_cn_cnm1 relates each camera to the one before it, so the numbering must not skip.
         if index != position {
@@ -48,7 +49,20 @@ pub(crate) fn read(document: &Value, fields: Fields) -> Result<Vec<RigCamera>, C
         }
         let camera = fields.map(value, name)?;
         let params = intrinsics(camera, name, fields)?;
-        let body_from_camera = if let Some(t) = fields.optional(camera, "T_cam_imu") {
+        let imu = fields.optional(camera, "T_cam_imu");
+        // Without T_cam_imu on cam0 the body frame is cam0; a later camera's IMU pose would be
+        // in another frame.
+        if imu.is_some() && position > 0 && !imu_is_body {
+            return Err(fields.bad(
+                &join(name, "T_cam_imu"),
+                "T_cam_imu on cam0 too (or on no camera)",
+                "T_cam_imu on this camera but not on cam0".to_owned(),
+            ));
+        }
+        if position == 0 {
+            imu_is_body = imu.is_some();
+        }
+        let body_from_camera = if let Some(t) = imu {
             fields.transform(t, &join(name, "T_cam_imu"))?.inverse()
         } else if let Some(previous) = cameras.last() {
             let t = fields.require(

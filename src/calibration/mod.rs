@@ -236,6 +236,10 @@ pub fn detect(path: &Path, text: &str) -> Result<CalibrationFormat, CalibrationE
     if has("sensor_type") || has("T_BS") {
         return Ok(CalibrationFormat::EurocSensor);
     }
+    // A Basalt calibration saved under a YAML name (JSON is YAML).
+    if has("value0") {
+        return Ok(CalibrationFormat::BasaltJson);
+    }
     if has("camera_matrix") && has("distortion_model") {
         return Ok(CalibrationFormat::RosCameraInfo);
     }

@@ -627,6 +627,34 @@ fn non_rigid_transform_and_non_unit_quaternion_are_refused() {
 }
 
 #[test]
+fn kalibr_imu_pose_on_a_later_camera_only_is_refused() {
+    let text = fixture_text("kalibr_camchain.yaml");
+    let (head, tail) = text.split_at(text.find("cam1:").expect("cam1"));
+    let mut lines: Vec<&str> = head.lines().collect();
+    let start = lines
+        .iter()
+        .position(|l| l.trim() == "T_cam_imu:")
+        .expect("cam0 T_cam_imu");
+    lines.drain(start..start + 5);
+    let (error, message, _) = reject("c.yaml", &format!("{}\n{tail}", lines.join("\n")));
+    assert!(
+        matches!(error, CalibrationError::BadField { .. }),
+        "{error:?}"
+    );
+    assert_mentions(&message, &["cam1.T_cam_imu", "cam0"]);
+}
+
+#[test]
+fn basalt_json_under_a_yaml_name_is_detected() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("calib.yaml");
+    std::fs::write(&path, fixture_text("basalt_tumvi.json")).expect("write");
+    let rig = calibration::load(&path).expect("loads");
+    assert_eq!(rig.format, CalibrationFormat::BasaltJson);
+    assert_eq!(rig.cameras.len(), 2);
+}
+
+#[test]
 fn empty_and_comment_only_files_are_refused() {
     for text in ["", "\n  \n", "# nothing here\n"] {
         let (error, message, _) = reject("c.yaml", text);
