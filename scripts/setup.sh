@@ -29,3 +29,8 @@ if ! cmp -s scripts/requirements.txt "$venv/requirements.installed"; then
     "$venv/bin/pip" install -q --disable-pip-version-check -r scripts/requirements.txt
     cp scripts/requirements.txt "$venv/requirements.installed"
 fi
+
+# The default depth student (untrained, generated deterministically; see models/README.md).
+if [ ! -f models/student-r18-untrained.onnx ]; then
+    "$venv/bin/python" models/make_student.py --out models/student-r18-untrained.onnx >/dev/null
+fi

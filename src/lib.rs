@@ -5,4 +5,7 @@
 pub mod calibration;
 pub mod camera;
 pub mod capture;
+pub mod cloud;
 pub mod config;
+pub mod infer;
+pub mod output;

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibration::{self, CalibrationError, RigCamera};
 use crate::camera::{KannalaBrandt, KannalaBrandtParams};
+use crate::infer::{Backend, DepthKind, FrameFit, InputChannels, ModelSettings};
 
 /// A quaternion whose norm is this far from 1 is refused rather than silently normalised.
 const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
@@ -19,12 +20,55 @@ pub struct RawConfig {
     /// The cameras of the rig; the first is the default for single-camera commands.
     #[serde(default = "default_cameras", rename = "camera")]
     pub cameras: Vec<RawCamera>,
+    #[serde(default)]
+    pub model: RawModel,
 }
 
 impl Default for RawConfig {
     fn default() -> Self {
         Self {
             cameras: default_cameras(),
+            model: RawModel::default(),
+        }
+    }
+}
+
+/// The `[model]` section: the depth student and how frames are fed to it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct RawModel {
+    /// The ONNX student; a relative path is resolved from the config file's folder.
+    pub path: PathBuf,
+    /// `tract` (pure Rust, built in) or `ort` (ONNX Runtime, the `ort` feature).
+    pub backend: String,
+    pub input_width: u32,
+    pub input_height: u32,
+    /// `auto` (what the model declares), `3` (gray replicated) or `1`.
+    pub input_channels: String,
+    /// `resize` the whole frame to the input (the paper) or `crop` its centre.
+    pub fit: String,
+    /// Depth bounds of D = 1 / (a s + b).
+    pub min_depth_m: f32,
+    pub max_depth_m: f32,
+    /// What the model's depth measures: `z` (along the optical axis) or `range` (along the ray).
+    pub depth_kind: String,
+    /// Threads of the runtime's matrix products.
+    pub threads: usize,
+}
+
+impl Default for RawModel {
+    fn default() -> Self {
+        Self {
+            path: PathBuf::from("models/student-r18-untrained.onnx"),
+            backend: "tract".to_owned(),
+            input_width: 640,
+            input_height: 384,
+            input_channels: "auto".to_owned(),
+            fit: "resize".to_owned(),
+            min_depth_m: 0.1,
+            max_depth_m: 100.0,
+            depth_kind: "z".to_owned(),
+            threads: 2,
         }
     }
 }
@@ -106,16 +150,17 @@ pub struct Config {
     /// Where it was read from, `None` for the defaults.
     pub path: Option<PathBuf>,
     pub cameras: Vec<RigCamera>,
+    pub model: ModelSettings,
 }
 
 /// Why a config file could not be used. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ConfigError {
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {error}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}: {message}")]
     Syntax { path: PathBuf, message: String },
@@ -132,26 +177,26 @@ pub enum ConfigError {
         expected: &'static str,
         found: String,
     },
-    #[error("{path}: camera `{camera}`: {source}")]
+    #[error("{path}: camera `{camera}`: {error}")]
     InvalidCamera {
         path: PathBuf,
         camera: String,
-        source: crate::camera::CameraError,
+        error: crate::camera::CameraError,
     },
-    #[error("{path}: camera `{camera}`: calibration-file: {source}")]
+    #[error("{path}: camera `{camera}`: calibration-file: {error}")]
     Calibration {
         path: PathBuf,
         camera: String,
-        source: Box<CalibrationError>,
+        error: Box<CalibrationError>,
     },
 }
 
 impl Config {
     /// Reads and validates a config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Io {
             path: path.to_owned(),
-            source,
+            error,
         })?;
         Self::parse(&text, path)
     }
@@ -194,9 +239,11 @@ impl Config {
             }
             cameras.push(validated);
         }
+        let model = validate_model(&raw.model, &shown, base_dir)?;
         Ok(Self {
             path: path.map(Path::to_owned),
             cameras,
+            model,
         })
     }
 
@@ -266,10 +313,10 @@ fn validate_camera(
         width: require_size(raw.width, "width")?,
         height: require_size(raw.height, "height")?,
     };
-    let model = KannalaBrandt::new(params).map_err(|source| ConfigError::InvalidCamera {
+    let model = KannalaBrandt::new(params).map_err(|error| ConfigError::InvalidCamera {
         path: path.to_owned(),
         camera: raw.name.clone(),
-        source,
+        error,
     })?;
     Ok(RigCamera {
         name: raw.name.clone(),
@@ -304,10 +351,10 @@ fn camera_from_file(
         });
     }
     let resolved = base_dir.join(file);
-    let calibration_error = |source: CalibrationError| ConfigError::Calibration {
+    let calibration_error = |error: CalibrationError| ConfigError::Calibration {
         path: path.to_owned(),
         camera: raw.name.clone(),
-        source: Box::new(source),
+        error: Box::new(error),
     };
     if resolved.extension().is_some_and(|e| e == "toml") {
         return Err(ConfigError::BadField {
@@ -343,6 +390,84 @@ fn camera_from_file(
                 .or(chosen.body_from_camera)
                 .unwrap_or(DAffine3::IDENTITY),
         ),
+    })
+}
+
+fn validate_model(
+    raw: &RawModel,
+    path: &Path,
+    base_dir: &Path,
+) -> Result<ModelSettings, ConfigError> {
+    let bad = |name: &str, expected: &'static str, found: String| ConfigError::BadField {
+        path: path.to_owned(),
+        field: format!("model.{name}"),
+        expected,
+        found,
+    };
+    let backend = match raw.backend.as_str() {
+        "tract" => Backend::Tract,
+        "ort" => Backend::Ort,
+        other => return Err(bad("backend", "`tract` or `ort`", format!("{other:?}"))),
+    };
+    let channels = match raw.input_channels.as_str() {
+        "auto" => None,
+        "3" => Some(InputChannels::Gray3),
+        "1" => Some(InputChannels::Gray1),
+        other => {
+            return Err(bad(
+                "input-channels",
+                "`auto`, `3` or `1`",
+                format!("{other:?}"),
+            ))
+        }
+    };
+    let fit = match raw.fit.as_str() {
+        "resize" => FrameFit::Resize,
+        "crop" => FrameFit::Crop,
+        other => return Err(bad("fit", "`resize` or `crop`", format!("{other:?}"))),
+    };
+    let depth_kind = match raw.depth_kind.as_str() {
+        "z" => DepthKind::Z,
+        "range" => DepthKind::Range,
+        other => return Err(bad("depth-kind", "`z` or `range`", format!("{other:?}"))),
+    };
+    for (name, value) in [
+        ("input-width", raw.input_width),
+        ("input-height", raw.input_height),
+    ] {
+        if value == 0 || value > 8192 {
+            return Err(bad(name, "a size in pixels, 1..=8192", value.to_string()));
+        }
+    }
+    let (min, max) = (raw.min_depth_m, raw.max_depth_m);
+    if !(min.is_finite() && min > 0.0) {
+        return Err(bad(
+            "min-depth-m",
+            "a positive number of metres",
+            min.to_string(),
+        ));
+    }
+    if !(max.is_finite() && max > min) {
+        return Err(bad(
+            "max-depth-m",
+            "a finite number of metres above min-depth-m",
+            max.to_string(),
+        ));
+    }
+    if raw.threads == 0 || raw.threads > 256 {
+        return Err(bad("threads", "1..=256", raw.threads.to_string()));
+    }
+    Ok(ModelSettings {
+        path: base_dir.join(&raw.path),
+        backend,
+        network_width: raw.input_width,
+        network_height: raw.input_height,
+        channels,
+        fit,
+        min_depth_m: min,
+        max_depth_m: max,
+        depth_kind,
+        threads: raw.threads,
     })
 }
 

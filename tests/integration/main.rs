@@ -4,3 +4,5 @@ mod calibration;
 mod camera_golden;
 mod camera_roundtrip;
 mod common;
+mod model_contract;
+// mod model_golden;

@@ -1,0 +1,76 @@
+//! The depth path per frame at 640x400: preprocess, tract inference (the student when generated,
+//! else the tiny model), postprocess and the point cloud.
+
+use std::path::Path;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use fisheye_depth::camera::{KannalaBrandt, RayTable};
+use fisheye_depth::cloud::unproject_depth;
+use fisheye_depth::config::synthetic_camera_params;
+use fisheye_depth::infer::{
+    DepthBounds, DepthKind, DepthRunner, FrameFit, InputChannels, Postprocessor, Preprocessor,
+    TractRunner,
+};
+
+fn camera() -> (KannalaBrandt, RayTable) {
+    let camera = KannalaBrandt::new(synthetic_camera_params()).expect("valid camera");
+    let rays = RayTable::new(&camera);
+    (camera, rays)
+}
+
+fn pre_and_post(c: &mut Criterion) {
+    let (camera, rays) = camera();
+    let frame: Vec<u8> = (0..640 * 400).map(|i| (i % 251) as u8).collect();
+    let mut pre =
+        Preprocessor::new(&camera, 640, 384, FrameFit::Resize, InputChannels::Gray3).expect("fits");
+    let mut input = vec![0.0; pre.input_len()];
+    c.bench_function("preprocess 640x400 -> 3x640x384", |b| {
+        b.iter(|| pre.run(&frame, &mut input).expect("runs"));
+    });
+    let post = Postprocessor::new(
+        &rays,
+        640,
+        384,
+        FrameFit::Resize,
+        DepthBounds::from_range(0.1, 100.0),
+    )
+    .expect("fits");
+    let disparity: Vec<f32> = (0..640 * 384).map(|i| (i % 97) as f32 / 97.0).collect();
+    let mut depth = vec![0.0; 640 * 400];
+    c.bench_function("postprocess 640x384 -> 640x400", |b| {
+        b.iter(|| post.run(&disparity, &mut depth).expect("runs"));
+    });
+    let mut points = vec![0.0; 3 * 640 * 400];
+    c.bench_function("cloud 640x400 z-depth", |b| {
+        b.iter(|| unproject_depth(&depth, &rays, DepthKind::Z, 1, &mut points).expect("runs"));
+    });
+}
+
+fn inference(c: &mut Criterion) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let student = root.join("models/student-r18-untrained.onnx");
+    let tiny = root.join("tests/fixtures/models/tiny-student.onnx");
+    let mut group = c.benchmark_group("tract");
+    group.sample_size(10);
+    for (name, path) in [("tiny", tiny), ("student-r18", student)] {
+        if !path.exists() {
+            eprintln!("{} missing: run ./scripts/setup.sh", path.display());
+            continue;
+        }
+        let threads = std::env::var("FISHEYE_DEPTH_THREADS")
+            .ok()
+            .and_then(|t| t.parse().ok())
+            .unwrap_or(2);
+        let mut runner = TractRunner::load(&path, 640, 384, None, threads).expect("loads");
+        runner.input_mut().fill(0.5);
+        group.bench_function(format!("{name} 640x384 ({threads} threads)"), |b| {
+            b.iter(|| {
+                runner.run().expect("runs");
+            });
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, pre_and_post, inference);
+criterion_main!(benches);

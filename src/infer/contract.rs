@@ -1,0 +1,279 @@
+//! The student's contract (models/README.md): what a depth model must declare to be run.
+//!
+//! ONNX, opset >= 13; one input, float32 [1,3,H,W] (gray replicated) or [1,1,H,W], values in
+//! [0,1], any normalisation inside the graph; one output, float32 [1,1,H,W], a sigmoid disparity.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use tract_onnx::pb;
+
+use super::ModelError;
+
+pub const MIN_OPSET: i64 = 13;
+
+/// One declared input or output of a model, as the file states it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TensorSignature {
+    pub name: String,
+    pub dtype: String,
+    /// Each dimension: a fixed size, or `None` for a symbolic one (batch, height, ...).
+    pub shape: Vec<Option<i64>>,
+}
+
+impl fmt::Display for TensorSignature {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let dims: Vec<String> = self
+            .shape
+            .iter()
+            .map(|d| d.map_or_else(|| "?".to_owned(), |v| v.to_string()))
+            .collect();
+        write!(f, "`{}` {} [{}]", self.name, self.dtype, dims.join(","))
+    }
+}
+
+/// The graph's signature: its opset and declared inputs and outputs.
+#[derive(Clone, Debug)]
+pub struct ModelSignature {
+    pub opset: Option<i64>,
+    pub inputs: Vec<TensorSignature>,
+    pub outputs: Vec<TensorSignature>,
+}
+
+impl ModelSignature {
+    pub(crate) fn from_proto(proto: &pb::ModelProto) -> Self {
+        let opset = proto
+            .opset_import
+            .iter()
+            .filter(|o| o.domain.is_empty() || o.domain == "ai.onnx")
+            .map(|o| o.version)
+            .max();
+        let (inputs, outputs) = proto.graph.as_ref().map_or_else(Default::default, |graph| {
+            // Old exporters list initializers among the inputs: those are weights, not inputs.
+            let is_weight = |name: &str| graph.initializer.iter().any(|t| t.name == name);
+            let inputs = graph
+                .input
+                .iter()
+                .filter(|v| !is_weight(&v.name))
+                .map(signature_of)
+                .collect();
+            let outputs = graph.output.iter().map(signature_of).collect();
+            (inputs, outputs)
+        });
+        Self {
+            opset,
+            inputs,
+            outputs,
+        }
+    }
+
+    fn describe(&self) -> String {
+        let list = |v: &[TensorSignature]| {
+            if v.is_empty() {
+                "none".to_owned()
+            } else {
+                v.iter()
+                    .map(ToString::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            }
+        };
+        format!(
+            "inputs {}; outputs {}",
+            list(&self.inputs),
+            list(&self.outputs)
+        )
+    }
+}
+
+/// How the gray frame is fed to the network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InputChannels {
+    /// [1,3,H,W]: the gray frame replicated to three channels.
+    Gray3,
+    /// [1,1,H,W].
+    Gray1,
+}
+
+impl InputChannels {
+    pub fn count(self) -> usize {
+        match self {
+            Self::Gray3 => 3,
+            Self::Gray1 => 1,
+        }
+    }
+}
+
+/// What the runner needs to know of an accepted model.
+#[derive(Clone, Debug)]
+pub struct AcceptedModel {
+    pub input_name: String,
+    pub output_name: String,
+    pub channels: InputChannels,
+    pub signature: ModelSignature,
+}
+
+/// Checks a signature against the contract for a network input of `width` x `height`.
+/// `channels` forces the layout; `None` takes what the model declares.
+pub fn check(
+    path: &Path,
+    signature: &ModelSignature,
+    width: u32,
+    height: u32,
+    channels: Option<InputChannels>,
+) -> Result<AcceptedModel, ModelError> {
+    let refuse = |problem: String| {
+        ModelError::Contract {
+        path: path.to_owned(),
+        problem,
+        found: signature.describe(),
+        expected: format!(
+            "opset >= {MIN_OPSET}; one input float [1,3,{height},{width}] or [1,1,{height},{width}]; \
+             one output float [1,1,{height},{width}]"
+        ),
+    }
+    };
+    match signature.opset {
+        Some(v) if v >= MIN_OPSET => {}
+        Some(v) => return Err(refuse(format!("opset {v} is older than {MIN_OPSET}"))),
+        None => return Err(refuse("the file names no ONNX opset".to_owned())),
+    }
+    let [input] = signature.inputs.as_slice() else {
+        return Err(refuse(format!(
+            "{} inputs, expected exactly one",
+            signature.inputs.len()
+        )));
+    };
+    let [output] = signature.outputs.as_slice() else {
+        return Err(refuse(format!(
+            "{} outputs, expected exactly one",
+            signature.outputs.len()
+        )));
+    };
+    for tensor in [input, output] {
+        if tensor.dtype != "float32" {
+            return Err(refuse(format!(
+                "`{}` is {}, expected float32",
+                tensor.name, tensor.dtype
+            )));
+        }
+        if tensor.shape.len() != 4 {
+            return Err(refuse(format!(
+                "`{}` has rank {}, expected 4 (NCHW)",
+                tensor.name,
+                tensor.shape.len()
+            )));
+        }
+    }
+    // Symbolic dimensions are fixed by the runner; fixed ones must agree.
+    let fits = |dim: Option<i64>, want: i64| dim.is_none_or(|d| d == want);
+    let spatial_fits = |t: &TensorSignature| {
+        fits(t.shape[0], 1)
+            && fits(t.shape[2], i64::from(height))
+            && fits(t.shape[3], i64::from(width))
+    };
+    let declared = match input.shape[1] {
+        Some(3) => Some(InputChannels::Gray3),
+        Some(1) => Some(InputChannels::Gray1),
+        None => None,
+        Some(other) => {
+            return Err(refuse(format!(
+                "input `{}` has {other} channels, expected 3 or 1",
+                input.name
+            )))
+        }
+    };
+    let channels = match (channels, declared) {
+        (Some(wanted), Some(declared)) if wanted != declared => {
+            return Err(refuse(format!(
+                "input `{}` has {} channel(s) but the config asks for {}",
+                input.name,
+                declared.count(),
+                wanted.count()
+            )))
+        }
+        (Some(wanted), _) => wanted,
+        (None, Some(declared)) => declared,
+        (None, None) => InputChannels::Gray3,
+    };
+    if !spatial_fits(input) {
+        return Err(refuse(format!(
+            "input `{}` does not take [1,C,{height},{width}]",
+            input.name
+        )));
+    }
+    if !spatial_fits(output) || !fits(output.shape[1], 1) {
+        return Err(refuse(format!(
+            "output `{}` is not [1,1,{height},{width}]",
+            output.name
+        )));
+    }
+    Ok(AcceptedModel {
+        input_name: input.name.clone(),
+        output_name: output.name.clone(),
+        channels,
+        signature: signature.clone(),
+    })
+}
+
+fn signature_of(value: &pb::ValueInfoProto) -> TensorSignature {
+    use pb::tensor_shape_proto::dimension::Value;
+    use pb::type_proto::Value as TypeValue;
+    let tensor = value.r#type.as_ref().and_then(|t| match &t.value {
+        Some(TypeValue::TensorType(tensor)) => Some(tensor),
+        _ => None,
+    });
+    let dtype = tensor.map_or_else(|| "unknown".to_owned(), |t| dtype_name(t.elem_type));
+    let shape = tensor
+        .and_then(|t| t.shape.as_ref())
+        .map(|s| {
+            s.dim
+                .iter()
+                .map(|d| match d.value {
+                    Some(Value::DimValue(v)) if v > 0 => Some(v),
+                    _ => None,
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    TensorSignature {
+        name: value.name.clone(),
+        dtype,
+        shape,
+    }
+}
+
+fn dtype_name(elem_type: i32) -> String {
+    // ONNX TensorProto.DataType numbering.
+    match elem_type {
+        1 => "float32",
+        2 => "uint8",
+        3 => "int8",
+        4 => "uint16",
+        5 => "int16",
+        6 => "int32",
+        7 => "int64",
+        9 => "bool",
+        10 => "float16",
+        11 => "float64",
+        16 => "bfloat16",
+        _ => return format!("dtype#{elem_type}"),
+    }
+    .to_owned()
+}
+
+/// Reads just the ONNX protobuf of a model file, with errors that name the file.
+pub fn read_proto(path: &Path) -> Result<pb::ModelProto, ModelError> {
+    use tract_onnx::prelude::Framework;
+    if !path.is_file() {
+        return Err(ModelError::Missing {
+            path: path.to_owned(),
+        });
+    }
+    tract_onnx::onnx()
+        .proto_model_for_path(path)
+        .map_err(|error| ModelError::Corrupt {
+            path: PathBuf::from(path),
+            message: format!("{error:#}"),
+        })
+}

@@ -1,0 +1,188 @@
+//! The network output (sigmoid disparity at network size) to depth at sensor size: depth pixel
+//! (u, v) belongs to image pixel (u, v); pixels outside the calibration's valid range, outside a
+//! crop, or whose output is not a number are NaN.
+
+use crate::camera::RayTable;
+
+use super::preprocess::crop_origin;
+use super::resample::{resize_taps, Tap};
+use super::{DepthBounds, FrameFit, InferError, ModelError};
+
+/// What post-processing saw in one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PostprocessStats {
+    /// Network outputs that were NaN or infinite (their pixels are marked invalid).
+    pub non_finite_outputs: usize,
+    /// Valid depth pixels written.
+    pub valid_pixels: usize,
+}
+
+/// Maps disparity to depth at sensor resolution; tables are built once.
+#[derive(Clone, Debug)]
+pub struct Postprocessor {
+    sensor_width: u32,
+    sensor_height: u32,
+    network_width: u32,
+    network_height: u32,
+    /// For each sensor row/column: where it samples the network output (`None`: outside a crop).
+    rows: Vec<Option<Tap>>,
+    columns: Vec<Option<Tap>>,
+    valid: Vec<bool>,
+    bounds: DepthBounds,
+}
+
+impl Postprocessor {
+    pub fn new(
+        sensor_rays: &RayTable,
+        network_width: u32,
+        network_height: u32,
+        fit: FrameFit,
+        bounds: DepthBounds,
+    ) -> Result<Self, ModelError> {
+        let (sw, sh) = (sensor_rays.width(), sensor_rays.height());
+        let (rows, columns) = match fit {
+            // The inverse of the input resize: sensor pixel u samples the output at
+            // (u + 0.5) * network / sensor - 0.5.
+            FrameFit::Resize => (
+                resize_taps(network_height, sh)
+                    .into_iter()
+                    .map(Some)
+                    .collect(),
+                resize_taps(network_width, sw)
+                    .into_iter()
+                    .map(Some)
+                    .collect(),
+            ),
+            FrameFit::Crop => {
+                let (left, top) = crop_origin(sw, sh, network_width, network_height)?;
+                let inside = |start: u32, count: u32, sensor: u32| {
+                    (0..sensor)
+                        .map(|i| {
+                            (i >= start && i < start + count).then(|| Tap {
+                                first: i - start,
+                                second: i - start,
+                                second_weight: 0.0,
+                            })
+                        })
+                        .collect::<Vec<_>>()
+                };
+                (
+                    inside(top, network_height, sh),
+                    inside(left, network_width, sw),
+                )
+            }
+        };
+        Ok(Self {
+            sensor_width: sw,
+            sensor_height: sh,
+            network_width,
+            network_height,
+            rows,
+            columns,
+            valid: sensor_rays.valid().to_vec(),
+            bounds,
+        })
+    }
+
+    /// Writes depth (metres up to the model's unknown scale) for `disparity` into `depth`.
+    pub fn run(
+        &self,
+        disparity: &[f32],
+        depth: &mut [f32],
+    ) -> Result<PostprocessStats, InferError> {
+        let network_len = self.network_width as usize * self.network_height as usize;
+        let sensor_len = self.sensor_width as usize * self.sensor_height as usize;
+        if disparity.len() != network_len {
+            return Err(InferError::TensorSize {
+                what: "network output",
+                expected: network_len,
+                found: disparity.len(),
+            });
+        }
+        if depth.len() != sensor_len {
+            return Err(InferError::TensorSize {
+                what: "depth map",
+                expected: sensor_len,
+                found: depth.len(),
+            });
+        }
+        let mut stats = PostprocessStats {
+            non_finite_outputs: disparity.iter().filter(|s| !s.is_finite()).count(),
+            valid_pixels: 0,
+        };
+        let nw = self.network_width as usize;
+        let sw = self.sensor_width as usize;
+        let DepthBounds { scale, offset } = self.bounds;
+        for (v, row_tap) in self.rows.iter().enumerate() {
+            let out_row = &mut depth[v * sw..][..sw];
+            let valid_row = &self.valid[v * sw..][..sw];
+            let Some(row_tap) = row_tap else {
+                out_row.fill(f32::NAN);
+                continue;
+            };
+            let a = &disparity[row_tap.first as usize * nw..][..nw];
+            let b = &disparity[row_tap.second as usize * nw..][..nw];
+            let wy = row_tap.second_weight;
+            for ((out, column), &valid) in out_row.iter_mut().zip(&self.columns).zip(valid_row) {
+                *out = match column {
+                    Some(c) if valid => {
+                        let (c0, c1, wx) = (c.first as usize, c.second as usize, c.second_weight);
+                        let top = a[c0] + wx * (a[c1] - a[c0]);
+                        let bottom = b[c0] + wx * (b[c1] - b[c0]);
+                        let s = top + wy * (bottom - top);
+                        // D = 1 / (a s + b); NaN stays NaN.
+                        let d = 1.0 / (scale * s + offset);
+                        if d.is_finite() {
+                            stats.valid_pixels += 1;
+                            d
+                        } else {
+                            f32::NAN
+                        }
+                    }
+                    _ => f32::NAN,
+                };
+            }
+        }
+        Ok(stats)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::KannalaBrandt;
+    use crate::config::synthetic_camera_params;
+
+    fn rays() -> RayTable {
+        RayTable::new(&KannalaBrandt::new(synthetic_camera_params()).expect("valid"))
+    }
+
+    #[test]
+    fn constant_disparity_gives_the_bounded_depth_everywhere() {
+        let bounds = DepthBounds::from_range(0.1, 100.0);
+        let post = Postprocessor::new(&rays(), 640, 384, FrameFit::Resize, bounds).expect("ok");
+        let mut depth = vec![0.0; 640 * 400];
+        for (s, expected) in [(0.0, 100.0), (1.0, 0.1), (0.5, 1.0 / (9.99 * 0.5 + 0.01))] {
+            let stats = post.run(&vec![s; 640 * 384], &mut depth).expect("runs");
+            assert_eq!(stats.valid_pixels, 640 * 400);
+            for d in &depth {
+                assert!((d - expected).abs() <= 1e-4 * expected, "{d} vs {expected}");
+            }
+        }
+    }
+
+    #[test]
+    fn non_finite_outputs_are_counted_and_invalid() {
+        let bounds = DepthBounds::from_range(0.1, 100.0);
+        let post = Postprocessor::new(&rays(), 640, 384, FrameFit::Crop, bounds).expect("ok");
+        let mut disparity = vec![0.5; 640 * 384];
+        disparity[0] = f32::NAN;
+        let mut depth = vec![0.0; 640 * 400];
+        let stats = post.run(&disparity, &mut depth).expect("runs");
+        assert_eq!(stats.non_finite_outputs, 1);
+        // Crop: the first 8 sensor rows are outside the network's view.
+        assert!(depth[..8 * 640].iter().all(|d| d.is_nan()));
+        assert!(depth[8 * 640].is_nan(), "the NaN output's pixel");
+        assert!(depth[8 * 640 + 1].is_finite());
+    }
+}

@@ -1,0 +1,220 @@
+//! The sensor frame (u8, e.g. 640x400) to the network input (f32 in [0,1], NCHW, e.g.
+//! 1x3x384x640): resized by default, as the paper does, or centre-cropped. The network's camera
+//! (the intrinsics as the network sees them) follows either way.
+
+use crate::camera::KannalaBrandt;
+
+use super::contract::InputChannels;
+use super::resample::{is_identity, resize_taps, Tap};
+use super::{FrameFit, InferError, ModelError};
+
+/// Turns frames into network inputs; all tables are built once.
+#[derive(Clone, Debug)]
+pub struct Preprocessor {
+    sensor_width: u32,
+    sensor_height: u32,
+    network_width: u32,
+    network_height: u32,
+    channels: InputChannels,
+    rows: Vec<Tap>,
+    columns: Vec<Tap>,
+    columns_identity: bool,
+    network_camera: KannalaBrandt,
+    /// One blended source row, reused every frame.
+    row_scratch: Vec<f32>,
+}
+
+const INV_255: f32 = 1.0 / 255.0;
+
+impl Preprocessor {
+    pub fn new(
+        sensor: &KannalaBrandt,
+        network_width: u32,
+        network_height: u32,
+        fit: FrameFit,
+        channels: InputChannels,
+    ) -> Result<Self, ModelError> {
+        let (sw, sh) = (sensor.width(), sensor.height());
+        let camera_error = |error| ModelError::NetworkCamera {
+            network_width,
+            network_height,
+            error,
+        };
+        let (rows, columns, network_camera) = match fit {
+            FrameFit::Resize => (
+                resize_taps(sh, network_height),
+                resize_taps(sw, network_width),
+                sensor
+                    .resized(network_width, network_height)
+                    .map_err(camera_error)?,
+            ),
+            FrameFit::Crop => {
+                let (left, top) = crop_origin(sw, sh, network_width, network_height)?;
+                let offset = |start: u32, count: u32| {
+                    (0..count)
+                        .map(|i| Tap {
+                            first: start + i,
+                            second: start + i,
+                            second_weight: 0.0,
+                        })
+                        .collect::<Vec<_>>()
+                };
+                (
+                    offset(top, network_height),
+                    offset(left, network_width),
+                    sensor
+                        .cropped(left, top, network_width, network_height)
+                        .map_err(camera_error)?,
+                )
+            }
+        };
+        let columns_identity = is_identity(&columns);
+        Ok(Self {
+            sensor_width: sw,
+            sensor_height: sh,
+            network_width,
+            network_height,
+            channels,
+            rows,
+            columns,
+            columns_identity,
+            network_camera,
+            row_scratch: vec![0.0; sw as usize],
+        })
+    }
+
+    /// The camera as the network sees it.
+    pub fn network_camera(&self) -> &KannalaBrandt {
+        &self.network_camera
+    }
+
+    /// Number of f32 values of the network input.
+    pub fn input_len(&self) -> usize {
+        self.channels.count() * self.network_width as usize * self.network_height as usize
+    }
+
+    /// Writes the network input for `frame` (row-major u8, sensor size) into `input`.
+    pub fn run(&mut self, frame: &[u8], input: &mut [f32]) -> Result<(), InferError> {
+        let frame_len = self.sensor_width as usize * self.sensor_height as usize;
+        if frame.len() != frame_len {
+            return Err(InferError::FrameSize {
+                expected: frame_len,
+                found: frame.len(),
+                width: self.sensor_width,
+                height: self.sensor_height,
+            });
+        }
+        if input.len() != self.input_len() {
+            return Err(InferError::TensorSize {
+                what: "network input",
+                expected: self.input_len(),
+                found: input.len(),
+            });
+        }
+        let sw = self.sensor_width as usize;
+        let nw = self.network_width as usize;
+        let plane = nw * self.network_height as usize;
+        let (first_plane, other_planes) = input.split_at_mut(plane);
+        for (out_row, tap) in first_plane.chunks_exact_mut(nw).zip(&self.rows) {
+            let a = &frame[tap.first as usize * sw..][..sw];
+            let b = &frame[tap.second as usize * sw..][..sw];
+            let w = tap.second_weight;
+            for ((s, &pa), &pb) in self.row_scratch.iter_mut().zip(a).zip(b) {
+                *s = (f32::from(pa) + w * (f32::from(pb) - f32::from(pa))) * INV_255;
+            }
+            if self.columns_identity {
+                out_row.copy_from_slice(&self.row_scratch[..nw]);
+            } else {
+                for (o, c) in out_row.iter_mut().zip(&self.columns) {
+                    let pa = self.row_scratch[c.first as usize];
+                    let pb = self.row_scratch[c.second as usize];
+                    *o = pa + c.second_weight * (pb - pa);
+                }
+            }
+        }
+        // The gray frame replicated to every further channel.
+        for channel in other_planes.chunks_exact_mut(plane) {
+            channel.copy_from_slice(first_plane);
+        }
+        Ok(())
+    }
+}
+
+/// Top-left corner of a centred crop; the network size must fit in the sensor.
+pub(crate) fn crop_origin(
+    sensor_width: u32,
+    sensor_height: u32,
+    network_width: u32,
+    network_height: u32,
+) -> Result<(u32, u32), ModelError> {
+    if network_width > sensor_width || network_height > sensor_height {
+        return Err(ModelError::CropTooLarge {
+            sensor_width,
+            sensor_height,
+            network_width,
+            network_height,
+        });
+    }
+    Ok((
+        (sensor_width - network_width) / 2,
+        (sensor_height - network_height) / 2,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::synthetic_camera_params;
+
+    fn sensor() -> KannalaBrandt {
+        KannalaBrandt::new(synthetic_camera_params()).expect("valid")
+    }
+
+    #[test]
+    fn resize_keeps_a_vertical_gradient_linear() {
+        let camera = sensor();
+        let mut pre = Preprocessor::new(&camera, 640, 384, FrameFit::Resize, InputChannels::Gray3)
+            .expect("fits");
+        let frame: Vec<u8> = (0..400u32)
+            .flat_map(|v| std::iter::repeat_n((v * 255 / 399) as u8, 640))
+            .collect();
+        let mut input = vec![0.0; pre.input_len()];
+        pre.run(&frame, &mut input).expect("runs");
+        // Every channel holds the same plane.
+        let plane = 640 * 384;
+        assert_eq!(input[..plane], input[plane..2 * plane]);
+        assert_eq!(input[..plane], input[2 * plane..]);
+        // Row 192 of the input samples sensor row 192.5 * 400/384 - 0.5.
+        let source_row: f64 = 192.5 * 400.0 / 384.0 - 0.5;
+        let (r0, r1) = (source_row.floor() as u32, source_row.floor() as u32 + 1);
+        let w = source_row - source_row.floor();
+        let value = |r: u32| f64::from((r * 255 / 399) as u8) / 255.0;
+        let expected = value(r0) * (1.0 - w) + value(r1) * w;
+        assert!((f64::from(input[192 * 640 + 17]) - expected).abs() < 1e-6);
+    }
+
+    #[test]
+    fn crop_takes_the_centre_rows_and_shifts_the_intrinsics() {
+        let camera = sensor();
+        let mut pre = Preprocessor::new(&camera, 640, 384, FrameFit::Crop, InputChannels::Gray1)
+            .expect("fits");
+        let frame: Vec<u8> = (0..400u32)
+            .flat_map(|v| std::iter::repeat_n(v as u8, 640))
+            .collect();
+        let mut input = vec![0.0; pre.input_len()];
+        pre.run(&frame, &mut input).expect("runs");
+        assert!((input[0] - 8.0 / 255.0).abs() < 1e-7);
+        let cy = pre.network_camera().params().cy;
+        assert!((cy - (camera.params().cy - 8.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn wrong_frame_size_is_an_error() {
+        let camera = sensor();
+        let mut pre = Preprocessor::new(&camera, 640, 384, FrameFit::Resize, InputChannels::Gray3)
+            .expect("fits");
+        let mut input = vec![0.0; pre.input_len()];
+        let error = pre.run(&[0; 100], &mut input).expect_err("too small");
+        assert!(error.to_string().contains("256000"), "{error}");
+    }
+}

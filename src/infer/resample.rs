@@ -1,0 +1,60 @@
+//! Separable bilinear resampling tables with half-pixel centres (the convention of OpenCV's
+//! `INTER_LINEAR` and PyTorch's `align_corners=False`): destination pixel x samples the source at
+//! (x + 0.5) / s - 0.5, clamped to the source. Built once per camera, used every frame.
+
+/// For one destination index: the two source indices and the weight of the second.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tap {
+    pub first: u32,
+    pub second: u32,
+    pub second_weight: f32,
+}
+
+/// Taps mapping `destination` samples onto `source` samples spread over the same extent.
+pub fn resize_taps(source: u32, destination: u32) -> Vec<Tap> {
+    let scale = f64::from(source) / f64::from(destination);
+    let last = f64::from(source.saturating_sub(1));
+    (0..destination)
+        .map(|x| {
+            let position = ((f64::from(x) + 0.5) * scale - 0.5).clamp(0.0, last);
+            let first = position.floor();
+            let weight = position - first;
+            let first = first as u32;
+            Tap {
+                first,
+                second: (first + 1).min(source - 1),
+                second_weight: weight as f32,
+            }
+        })
+        .collect()
+}
+
+/// Whether the taps are the identity (same size): then resampling is a copy.
+pub fn is_identity(taps: &[Tap]) -> bool {
+    taps.iter()
+        .enumerate()
+        .all(|(i, t)| t.first as usize == i && t.second_weight == 0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_size_is_identity() {
+        assert!(is_identity(&resize_taps(640, 640)));
+        assert!(!is_identity(&resize_taps(400, 384)));
+    }
+
+    #[test]
+    fn downscale_matches_half_pixel_centres() {
+        let taps = resize_taps(400, 384);
+        // Destination row 100 samples source row (100.5) * 400/384 - 0.5.
+        let expected = 100.5 * 400.0 / 384.0 - 0.5;
+        let tap = taps[100];
+        let got = f64::from(tap.first) + f64::from(tap.second_weight);
+        assert!((got - expected).abs() < 1e-6);
+        assert_eq!(taps[0].first, 0);
+        assert_eq!(taps[383].second, 399);
+    }
+}
