@@ -6,3 +6,5 @@ pub mod calibration;
 pub mod camera;
 pub mod capture;
 pub mod config;
+pub mod npy;
+pub mod synth;

@@ -2,6 +2,8 @@
 //! recordings, and V4L2 devices). A source writes each frame into a buffer the caller provides
 //! (in the daemon, a loaned shared-memory sample), so no source allocates per frame.
 
+pub mod synthetic;
+
 use std::path::PathBuf;
 
 /// What a source knows about one frame besides its pixels.

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 
 mod calib;
+mod synth;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -35,6 +36,8 @@ pub enum Command {
     /// Calibration files.
     #[command(subcommand)]
     Calib(CalibCommand),
+    /// Write a synthetic fisheye sequence with exact ground truth (ASL / EuRoC layout).
+    Synth(synth::SynthArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -78,5 +81,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         Command::Config(ConfigCommand::Check { file }) => calib::check_config(&file),
         Command::Calib(CalibCommand::Check { file, json }) => calib::check(&file, json),
+        Command::Synth(args) => synth::run(&args),
     }
 }

@@ -3,3 +3,4 @@
 mod camera_golden;
 mod camera_roundtrip;
 mod common;
+mod synth;

@@ -1,0 +1,304 @@
+//! `fisheye-depth synth`: writes a synthetic sequence with exact ground truth in the ASL / EuRoC
+//! layout (see docs/dataset.md).
+
+use std::fmt::Write as _;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context as _};
+use clap::ValueEnum;
+use glam::{DAffine3, DQuat, DVec3};
+
+use fisheye_depth::camera::KannalaBrandt;
+use fisheye_depth::config::Config;
+use fisheye_depth::npy;
+use fisheye_depth::synth::{
+    timestamp_ns, Condition, FrameOut, SynthSettings, SyntheticRig, Teacher, TeacherDistortion,
+    FRAME_RATE_HZ,
+};
+
+/// Baseline of the stereo pair when the config has a single camera (metres).
+const DEFAULT_BASELINE_M: f64 = 0.064;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ConditionArg {
+    Normal,
+    LowLight,
+    OverExposed,
+    Textureless,
+}
+
+impl From<ConditionArg> for Condition {
+    fn from(value: ConditionArg) -> Self {
+        match value {
+            ConditionArg::Normal => Condition::Normal,
+            ConditionArg::LowLight => Condition::LowLight,
+            ConditionArg::OverExposed => Condition::OverExposed,
+            ConditionArg::Textureless => Condition::Textureless,
+        }
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct SynthArgs {
+    /// Config whose first camera (and second, for --stereo) is rendered; default: the built-in
+    /// synthetic camera.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output folder (created); the sequence goes to OUT/mav0.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of frames (30 Hz).
+    #[arg(long, default_value_t = 300)]
+    pub frames: u64,
+    /// Seeds the trajectory, the noise and the teacher stand-in.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, value_enum, default_value_t = ConditionArg::Normal)]
+    pub condition: ConditionArg,
+    /// Seeds the room layout (default: the seed).
+    #[arg(long)]
+    pub room: Option<u64>,
+    /// Also render cam1, the right camera of a stereo pair.
+    #[arg(long)]
+    pub stereo: bool,
+    /// Anti-alias the images with 2x2 jittered rays per pixel (depth and labels stay exact at
+    /// the pixel centre).
+    #[arg(long)]
+    pub supersample: bool,
+}
+
+struct OutputCamera {
+    name: String,
+    model: KannalaBrandt,
+    body_from_camera: DAffine3,
+    dir: PathBuf,
+    csv: String,
+}
+
+pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
+    let config = match &args.config {
+        Some(path) => Config::load(path)?,
+        None => Config::synthetic_default(),
+    };
+    let Some(first) = config.cameras.first() else {
+        bail!("the config has no camera");
+    };
+    let first_pose = first.body_from_camera.unwrap_or(DAffine3::IDENTITY);
+    let mut cameras = vec![(first.name.clone(), first.model, first_pose)];
+    if args.stereo {
+        cameras.push(match config.cameras.get(1) {
+            Some(second) => (
+                second.name.clone(),
+                second.model,
+                second.body_from_camera.unwrap_or_else(|| {
+                    first_pose * DAffine3::from_translation(DVec3::X * DEFAULT_BASELINE_M)
+                }),
+            ),
+            None => (
+                "cam1".to_owned(),
+                first.model,
+                first_pose * DAffine3::from_translation(DVec3::X * DEFAULT_BASELINE_M),
+            ),
+        });
+    }
+    let settings = SynthSettings {
+        seed: args.seed,
+        room: args.room.unwrap_or(args.seed),
+        condition: args.condition.into(),
+        supersample: args.supersample,
+    };
+    let mav = args.out.join("mav0");
+    let mut outputs = Vec::new();
+    for (index, (name, model, body_from_camera)) in cameras.iter().enumerate() {
+        let dir = mav.join(format!("cam{index}"));
+        for sub in ["data", "depth", "labels", "teacher"] {
+            create_dir(&dir.join(sub))?;
+        }
+        write_text(
+            &dir.join("sensor.yaml"),
+            &sensor_yaml(name, model, body_from_camera, &settings),
+        )?;
+        outputs.push(OutputCamera {
+            name: name.clone(),
+            model: *model,
+            body_from_camera: *body_from_camera,
+            dir,
+            csv: "#timestamp [ns],filename\n".to_owned(),
+        });
+    }
+    let rig_cameras: Vec<(KannalaBrandt, DAffine3)> = outputs
+        .iter()
+        .map(|camera| (camera.model, camera.body_from_camera))
+        .collect();
+    let mut rig = SyntheticRig::new(&rig_cameras, settings);
+    let mut teacher = Teacher::default();
+    let mut groundtruth = String::from(
+        "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], \
+         v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], \
+         b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]\n",
+    );
+    for frame in 0..args.frames {
+        let timestamp = timestamp_ns(frame);
+        for (index, camera) in outputs.iter_mut().enumerate() {
+            let (width, height) = (camera.model.width(), camera.model.height());
+            let pixel_count = width as usize * height as usize;
+            let mut image = vec![0_u8; pixel_count];
+            let mut depth = vec![0_f32; pixel_count];
+            let mut labels = vec![0_u16; pixel_count];
+            rig.render(
+                index,
+                frame,
+                FrameOut {
+                    image: &mut image,
+                    depth_m: Some(&mut depth),
+                    labels: Some(&mut labels),
+                },
+            )?;
+            let mut teacher_out = vec![0_f32; pixel_count];
+            let image_index = frame * 2 + index as u64;
+            teacher.run(
+                &depth,
+                width as usize,
+                height as usize,
+                TeacherDistortion::for_frame(settings.seed, image_index),
+                settings.seed ^ image_index,
+                &mut teacher_out,
+            );
+            let png = camera.dir.join("data").join(format!("{timestamp}.png"));
+            image::GrayImage::from_raw(width, height, image)
+                .context("image buffer size")?
+                .save(&png)
+                .with_context(|| format!("{}: cannot write", png.display()))?;
+            let label_png = camera.dir.join("labels").join(format!("{timestamp}.png"));
+            image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(width, height, labels)
+                .context("label buffer size")?
+                .save(&label_png)
+                .with_context(|| format!("{}: cannot write", label_png.display()))?;
+            npy::write_f32_hw(
+                &camera.dir.join("depth").join(format!("{timestamp}.npy")),
+                height as usize,
+                width as usize,
+                &depth,
+            )?;
+            npy::write_f32_hw(
+                &camera.dir.join("teacher").join(format!("{timestamp}.npy")),
+                height as usize,
+                width as usize,
+                &teacher_out,
+            )?;
+            writeln!(camera.csv, "{timestamp},{timestamp}.png")?;
+        }
+        let pose = rig.world_from_body(frame);
+        let time_s = timestamp as f64 * 1e-9;
+        let step_s = 1e-3;
+        let velocity = (rig
+            .trajectory()
+            .world_from_body(time_s + step_s)
+            .translation
+            - rig
+                .trajectory()
+                .world_from_body(time_s - step_s)
+                .translation)
+            / (2.0 * step_s);
+        let q = DQuat::from_mat3(&pose.matrix3).normalize();
+        let p = pose.translation;
+        writeln!(
+            groundtruth,
+            "{timestamp},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},0,0,0,0,0,0",
+            p.x, p.y, p.z, q.w, q.x, q.y, q.z, velocity.x, velocity.y, velocity.z
+        )?;
+        if (frame + 1) % 50 == 0 {
+            tracing::info!(frame = frame + 1, total = args.frames, "synth progress");
+        }
+    }
+    for camera in &outputs {
+        write_text(&camera.dir.join("data.csv"), &camera.csv)?;
+    }
+    let groundtruth_dir = mav.join("state_groundtruth_estimate0");
+    create_dir(&groundtruth_dir)?;
+    write_text(&groundtruth_dir.join("data.csv"), &groundtruth)?;
+    let names: Vec<String> = outputs.iter().map(|c| format!("\"{}\"", c.name)).collect();
+    write_text(
+        &args.out.join("dataset.toml"),
+        &format!(
+            "# Synthetic sequence written by `fisheye-depth synth` (see docs/dataset.md).\n\
+             condition = \"{}\"\nseed = {}\nroom = {}\nframes = {}\nframe-rate-hz = {FRAME_RATE_HZ}\n\
+             stereo = {}\nsupersample = {}\ncameras = [{}]\n\
+             # teacher/ holds a stand-in teacher (relative inverse depth with per-image scale, shift\n\
+             # and gamma, blurred and noisy), not a network's output.\n",
+            settings.condition.name(),
+            settings.seed,
+            settings.room,
+            args.frames,
+            args.stereo,
+            settings.supersample,
+            names.join(", ")
+        ),
+    )?;
+    tracing::info!(out = %args.out.display(), frames = args.frames, "synthetic sequence written");
+    Ok(ExitCode::SUCCESS)
+}
+
+fn sensor_yaml(
+    name: &str,
+    model: &KannalaBrandt,
+    body_from_camera: &DAffine3,
+    settings: &SynthSettings,
+) -> String {
+    let p = model.params();
+    let m = body_from_camera.matrix3;
+    let t = body_from_camera.translation;
+    let rows = [
+        [m.x_axis.x, m.y_axis.x, m.z_axis.x, t.x],
+        [m.x_axis.y, m.y_axis.y, m.z_axis.y, t.y],
+        [m.x_axis.z, m.y_axis.z, m.z_axis.z, t.z],
+        [0.0, 0.0, 0.0, 1.0],
+    ];
+    let data: Vec<String> = rows
+        .iter()
+        .map(|row| {
+            row.iter()
+                .map(|v| format!("{v:?}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
+        .collect();
+    format!(
+        "# General sensor definitions.\n\
+         sensor_type: camera\n\
+         comment: synthetic fisheye camera {name} (fisheye-depth synth, room {}, seed {}, condition {})\n\n\
+         # Sensor extrinsics wrt. the body-frame.\n\
+         T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n\n\
+         # Camera specific definitions.\n\
+         rate_hz: {FRAME_RATE_HZ}\n\
+         resolution: [{}, {}]\n\
+         camera_model: pinhole\n\
+         intrinsics: [{:?}, {:?}, {:?}, {:?}]\n\
+         distortion_model: equidistant\n\
+         distortion_coefficients: [{:?}, {:?}, {:?}, {:?}]\n",
+        settings.room,
+        settings.seed,
+        settings.condition.name(),
+        data.join(",\n         "),
+        p.width,
+        p.height,
+        p.fx,
+        p.fy,
+        p.cx,
+        p.cy,
+        p.k[0],
+        p.k[1],
+        p.k[2],
+        p.k[3],
+    )
+}
+
+fn create_dir(path: &Path) -> anyhow::Result<()> {
+    fs::create_dir_all(path).with_context(|| format!("{}: cannot create folder", path.display()))
+}
+
+fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
+    fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))
+}
