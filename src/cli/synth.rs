@@ -82,27 +82,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
         Some(path) => Config::load(path)?,
         None => Config::synthetic_default(),
     };
-    let Some(first) = config.cameras.first() else {
-        bail!("the config has no camera");
-    };
-    let first_pose = first.body_from_camera.unwrap_or(DAffine3::IDENTITY);
-    let mut cameras = vec![(first.name.clone(), first.model, first_pose)];
-    if args.stereo {
-        cameras.push(match config.cameras.get(1) {
-            Some(second) => (
-                second.name.clone(),
-                second.model,
-                second.body_from_camera.unwrap_or_else(|| {
-                    first_pose * DAffine3::from_translation(DVec3::X * DEFAULT_BASELINE_M)
-                }),
-            ),
-            None => (
-                "cam1".to_owned(),
-                first.model,
-                first_pose * DAffine3::from_translation(DVec3::X * DEFAULT_BASELINE_M),
-            ),
-        });
-    }
+    let cameras = select_cameras(&config, args.stereo)?;
     let settings = SynthSettings {
         seed: args.seed,
         room: args.room.unwrap_or(args.seed),
@@ -134,6 +114,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
         .collect();
     let mut rig = SyntheticRig::new(&rig_cameras, settings);
     let mut teacher = Teacher::default();
+    let mut buffers = Buffers::default();
     let mut groundtruth = String::from(
         "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], \
          v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], \
@@ -142,52 +123,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
     for frame in 0..args.frames {
         let timestamp = timestamp_ns(frame);
         for (index, camera) in outputs.iter_mut().enumerate() {
-            let (width, height) = (camera.model.width(), camera.model.height());
-            let pixel_count = width as usize * height as usize;
-            let mut image = vec![0_u8; pixel_count];
-            let mut depth = vec![0_f32; pixel_count];
-            let mut labels = vec![0_u16; pixel_count];
-            rig.render(
-                index,
-                frame,
-                FrameOut {
-                    image: &mut image,
-                    depth_m: Some(&mut depth),
-                    labels: Some(&mut labels),
-                },
-            )?;
-            let mut teacher_out = vec![0_f32; pixel_count];
-            let image_index = frame * 2 + index as u64;
-            teacher.run(
-                &depth,
-                width as usize,
-                height as usize,
-                TeacherDistortion::for_frame(settings.seed, image_index),
-                settings.seed ^ image_index,
-                &mut teacher_out,
-            );
-            let png = camera.dir.join("data").join(format!("{timestamp}.png"));
-            image::GrayImage::from_raw(width, height, image)
-                .context("image buffer size")?
-                .save(&png)
-                .with_context(|| format!("{}: cannot write", png.display()))?;
-            let label_png = camera.dir.join("labels").join(format!("{timestamp}.png"));
-            image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(width, height, labels)
-                .context("label buffer size")?
-                .save(&label_png)
-                .with_context(|| format!("{}: cannot write", label_png.display()))?;
-            npy::write_f32_hw(
-                &camera.dir.join("depth").join(format!("{timestamp}.npy")),
-                height as usize,
-                width as usize,
-                &depth,
-            )?;
-            npy::write_f32_hw(
-                &camera.dir.join("teacher").join(format!("{timestamp}.npy")),
-                height as usize,
-                width as usize,
-                &teacher_out,
-            )?;
+            write_frame(&mut rig, &mut teacher, &mut buffers, camera, index, frame)?;
             writeln!(camera.csv, "{timestamp},{timestamp}.png")?;
         }
         let pose = rig.world_from_body(frame);
@@ -219,10 +155,120 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
     let groundtruth_dir = mav.join("state_groundtruth_estimate0");
     create_dir(&groundtruth_dir)?;
     write_text(&groundtruth_dir.join("data.csv"), &groundtruth)?;
-    let names: Vec<String> = outputs.iter().map(|c| format!("\"{}\"", c.name)).collect();
     write_text(
         &args.out.join("dataset.toml"),
-        &format!(
+        &dataset_toml(&settings, args, &outputs),
+    )?;
+    tracing::info!(out = %args.out.display(), frames = args.frames, "synthetic sequence written");
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The cameras to render: the config's first, and for stereo its second (or the first shifted
+/// right by the default baseline), each with its pose in the body frame.
+fn select_cameras(
+    config: &Config,
+    stereo: bool,
+) -> anyhow::Result<Vec<(String, KannalaBrandt, DAffine3)>> {
+    let Some(first) = config.cameras.first() else {
+        bail!("the config has no camera");
+    };
+    let first_pose = first.body_from_camera.unwrap_or(DAffine3::IDENTITY);
+    let mut cameras = vec![(first.name.clone(), first.model, first_pose)];
+    if stereo {
+        cameras.push(match config.cameras.get(1) {
+            Some(second) => (
+                second.name.clone(),
+                second.model,
+                second.body_from_camera.unwrap_or_else(|| {
+                    first_pose * DAffine3::from_translation(DVec3::X * DEFAULT_BASELINE_M)
+                }),
+            ),
+            None => (
+                "cam1".to_owned(),
+                first.model,
+                first_pose * DAffine3::from_translation(DVec3::X * DEFAULT_BASELINE_M),
+            ),
+        });
+    }
+    Ok(cameras)
+}
+
+/// Reusable per-frame buffers.
+#[derive(Default)]
+struct Buffers {
+    image: Vec<u8>,
+    depth: Vec<f32>,
+    labels: Vec<u16>,
+    teacher: Vec<f32>,
+}
+
+/// Renders frame `frame` of camera `index` and writes its image, labels, depth and teacher files.
+fn write_frame(
+    rig: &mut SyntheticRig,
+    teacher: &mut Teacher,
+    buffers: &mut Buffers,
+    camera: &OutputCamera,
+    index: usize,
+    frame: u64,
+) -> anyhow::Result<()> {
+    let timestamp = timestamp_ns(frame);
+    let settings = rig.settings();
+    let (width, height) = (camera.model.width(), camera.model.height());
+    let pixel_count = width as usize * height as usize;
+    buffers.image.resize(pixel_count, 0);
+    buffers.depth.resize(pixel_count, 0.0);
+    buffers.labels.resize(pixel_count, 0);
+    buffers.teacher.resize(pixel_count, 0.0);
+    rig.render(
+        index,
+        frame,
+        FrameOut {
+            image: &mut buffers.image,
+            depth_m: Some(&mut buffers.depth),
+            labels: Some(&mut buffers.labels),
+        },
+    )?;
+    let image_index = frame * 2 + index as u64;
+    teacher.run(
+        &buffers.depth,
+        width as usize,
+        height as usize,
+        TeacherDistortion::for_frame(settings.seed, image_index),
+        settings.seed ^ image_index,
+        &mut buffers.teacher,
+    );
+    let png = camera.dir.join("data").join(format!("{timestamp}.png"));
+    image::GrayImage::from_raw(width, height, buffers.image.clone())
+        .context("image buffer size")?
+        .save(&png)
+        .with_context(|| format!("{}: cannot write", png.display()))?;
+    let label_png = camera.dir.join("labels").join(format!("{timestamp}.png"));
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
+        width,
+        height,
+        buffers.labels.clone(),
+    )
+    .context("label buffer size")?
+    .save(&label_png)
+    .with_context(|| format!("{}: cannot write", label_png.display()))?;
+    npy::write_f32_hw(
+        &camera.dir.join("depth").join(format!("{timestamp}.npy")),
+        height as usize,
+        width as usize,
+        &buffers.depth,
+    )?;
+    npy::write_f32_hw(
+        &camera.dir.join("teacher").join(format!("{timestamp}.npy")),
+        height as usize,
+        width as usize,
+        &buffers.teacher,
+    )?;
+    Ok(())
+}
+
+fn dataset_toml(settings: &SynthSettings, args: &SynthArgs, outputs: &[OutputCamera]) -> String {
+    let names: Vec<String> = outputs.iter().map(|c| format!("\"{}\"", c.name)).collect();
+    format!(
             "# Synthetic sequence written by `fisheye-depth synth` (see docs/dataset.md).\n\
              condition = \"{}\"\nseed = {}\nroom = {}\nframes = {}\nframe-rate-hz = {FRAME_RATE_HZ}\n\
              stereo = {}\nsupersample = {}\ncameras = [{}]\n\
@@ -235,10 +281,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
             args.stereo,
             settings.supersample,
             names.join(", ")
-        ),
-    )?;
-    tracing::info!(out = %args.out.display(), frames = args.frames, "synthetic sequence written");
-    Ok(ExitCode::SUCCESS)
+        )
 }
 
 fn sensor_yaml(

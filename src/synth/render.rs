@@ -521,8 +521,8 @@ fn box_blur(values: &mut [f32], scratch: &mut [f32], width: usize, height: usize
         let mut sum: f32 = (0..=2 * radius)
             .map(|i| row[(i as isize - radius as isize).clamp(0, width as isize - 1) as usize])
             .sum();
-        for x in 0..width {
-            out[x] = sum * norm;
+        for (x, value) in out.iter_mut().enumerate() {
+            *value = sum * norm;
             let add = (x + radius + 1).min(width - 1);
             let remove = (x as isize - radius as isize).max(0) as usize;
             sum += row[add] - row[remove];

@@ -198,29 +198,7 @@ impl Room {
                 along += width + rng.range(0.1, 0.8);
             }
             if wall != bare_wall {
-                let count = 1 + rng.below(3);
-                for _ in 0..count {
-                    let w = rng.range(0.4, 1.0);
-                    let h = rng.range(0.5, 0.9);
-                    let u0 = rng.range(start + 0.3, (end - 0.3 - w).max(start + 0.3));
-                    let v0 = rng.range(1.3, (size.z - 0.2 - h).max(1.3));
-                    let kind = if checker_placed {
-                        DecalKind::Poster {
-                            seed: rng.next_u64(),
-                        }
-                    } else {
-                        checker_placed = true;
-                        DecalKind::Checker {
-                            cell_m: rng.range(0.06, 0.12) as f32,
-                        }
-                    };
-                    decals.push(Decal {
-                        face: wall,
-                        min: DVec2::new(u0, v0),
-                        max: DVec2::new(u0 + w, v0 + h),
-                        kind,
-                    });
-                }
+                add_pictures(wall, size, &mut rng, &mut decals, &mut checker_placed);
             }
         }
 
@@ -253,6 +231,41 @@ impl Room {
                 (size.y * 0.5 - margin).max(0.2),
             ),
         }
+    }
+}
+
+/// One to three pictures on a wall above the furniture; the first picture of the room is a
+/// checkerboard.
+fn add_pictures(
+    wall: usize,
+    size: DVec3,
+    rng: &mut SplitMix64,
+    decals: &mut Vec<Decal>,
+    checker_placed: &mut bool,
+) {
+    let (start, end) = along_range(wall, size);
+    let count = 1 + rng.below(3);
+    for _ in 0..count {
+        let w = rng.range(0.4, 1.0);
+        let h = rng.range(0.5, 0.9);
+        let u0 = rng.range(start + 0.3, (end - 0.3 - w).max(start + 0.3));
+        let v0 = rng.range(1.3, (size.z - 0.2 - h).max(1.3));
+        let kind = if *checker_placed {
+            DecalKind::Poster {
+                seed: rng.next_u64(),
+            }
+        } else {
+            *checker_placed = true;
+            DecalKind::Checker {
+                cell_m: rng.range(0.06, 0.12) as f32,
+            }
+        };
+        decals.push(Decal {
+            face: wall,
+            min: DVec2::new(u0, v0),
+            max: DVec2::new(u0 + w, v0 + h),
+            kind,
+        });
     }
 }
 
