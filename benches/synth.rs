@@ -19,6 +19,7 @@ fn render(c: &mut Criterion) {
         ("live_normal", Condition::Normal, false),
         ("live_low_light", Condition::LowLight, false),
         ("live_over_exposed", Condition::OverExposed, false),
+        ("live_textureless", Condition::Textureless, false),
         ("supersampled_normal", Condition::Normal, true),
     ] {
         let settings = SynthSettings {

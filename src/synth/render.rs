@@ -77,13 +77,45 @@ pub struct Renderer {
     /// Four sub-pixel rays per pixel when supersampling, else empty.
     sub_rays: Vec<[f32; 3]>,
     tiles: Vec<Tile>,
-    /// Candidate box indices of all tiles, `tile_offsets[t]..tile_offsets[t + 1]`.
-    candidates: Vec<u16>,
+    /// Candidate boxes of all tiles, `tile_offsets[t]..tile_offsets[t + 1]`, each tile's sorted
+    /// by the nearest distance its box can be at.
+    candidates: Vec<Candidate>,
+    /// Bounding spheres of the boxes for culling, several per elongated box.
+    spheres: Vec<CullSphere>,
     tile_offsets: Vec<usize>,
     radiance: Vec<f32>,
+    lamp_groups: Vec<LampGroup>,
     blur_scratch: Vec<f32>,
     bloom: Vec<f32>,
 }
+
+/// Four lamps side by side (f32, structure of arrays) so that shading handles them in one
+/// vector step; unused slots have power 0.
+#[derive(Clone, Copy, Default)]
+struct LampGroup {
+    x: [f32; 4],
+    y: [f32; 4],
+    z: [f32; 4],
+    power: [f32; 4],
+}
+
+#[derive(Clone, Copy)]
+struct Candidate {
+    box_index: u16,
+    /// No point of the box is closer to the camera than this (metres).
+    nearest_m: f64,
+}
+
+#[derive(Clone, Copy)]
+struct CullSphere {
+    centre: DVec3,
+    radius: f64,
+    box_index: u16,
+}
+
+/// Boxes are cut along their longest side into pieces at most this many times as long as their
+/// second side for culling, so that a tall shelf board is not one huge sphere.
+const CULL_PIECE_ASPECT: f64 = 2.0;
 
 #[derive(Clone, Copy)]
 struct Hit {
@@ -142,8 +174,10 @@ impl Renderer {
             sub_rays,
             tiles,
             candidates: Vec::new(),
+            spheres: Vec::new(),
             tile_offsets: Vec::with_capacity(tile_count + 1),
             radiance: vec![0.0; pixel_count],
+            lamp_groups: Vec::new(),
             blur_scratch: Vec::new(),
             bloom: Vec::new(),
         }
@@ -178,6 +212,18 @@ impl Renderer {
             check_len("labels", labels.len(), pixel_count)?;
         }
         self.cull(room, world_from_camera);
+        self.lamp_groups.clear();
+        for lamps in room.lamps.chunks(4) {
+            let mut group = LampGroup::default();
+            for (slot, lamp) in lamps.iter().enumerate() {
+                group.x[slot] = lamp.position.x as f32;
+                group.y[slot] = lamp.position.y as f32;
+                group.z[slot] = lamp.position.z as f32;
+                group.power[slot] = lamp.power;
+            }
+            self.lamp_groups.push(group);
+        }
+        let lamps = &self.lamp_groups[..];
         let textured = condition != Condition::Textureless;
         let FrameOut {
             image,
@@ -217,7 +263,7 @@ impl Renderer {
                         labels[index] = if depth_valid { hit.label } else { 0 };
                     }
                     self.radiance[index] = if self.sub_rays.is_empty() {
-                        shade(room, &hit, origin, direction, textured)
+                        shade(room, lamps, &hit, origin, direction, textured)
                     } else {
                         let mut sum = 0.0;
                         for sub in &self.sub_rays[index * 4..index * 4 + 4] {
@@ -225,7 +271,7 @@ impl Renderer {
                                 DVec3::new(f64::from(sub[0]), f64::from(sub[1]), f64::from(sub[2]));
                             let direction = rotation * sub;
                             let hit = cast(room, candidates, origin, direction);
-                            sum += shade(room, &hit, origin, direction, textured);
+                            sum += shade(room, lamps, &hit, origin, direction, textured);
                         }
                         sum * 0.25
                     };
@@ -236,34 +282,74 @@ impl Renderer {
         Ok(())
     }
 
-    /// Keeps, per tile, the boxes whose bounding sphere meets the tile's cone of rays.
+    /// Keeps, per tile, the boxes one of whose bounding spheres meets the tile's cone of rays,
+    /// nearest first.
     fn cull(&mut self, room: &Room, world_from_camera: &DAffine3) {
+        let origin = world_from_camera.translation;
+        self.spheres.clear();
+        for (index, scene_box) in room.boxes.iter().enumerate() {
+            let extent = scene_box.max - scene_box.min;
+            let axis = if extent.x >= extent.y && extent.x >= extent.z {
+                0
+            } else if extent.y >= extent.z {
+                1
+            } else {
+                2
+            };
+            let mut sorted = [extent.x, extent.y, extent.z];
+            sorted.sort_unstable_by(f64::total_cmp);
+            let pieces = (sorted[2] / (sorted[1].max(1e-3) * CULL_PIECE_ASPECT))
+                .ceil()
+                .clamp(1.0, 16.0);
+            let mut piece_extent = extent;
+            piece_extent[axis] /= pieces;
+            let radius = piece_extent.length() * 0.5;
+            for piece in 0..pieces as usize {
+                let mut centre = scene_box.min + piece_extent * 0.5;
+                centre[axis] += piece_extent[axis] * piece as f64;
+                self.spheres.push(CullSphere {
+                    centre,
+                    radius,
+                    box_index: index as u16,
+                });
+            }
+        }
         self.candidates.clear();
         self.tile_offsets.clear();
         self.tile_offsets.push(0);
-        let origin = world_from_camera.translation;
         for tile in &self.tiles {
+            let start = self.candidates.len();
             if tile.direction != DVec3::ZERO {
                 let direction = world_from_camera.matrix3 * tile.direction;
-                for (index, scene_box) in room.boxes.iter().enumerate() {
-                    let to_centre = scene_box.centre() - origin;
-                    let radius = scene_box.bounding_radius();
+                let mut last_box = u16::MAX;
+                for sphere in &self.spheres {
+                    if sphere.box_index == last_box {
+                        continue;
+                    }
+                    let to_centre = sphere.centre - origin;
                     let distance_sq = to_centre.length_squared();
-                    let keep = if distance_sq <= radius * radius {
+                    let keep = if distance_sq <= sphere.radius * sphere.radius {
                         true
                     } else {
                         let distance = distance_sq.sqrt();
-                        let sin_sphere = radius / distance;
+                        let sin_sphere = sphere.radius / distance;
                         let cos_sphere = (1.0 - sin_sphere * sin_sphere).sqrt();
                         let cos_sum =
                             tile.cos_half_angle * cos_sphere - tile.sin_half_angle * sin_sphere;
                         to_centre.dot(direction) >= distance * cos_sum
                     };
                     if keep {
-                        self.candidates.push(index as u16);
+                        last_box = sphere.box_index;
+                        let scene_box = &room.boxes[usize::from(sphere.box_index)];
+                        let closest = origin.clamp(scene_box.min, scene_box.max);
+                        self.candidates.push(Candidate {
+                            box_index: sphere.box_index,
+                            nearest_m: (closest - origin).length(),
+                        });
                     }
                 }
             }
+            self.candidates[start..].sort_unstable_by(|a, b| a.nearest_m.total_cmp(&b.nearest_m));
             self.tile_offsets.push(self.candidates.len());
         }
     }
@@ -390,7 +476,7 @@ fn build_tiles(
 
 /// The nearest surface along a ray from inside the room.
 #[inline]
-fn cast(room: &Room, candidates: &[u16], origin: DVec3, direction: DVec3) -> Hit {
+fn cast(room: &Room, candidates: &[Candidate], origin: DVec3, direction: DVec3) -> Hit {
     let mut best = Hit {
         distance: f64::INFINITY,
         label: 0,
@@ -420,7 +506,12 @@ fn cast(room: &Room, candidates: &[u16], origin: DVec3, direction: DVec3) -> Hit
         }
     }
     let inverse = direction.recip();
-    for &index in candidates {
+    for candidate in candidates {
+        // Sorted nearest first: no later box can be closer than the best hit.
+        if candidate.nearest_m >= best.distance {
+            break;
+        }
+        let index = candidate.box_index;
         let scene_box = &room.boxes[usize::from(index)];
         let t_min = (scene_box.min - origin) * inverse;
         let t_max = (scene_box.max - origin) * inverse;
@@ -457,7 +548,14 @@ fn cast(room: &Room, candidates: &[u16], origin: DVec3, direction: DVec3) -> Hit
 
 /// Radiance leaving the hit point towards the camera: albedo times (ambient + lamps with inverse
 /// square falloff and Lambert's cosine); emissive surfaces give their own radiance.
-fn shade(room: &Room, hit: &Hit, origin: DVec3, direction: DVec3, textured: bool) -> f32 {
+fn shade(
+    room: &Room,
+    lamps: &[LampGroup],
+    hit: &Hit,
+    origin: DVec3,
+    direction: DVec3,
+    textured: bool,
+) -> f32 {
     if hit.label == 0 {
         return 0.0;
     }
@@ -498,16 +596,22 @@ fn shade(room: &Room, hit: &Hit, origin: DVec3, direction: DVec3, textured: bool
     } else {
         texture::albedo(material, uv)
     };
+    let mut normal = [0.0_f32; 3];
+    normal[hit.axis] = normal_sign;
+    let (px, py, pz) = (point.x as f32, point.y as f32, point.z as f32);
+    let softening_sq = (LAMP_SOFTENING_M * LAMP_SOFTENING_M) as f32;
     let mut irradiance = AMBIENT;
-    for lamp in &room.lamps {
-        let to_lamp = lamp.position - point;
-        let facing = to_lamp[hit.axis] * normal_sign;
-        if facing > 0.0 {
+    for group in lamps {
+        let mut contribution = [0.0_f32; 4];
+        for (slot, contribution) in contribution.iter_mut().enumerate() {
+            let (dx, dy, dz) = (group.x[slot] - px, group.y[slot] - py, group.z[slot] - pz);
+            let facing = (dx * normal[0] + dy * normal[1] + dz * normal[2]).max(0.0);
             // Softened inverse square: the lamps are small area lights, not points, so surfaces
             // right next to them do not blow up.
-            let distance_sq = to_lamp.length_squared() + LAMP_SOFTENING_M * LAMP_SOFTENING_M;
-            irradiance += lamp.power * (facing / (distance_sq * distance_sq.sqrt())) as f32;
+            let distance_sq = dx * dx + dy * dy + dz * dz + softening_sq;
+            *contribution = group.power[slot] * facing / (distance_sq * distance_sq.sqrt());
         }
+        irradiance += contribution[0] + contribution[1] + contribution[2] + contribution[3];
     }
     albedo * irradiance
 }
@@ -535,5 +639,23 @@ fn box_blur(values: &mut [f32], scratch: &mut [f32], width: usize, height: usize
             values[y * width + x] = sum * norm;
             sum += at((y + radius + 1) as isize) - at(y as isize - radius as isize);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::synth::Trajectory;
+
+    #[test]
+    fn tiles_keep_few_candidates() {
+        let camera = Config::synthetic_default().cameras[0].model;
+        let room = Room::generate(0);
+        let pose = Trajectory::new(&room, 0).world_from_body(0.0);
+        let mut renderer = Renderer::new(&camera, false);
+        renderer.cull(&room, &pose);
+        let mean = renderer.candidates.len() as f64 / renderer.tiles.len() as f64;
+        assert!(mean < room.boxes.len() as f64 * 0.5, "{mean}");
     }
 }

@@ -10,6 +10,8 @@ use super::prng::SplitMix64;
 
 /// Label of the first room face; room faces are `1..=6` (0 means "no surface").
 pub const ROOM_FIRST_LABEL: u16 = 1;
+/// Floor lamps per room at most (each is a light every pixel's shading sums).
+const MAX_FLOOR_LAMPS: usize = 2;
 /// Distance from the walls within which furniture stands; the walk stays clear of it.
 pub const FURNITURE_BAND_M: f64 = 1.0;
 
@@ -171,6 +173,7 @@ impl Room {
         builder.door(door_wall, door_along);
 
         let mut checker_placed = false;
+        let mut floor_lamps = 0;
         for wall in 0..4 {
             let (start, end) = along_range(wall, size);
             let mut along = start + rng.range(0.0, 0.4);
@@ -182,12 +185,16 @@ impl Room {
                     continue;
                 }
                 let width = rng.range(0.5, 1.5).min(end - along);
-                let kind = rng.below(5);
+                let mut kind = rng.below(5);
+                if kind == 4 && floor_lamps == MAX_FLOOR_LAMPS {
+                    kind = 3;
+                }
                 match kind {
                     0 | 1 => builder.table(wall, along, width, &mut rng),
                     2 => builder.shelf(wall, along, width, &mut rng),
                     3 => builder.box_stack(wall, along, width, &mut rng),
                     _ => {
+                        floor_lamps += 1;
                         let shade = builder.floor_lamp(wall, along);
                         lamps.push(Lamp {
                             position: shade,

@@ -4,20 +4,42 @@
 
 use glam::DVec2;
 
-use super::prng::{hash2_unit, mix};
+use super::prng::{hash2_unit, mix, SplitMix64};
 use super::scene::{DecalKind, Material};
 
-/// Smooth value noise in [0, 1) at `point` (lattice spacing 1).
+/// Side of the square lattice of random values that value noise reads (it repeats after this
+/// many cells; the textures scale it so that the repeat is metres long).
+const NOISE_SIZE: usize = 256;
+
+/// The random lattice, made once: a table lookup is several times faster than hashing the
+/// lattice coordinates per sample, which the per-pixel textures cannot afford.
+fn noise_table() -> &'static [f32] {
+    static TABLE: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut rng = SplitMix64::new(0x5EED_0F7E_C701);
+        (0..NOISE_SIZE * NOISE_SIZE)
+            .map(|_| rng.next_f32())
+            .collect()
+    })
+}
+
+/// Smooth value noise in [0, 1) at `point` (lattice spacing 1); `seed` shifts the lattice.
 pub fn value_noise(seed: u64, point: DVec2) -> f32 {
+    let table = noise_table();
     let cell = point.floor();
     let frac = point - cell;
-    let (x, y) = (cell.x as i64, cell.y as i64);
+    let offset = mix(seed);
+    let mask = NOISE_SIZE as i64 - 1;
+    let x0 = ((cell.x as i64).wrapping_add(offset as i64) & mask) as usize;
+    let y0 = ((cell.y as i64).wrapping_add((offset >> 16) as i64) & mask) as usize;
+    let x1 = (x0 + 1) & (NOISE_SIZE - 1);
+    let y1 = (y0 + 1) & (NOISE_SIZE - 1);
     let sx = (frac.x * frac.x * (3.0 - 2.0 * frac.x)) as f32;
     let sy = (frac.y * frac.y * (3.0 - 2.0 * frac.y)) as f32;
-    let a = hash2_unit(seed, x, y);
-    let b = hash2_unit(seed, x + 1, y);
-    let c = hash2_unit(seed, x, y + 1);
-    let d = hash2_unit(seed, x + 1, y + 1);
+    let a = table[y0 * NOISE_SIZE + x0];
+    let b = table[y0 * NOISE_SIZE + x1];
+    let c = table[y1 * NOISE_SIZE + x0];
+    let d = table[y1 * NOISE_SIZE + x1];
     let top = a + (b - a) * sx;
     let bottom = c + (d - c) * sx;
     top + (bottom - top) * sy
