@@ -484,7 +484,9 @@ fn cast(room: &Room, candidates: &[Candidate], origin: DVec3, direction: DVec3) 
         axis: 0,
         side: 0,
     };
-    // The room shell, from inside: the first wall the ray leaves through.
+    let inverse = direction.recip();
+    // The room shell, from inside: the first wall the ray leaves through (multiplications here;
+    // the winner's distance is divided out exactly at the end).
     for axis in 0..3 {
         let d = direction[axis];
         let (bound, side) = if d > 0.0 {
@@ -494,7 +496,7 @@ fn cast(room: &Room, candidates: &[Candidate], origin: DVec3, direction: DVec3) 
         } else {
             continue;
         };
-        let distance = (bound - origin[axis]) / d;
+        let distance = (bound - origin[axis]) * inverse[axis];
         if distance < best.distance {
             best = Hit {
                 distance,
@@ -505,7 +507,14 @@ fn cast(room: &Room, candidates: &[Candidate], origin: DVec3, direction: DVec3) 
             };
         }
     }
-    let inverse = direction.recip();
+    if best.label != 0 {
+        let bound = if best.side == 1 {
+            room.size[best.axis]
+        } else {
+            0.0
+        };
+        best.distance = (bound - origin[best.axis]) / direction[best.axis];
+    }
     for candidate in candidates {
         // Sorted nearest first: no later box can be closer than the best hit.
         if candidate.nearest_m >= best.distance {
