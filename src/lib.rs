@@ -8,4 +8,6 @@ pub mod capture;
 pub mod cloud;
 pub mod config;
 pub mod infer;
+pub mod npy;
 pub mod output;
+pub mod synth;

@@ -5,4 +5,5 @@ mod camera_golden;
 mod camera_roundtrip;
 mod common;
 mod model_contract;
-// mod model_golden;
+mod model_golden;
+mod synth;
