@@ -1,16 +1,72 @@
 //! Shared-memory message types of fisheye-depth, the API boundary between the service and every
-//! client. This crate depends on nothing heavy (no inference runtime, no image decoding), so that a
-//! subscriber builds in seconds. The streaming service fills it with the `#[repr(C)]` headers.
+//! client. This crate depends on nothing heavy (no inference runtime, no image decoding, not even
+//! the whole of iceoryx2), so that a subscriber builds in seconds.
+//!
+//! Every data message is an iceoryx2 sample: a `#[repr(C)]` user header ([`FrameHeader`],
+//! [`DepthHeader`], [`CloudHeader`]) and a slice payload (`[u8]` pixels, `[f32]` depth, `[f32]`
+//! xyz points). The calibration is a fixed-size payload ([`Calibration`]). Each type carries an
+//! explicit, versioned cross-language type name, so C, C++ and Python clients open the same
+//! services. The layout is pinned by the tests at the bottom; docs/wire.md describes it.
+
+mod headers;
+mod validate;
+
+pub use headers::{
+    Calibration, CloudHeader, DepthHeader, FrameHeader, PixelFormat, PointFormat, CAMERA_NAME_LEN,
+    MODEL_ID_LEN,
+};
+pub use validate::{validate, Validate, WireError, MAX_DIMENSION};
 
 /// Version of the wire format; bumped on any layout change. Part of every type name.
 pub const WIRE_VERSION: u32 = 1;
 
-/// Prefix of every service this project publishes: `fisheye-depth/<camera>/<stream>`.
+/// Default prefix of every service this project publishes: `fisheye-depth/<camera>/<stream>`.
 pub const SERVICE_PREFIX: &str = "fisheye-depth";
 
-/// The service name of one stream of one camera.
+/// Service attribute keys, set by the service at creation and checked by openers.
+pub mod attribute {
+    pub const WIRE_VERSION: &str = "fisheye-depth.wire-version";
+    pub const WIDTH: &str = "fisheye-depth.width";
+    pub const HEIGHT: &str = "fisheye-depth.height";
+    /// `gray8` for frames; `f32` for depth; `xyz-f32` for clouds; `calibration` for calibration.
+    pub const FORMAT: &str = "fisheye-depth.format";
+    /// `z` or `range` ([`crate::DepthKind::name`]), on the depth and cloud services.
+    pub const DEPTH_KIND: &str = "fisheye-depth.depth-kind";
+    /// The decimation of the cloud service.
+    pub const CLOUD_STRIDE: &str = "fisheye-depth.cloud-stride";
+}
+
+/// The four streams each camera publishes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Stream {
+    Frame,
+    Depth,
+    Cloud,
+    Calibration,
+}
+
+impl Stream {
+    pub const ALL: [Self; 4] = [Self::Frame, Self::Depth, Self::Cloud, Self::Calibration];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Frame => "frame",
+            Self::Depth => "depth",
+            Self::Cloud => "cloud",
+            Self::Calibration => "calibration",
+        }
+    }
+}
+
+/// The service name of one stream of one camera under the default prefix.
 pub fn service_name(camera: &str, stream: &str) -> String {
-    format!("{SERVICE_PREFIX}/{camera}/{stream}")
+    service_name_with_prefix(SERVICE_PREFIX, camera, stream)
+}
+
+/// The service name `<prefix>/<camera>/<stream>`. The event service that announces new samples
+/// has the same name (iceoryx2 keeps event and publish-subscribe names apart).
+pub fn service_name_with_prefix(prefix: &str, camera: &str, stream: &str) -> String {
+    format!("{prefix}/{camera}/{stream}")
 }
 
 /// What a depth value measures.
@@ -49,6 +105,10 @@ mod tests {
     #[test]
     fn service_names_follow_the_camera_stream_layout() {
         assert_eq!(service_name("cam0", "depth"), "fisheye-depth/cam0/depth");
+        assert_eq!(
+            service_name_with_prefix("test-1", "cam0", Stream::Cloud.name()),
+            "test-1/cam0/cloud"
+        );
     }
 
     #[test]

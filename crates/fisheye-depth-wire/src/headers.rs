@@ -1,0 +1,608 @@
+//! The `#[repr(C)]` message types. Every padding byte is an explicit `reserved` field, so a filled
+//! header has defined bytes (pinned by the golden-bytes tests) and C/Python mirrors are plain.
+//! Enums travel as `u32` (an unknown value read from shared memory must not be undefined
+//! behaviour); the typed accessors return `None` for a value this version does not know.
+
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+use crate::{DepthKind, WIRE_VERSION};
+
+/// Length of the NUL-padded model identifier in depth and cloud headers.
+pub const MODEL_ID_LEN: usize = 32;
+/// Length of the NUL-padded camera name in the calibration message.
+pub const CAMERA_NAME_LEN: usize = 16;
+
+/// Pixel format of a frame payload.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum PixelFormat {
+    /// One byte per pixel, rows `stride_bytes` apart.
+    #[default]
+    Gray8 = 0,
+}
+
+impl PixelFormat {
+    pub fn from_wire(value: u32) -> Option<Self> {
+        match value {
+            0 => Some(Self::Gray8),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Gray8 => "gray8",
+        }
+    }
+
+    pub fn bytes_per_pixel(self) -> usize {
+        match self {
+            Self::Gray8 => 1,
+        }
+    }
+}
+
+/// Format of a cloud point.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum PointFormat {
+    /// Three `f32` (x, y, z) in metres in the camera frame per point; NaN for an invalid pixel.
+    #[default]
+    XyzF32 = 0,
+}
+
+impl PointFormat {
+    pub fn from_wire(value: u32) -> Option<Self> {
+        match value {
+            0 => Some(Self::XyzF32),
+            _ => None,
+        }
+    }
+
+    pub fn floats_per_point(self) -> usize {
+        match self {
+            Self::XyzF32 => 3,
+        }
+    }
+}
+
+/// User header of a camera frame; the payload is `[u8]` of `stride_bytes * height` bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("fisheye_depth_FrameHeader_v1")]
+pub struct FrameHeader {
+    pub wire_version: u32,
+    /// [`PixelFormat`] as `u32`.
+    pub pixel_format: u32,
+    /// Per-camera frame counter, +1 per captured frame; a gap means frames were dropped.
+    pub sequence: u64,
+    /// CLOCK_MONOTONIC at exposure, for latency and ordering.
+    pub capture_timestamp_monotonic_ns: u64,
+    /// CLOCK_REALTIME at exposure, to line up with other devices.
+    pub capture_timestamp_realtime_ns: u64,
+    pub exposure_us: u32,
+    /// Analogue gain; NaN when the source does not know.
+    pub gain: f32,
+    pub width: u32,
+    pub height: u32,
+    pub stride_bytes: u32,
+    pub reserved: u32,
+}
+
+impl Default for FrameHeader {
+    fn default() -> Self {
+        Self {
+            wire_version: WIRE_VERSION,
+            pixel_format: PixelFormat::Gray8 as u32,
+            sequence: 0,
+            capture_timestamp_monotonic_ns: 0,
+            capture_timestamp_realtime_ns: 0,
+            exposure_us: 0,
+            gain: f32::NAN,
+            width: 0,
+            height: 0,
+            stride_bytes: 0,
+            reserved: 0,
+        }
+    }
+}
+
+impl FrameHeader {
+    pub fn pixel_format(&self) -> Option<PixelFormat> {
+        PixelFormat::from_wire(self.pixel_format)
+    }
+}
+
+/// User header of a depth map; the payload is `[f32]` of `width * height` values, row-major.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("fisheye_depth_DepthHeader_v1")]
+pub struct DepthHeader {
+    pub wire_version: u32,
+    /// [`DepthKind`] as `u32`.
+    pub depth_kind: u32,
+    /// The sequence number of the frame this depth was inferred from.
+    pub sequence: u64,
+    pub capture_timestamp_monotonic_ns: u64,
+    pub capture_timestamp_realtime_ns: u64,
+    pub exposure_us: u32,
+    pub gain: f32,
+    pub width: u32,
+    pub height: u32,
+    /// Depth units per metre (1.0: metres); 0 when the scale is unknown (relative depth).
+    pub scale_units_per_m: f32,
+    pub reserved: u32,
+    /// Model identifier, UTF-8, NUL-padded.
+    pub model_id: [u8; MODEL_ID_LEN],
+    pub capture_to_inference_start_ns: u64,
+    pub inference_ns: u64,
+    pub postprocess_ns: u64,
+}
+
+impl Default for DepthHeader {
+    fn default() -> Self {
+        Self {
+            wire_version: WIRE_VERSION,
+            depth_kind: DepthKind::Z as u32,
+            sequence: 0,
+            capture_timestamp_monotonic_ns: 0,
+            capture_timestamp_realtime_ns: 0,
+            exposure_us: 0,
+            gain: f32::NAN,
+            width: 0,
+            height: 0,
+            scale_units_per_m: 0.0,
+            reserved: 0,
+            model_id: [0; MODEL_ID_LEN],
+            capture_to_inference_start_ns: 0,
+            inference_ns: 0,
+            postprocess_ns: 0,
+        }
+    }
+}
+
+impl DepthHeader {
+    pub fn depth_kind(&self) -> Option<DepthKind> {
+        DepthKind::from_wire(self.depth_kind)
+    }
+
+    pub fn model_id(&self) -> &str {
+        fixed_str(&self.model_id)
+    }
+
+    /// Stores `model_id`, truncated at a character boundary to fit.
+    pub fn set_model_id(&mut self, model_id: &str) {
+        self.model_id = fixed_bytes(model_id);
+    }
+}
+
+/// User header of a point cloud; the payload is `[f32]` of `columns * rows * 3` values (xyz per
+/// point, row-major), one point per `stride`-th pixel in both directions.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("fisheye_depth_CloudHeader_v1")]
+pub struct CloudHeader {
+    pub wire_version: u32,
+    pub depth_kind: u32,
+    pub sequence: u64,
+    pub capture_timestamp_monotonic_ns: u64,
+    pub capture_timestamp_realtime_ns: u64,
+    pub exposure_us: u32,
+    pub gain: f32,
+    /// Size of the depth map the cloud was made from.
+    pub width: u32,
+    pub height: u32,
+    pub scale_units_per_m: f32,
+    /// Decimation: one point every `stride` pixels in x and y (1 = every pixel).
+    pub stride: u32,
+    pub columns: u32,
+    pub rows: u32,
+    /// [`PointFormat`] as `u32`.
+    pub point_format: u32,
+    pub reserved: u32,
+    pub model_id: [u8; MODEL_ID_LEN],
+    pub capture_to_inference_start_ns: u64,
+    pub inference_ns: u64,
+    pub postprocess_ns: u64,
+}
+
+impl Default for CloudHeader {
+    fn default() -> Self {
+        Self {
+            wire_version: WIRE_VERSION,
+            depth_kind: DepthKind::Z as u32,
+            sequence: 0,
+            capture_timestamp_monotonic_ns: 0,
+            capture_timestamp_realtime_ns: 0,
+            exposure_us: 0,
+            gain: f32::NAN,
+            width: 0,
+            height: 0,
+            scale_units_per_m: 0.0,
+            stride: 1,
+            columns: 0,
+            rows: 0,
+            point_format: PointFormat::XyzF32 as u32,
+            reserved: 0,
+            model_id: [0; MODEL_ID_LEN],
+            capture_to_inference_start_ns: 0,
+            inference_ns: 0,
+            postprocess_ns: 0,
+        }
+    }
+}
+
+impl CloudHeader {
+    pub fn depth_kind(&self) -> Option<DepthKind> {
+        DepthKind::from_wire(self.depth_kind)
+    }
+
+    pub fn point_format(&self) -> Option<PointFormat> {
+        PointFormat::from_wire(self.point_format)
+    }
+
+    pub fn model_id(&self) -> &str {
+        fixed_str(&self.model_id)
+    }
+
+    pub fn set_model_id(&mut self, model_id: &str) {
+        self.model_id = fixed_bytes(model_id);
+    }
+}
+
+/// The calibration of one camera, a fixed-size payload (no user header), published with history
+/// so that a late subscriber gets it at once.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("fisheye_depth_Calibration_v1")]
+pub struct Calibration {
+    pub wire_version: u32,
+    pub width: u32,
+    pub height: u32,
+    pub reserved: u32,
+    /// UTF-8, NUL-padded.
+    pub camera_name: [u8; CAMERA_NAME_LEN],
+    pub fx_px: f64,
+    pub fy_px: f64,
+    pub cx_px: f64,
+    pub cy_px: f64,
+    /// Kannala-Brandt k1..k4.
+    pub k: [f64; 4],
+    /// Largest valid incidence angle, radians.
+    pub theta_max_rad: f64,
+    /// Row-major 4x4 rigid transform taking camera coordinates to body coordinates.
+    pub body_from_camera: [f64; 16],
+}
+
+impl Default for Calibration {
+    fn default() -> Self {
+        let mut identity = [0.0; 16];
+        for i in 0..4 {
+            identity[i * 5] = 1.0;
+        }
+        Self {
+            wire_version: WIRE_VERSION,
+            width: 0,
+            height: 0,
+            reserved: 0,
+            camera_name: [0; CAMERA_NAME_LEN],
+            fx_px: 0.0,
+            fy_px: 0.0,
+            cx_px: 0.0,
+            cy_px: 0.0,
+            k: [0.0; 4],
+            theta_max_rad: 0.0,
+            body_from_camera: identity,
+        }
+    }
+}
+
+impl Calibration {
+    pub fn camera_name(&self) -> &str {
+        fixed_str(&self.camera_name)
+    }
+
+    pub fn set_camera_name(&mut self, name: &str) {
+        self.camera_name = fixed_bytes(name);
+    }
+}
+
+/// The text before the first NUL; the longest valid UTF-8 prefix if a writer sent bad bytes.
+fn fixed_str(bytes: &[u8]) -> &str {
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    match core::str::from_utf8(&bytes[..end]) {
+        Ok(text) => text,
+        Err(error) => core::str::from_utf8(&bytes[..error.valid_up_to()]).unwrap_or_default(),
+    }
+}
+
+fn fixed_bytes<const N: usize>(text: &str) -> [u8; N] {
+    let mut end = text.len().min(N);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    let mut bytes = [0; N];
+    bytes[..end].copy_from_slice(&text.as_bytes()[..end]);
+    bytes
+}
+
+/// Pins the layout: a change here is a wire-format change and needs a new [`WIRE_VERSION`] and new
+/// type names.
+#[cfg(test)]
+mod layout_tests {
+    use super::*;
+    use core::mem::{align_of, offset_of, size_of};
+
+    /// The bytes of a value, as another process sees them.
+    #[allow(unsafe_code)]
+    fn bytes_of<T: ZeroCopySend>(value: &T) -> Vec<u8> {
+        // SAFETY: every type passed here is `repr(C)` with explicit `reserved` fields in place of
+        // padding (its size is the sum of its fields, checked below), so all bytes are initialised.
+        unsafe {
+            core::slice::from_raw_parts(core::ptr::from_ref(value).cast::<u8>(), size_of::<T>())
+        }
+        .to_vec()
+    }
+
+    fn hex(bytes: &[u8]) -> String {
+        use core::fmt::Write;
+        bytes.iter().fold(String::new(), |mut text, b| {
+            let _ = write!(text, "{b:02x}");
+            text
+        })
+    }
+
+    #[test]
+    fn type_names_are_versioned_and_cross_language() {
+        #[allow(unsafe_code)]
+        // SAFETY: `type_name` is only unsafe to implement; calling it reads a constant.
+        let names = unsafe {
+            [
+                <FrameHeader as ZeroCopySend>::type_name(),
+                <DepthHeader as ZeroCopySend>::type_name(),
+                <CloudHeader as ZeroCopySend>::type_name(),
+                <Calibration as ZeroCopySend>::type_name(),
+            ]
+        };
+        assert_eq!(
+            names,
+            [
+                "fisheye_depth_FrameHeader_v1",
+                "fisheye_depth_DepthHeader_v1",
+                "fisheye_depth_CloudHeader_v1",
+                "fisheye_depth_Calibration_v1",
+            ]
+        );
+    }
+
+    #[test]
+    fn frame_header_layout() {
+        assert_eq!(
+            (size_of::<FrameHeader>(), align_of::<FrameHeader>()),
+            (56, 8)
+        );
+        let offsets = [
+            offset_of!(FrameHeader, wire_version),
+            offset_of!(FrameHeader, pixel_format),
+            offset_of!(FrameHeader, sequence),
+            offset_of!(FrameHeader, capture_timestamp_monotonic_ns),
+            offset_of!(FrameHeader, capture_timestamp_realtime_ns),
+            offset_of!(FrameHeader, exposure_us),
+            offset_of!(FrameHeader, gain),
+            offset_of!(FrameHeader, width),
+            offset_of!(FrameHeader, height),
+            offset_of!(FrameHeader, stride_bytes),
+            offset_of!(FrameHeader, reserved),
+        ];
+        assert_eq!(offsets, [0, 4, 8, 16, 24, 32, 36, 40, 44, 48, 52]);
+        let header = FrameHeader {
+            wire_version: 1,
+            pixel_format: 0,
+            sequence: 0x0102_0304_0506_0708,
+            capture_timestamp_monotonic_ns: 1_000_000_007,
+            capture_timestamp_realtime_ns: 1_700_000_000_000_000_000,
+            exposure_us: 5000,
+            gain: 2.0,
+            width: 640,
+            height: 400,
+            stride_bytes: 640,
+            reserved: 0,
+        };
+        assert_eq!(
+            hex(&bytes_of(&header)),
+            "0100000000000000\
+             0807060504030201\
+             07ca9a3b00000000\
+             00002a36fe9c9717\
+             8813000000000040\
+             8002000090010000\
+             8002000000000000"
+        );
+    }
+
+    #[test]
+    fn depth_header_layout() {
+        assert_eq!(
+            (size_of::<DepthHeader>(), align_of::<DepthHeader>()),
+            (112, 8)
+        );
+        let offsets = [
+            offset_of!(DepthHeader, wire_version),
+            offset_of!(DepthHeader, depth_kind),
+            offset_of!(DepthHeader, sequence),
+            offset_of!(DepthHeader, capture_timestamp_monotonic_ns),
+            offset_of!(DepthHeader, capture_timestamp_realtime_ns),
+            offset_of!(DepthHeader, exposure_us),
+            offset_of!(DepthHeader, gain),
+            offset_of!(DepthHeader, width),
+            offset_of!(DepthHeader, height),
+            offset_of!(DepthHeader, scale_units_per_m),
+            offset_of!(DepthHeader, reserved),
+            offset_of!(DepthHeader, model_id),
+            offset_of!(DepthHeader, capture_to_inference_start_ns),
+            offset_of!(DepthHeader, inference_ns),
+            offset_of!(DepthHeader, postprocess_ns),
+        ];
+        assert_eq!(
+            offsets,
+            [0, 4, 8, 16, 24, 32, 36, 40, 44, 48, 52, 56, 88, 96, 104]
+        );
+        let mut header = DepthHeader {
+            depth_kind: DepthKind::Range as u32,
+            sequence: 7,
+            capture_timestamp_monotonic_ns: 1,
+            capture_timestamp_realtime_ns: 2,
+            exposure_us: 3,
+            gain: 1.0,
+            width: 640,
+            height: 400,
+            scale_units_per_m: 1.0,
+            capture_to_inference_start_ns: 4,
+            inference_ns: 5,
+            postprocess_ns: 6,
+            ..DepthHeader::default()
+        };
+        header.set_model_id("r18");
+        assert_eq!(header.model_id(), "r18");
+        assert_eq!(
+            hex(&bytes_of(&header)),
+            "0100000001000000\
+             0700000000000000\
+             0100000000000000\
+             0200000000000000\
+             030000000000803f\
+             8002000090010000\
+             0000803f00000000\
+             7231380000000000000000000000000000000000000000000000000000000000\
+             0400000000000000\
+             0500000000000000\
+             0600000000000000"
+        );
+    }
+
+    #[test]
+    fn cloud_header_layout() {
+        assert_eq!(
+            (size_of::<CloudHeader>(), align_of::<CloudHeader>()),
+            (128, 8)
+        );
+        let offsets = [
+            offset_of!(CloudHeader, wire_version),
+            offset_of!(CloudHeader, depth_kind),
+            offset_of!(CloudHeader, sequence),
+            offset_of!(CloudHeader, capture_timestamp_monotonic_ns),
+            offset_of!(CloudHeader, capture_timestamp_realtime_ns),
+            offset_of!(CloudHeader, exposure_us),
+            offset_of!(CloudHeader, gain),
+            offset_of!(CloudHeader, width),
+            offset_of!(CloudHeader, height),
+            offset_of!(CloudHeader, scale_units_per_m),
+            offset_of!(CloudHeader, stride),
+            offset_of!(CloudHeader, columns),
+            offset_of!(CloudHeader, rows),
+            offset_of!(CloudHeader, point_format),
+            offset_of!(CloudHeader, reserved),
+            offset_of!(CloudHeader, model_id),
+            offset_of!(CloudHeader, capture_to_inference_start_ns),
+            offset_of!(CloudHeader, inference_ns),
+            offset_of!(CloudHeader, postprocess_ns),
+        ];
+        assert_eq!(
+            offsets,
+            [0, 4, 8, 16, 24, 32, 36, 40, 44, 48, 52, 56, 60, 64, 68, 72, 104, 112, 120]
+        );
+        let header = CloudHeader {
+            sequence: 9,
+            width: 640,
+            height: 400,
+            stride: 2,
+            columns: 320,
+            rows: 200,
+            gain: 0.5,
+            ..CloudHeader::default()
+        };
+        assert_eq!(
+            hex(&bytes_of(&header)),
+            "0100000000000000\
+             0900000000000000\
+             0000000000000000\
+             0000000000000000\
+             000000000000003f\
+             8002000090010000\
+             0000000002000000\
+             40010000c8000000\
+             0000000000000000\
+             0000000000000000000000000000000000000000000000000000000000000000\
+             0000000000000000\
+             0000000000000000\
+             0000000000000000"
+        );
+    }
+
+    #[test]
+    fn calibration_layout() {
+        assert_eq!(
+            (size_of::<Calibration>(), align_of::<Calibration>()),
+            (232, 8)
+        );
+        let offsets = [
+            offset_of!(Calibration, wire_version),
+            offset_of!(Calibration, width),
+            offset_of!(Calibration, height),
+            offset_of!(Calibration, reserved),
+            offset_of!(Calibration, camera_name),
+            offset_of!(Calibration, fx_px),
+            offset_of!(Calibration, fy_px),
+            offset_of!(Calibration, cx_px),
+            offset_of!(Calibration, cy_px),
+            offset_of!(Calibration, k),
+            offset_of!(Calibration, theta_max_rad),
+            offset_of!(Calibration, body_from_camera),
+        ];
+        assert_eq!(offsets, [0, 4, 8, 12, 16, 32, 40, 48, 56, 64, 96, 104]);
+        let mut calibration = Calibration {
+            width: 640,
+            height: 400,
+            fx_px: 1.0,
+            fy_px: 2.0,
+            cx_px: 0.5,
+            cy_px: -1.0,
+            k: [0.25, 0.0, 0.0, 0.0],
+            theta_max_rad: 1.5,
+            ..Calibration::default()
+        };
+        calibration.set_camera_name("cam0");
+        let bytes = bytes_of(&calibration);
+        assert_eq!(
+            hex(&bytes[..112]),
+            "0100000080020000\
+             9001000000000000\
+             63616d3000000000\
+             0000000000000000\
+             000000000000f03f\
+             0000000000000040\
+             000000000000e03f\
+             000000000000f0bf\
+             000000000000d03f\
+             0000000000000000\
+             0000000000000000\
+             0000000000000000\
+             000000000000f83f\
+             000000000000f03f"
+        );
+        // The rest: the identity's remaining 15 entries.
+        assert_eq!(calibration.body_from_camera[5].to_bits(), 1.0_f64.to_bits());
+        assert_eq!(calibration.camera_name(), "cam0");
+    }
+
+    #[test]
+    fn fixed_strings_truncate_at_a_character_boundary() {
+        let mut header = DepthHeader::default();
+        header.set_model_id(&"é".repeat(20));
+        assert_eq!(header.model_id(), "é".repeat(16));
+        let mut bad = DepthHeader::default();
+        bad.model_id[..3].copy_from_slice(&[b'a', 0xff, b'b']);
+        assert_eq!(bad.model_id(), "a");
+    }
+}
