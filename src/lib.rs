@@ -6,3 +6,4 @@ pub mod calibration;
 pub mod camera;
 pub mod capture;
 pub mod config;
+pub mod publish;
