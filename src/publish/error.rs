@@ -83,6 +83,12 @@ pub enum PublishError {
         #[source]
         source: SendError,
     },
+    #[error("cannot update the subscriber connections of {service:?}")]
+    Connections {
+        service: String,
+        #[source]
+        source: iceoryx2::port::update_connections::ConnectionFailure,
+    },
     #[error("cannot notify the subscribers of {service:?}")]
     Notify {
         service: String,

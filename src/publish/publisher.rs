@@ -2,11 +2,12 @@
 //! then send it and wake the subscribers.
 
 use core::fmt;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
 use fisheye_depth_wire::{Calibration, CloudHeader, DepthHeader, FrameHeader};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::update_connections::UpdateConnections as _;
 use iceoryx2::prelude::{PortFactory as _, ZeroCopySend};
 use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
@@ -197,6 +198,7 @@ pub struct CalibrationPublisher {
     service: PortFactory<Ipc, Calibration, ()>,
     publisher: Publisher<Ipc, Calibration, ()>,
     notifier: Notifier<Ipc>,
+    known_subscribers: AtomicUsize,
 }
 
 impl CalibrationPublisher {
@@ -213,6 +215,7 @@ impl CalibrationPublisher {
             service,
             publisher,
             notifier,
+            known_subscribers: AtomicUsize::new(0),
         }
     }
 
@@ -222,6 +225,30 @@ impl CalibrationPublisher {
 
     pub fn subscriber_count(&self) -> usize {
         self.service.dynamic_config().number_of_subscribers()
+    }
+
+    /// Hands the history (the current calibration) to subscribers that connected since the last
+    /// call and wakes them. Call it regularly, e.g. once per captured frame: iceoryx2 delivers
+    /// history only when the publisher updates its connections, which otherwise happens only on
+    /// the next send.
+    pub fn deliver_history(&self) -> Result<(), PublishError> {
+        let subscribers = self.subscriber_count();
+        let previous = self.known_subscribers.swap(subscribers, Ordering::Relaxed);
+        self.publisher
+            .update_connections()
+            .map_err(|source| PublishError::Connections {
+                service: self.service_name.clone(),
+                source,
+            })?;
+        if subscribers != previous {
+            self.notifier
+                .notify()
+                .map_err(|source| PublishError::Notify {
+                    service: self.service_name.clone(),
+                    source,
+                })?;
+        }
+        Ok(())
     }
 
     /// Validates and publishes `calibration` (at start, and again if it changes).

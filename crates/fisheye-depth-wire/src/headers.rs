@@ -75,7 +75,8 @@ pub struct FrameHeader {
     pub wire_version: u32,
     /// [`PixelFormat`] as `u32`.
     pub pixel_format: u32,
-    /// Per-camera frame counter, +1 per captured frame; a gap means frames were dropped.
+    /// Per-service message counter, stamped by the publisher (+1 per frame); a gap means this
+    /// subscriber lost frames.
     pub sequence: u64,
     /// CLOCK_MONOTONIC at exposure, for latency and ordering.
     pub capture_timestamp_monotonic_ns: u64,
@@ -122,8 +123,12 @@ pub struct DepthHeader {
     pub wire_version: u32,
     /// [`DepthKind`] as `u32`.
     pub depth_kind: u32,
-    /// The sequence number of the frame this depth was inferred from.
+    /// Per-service message counter, stamped by the publisher (+1 per message); a gap means this
+    /// subscriber lost messages.
     pub sequence: u64,
+    /// The [`FrameHeader::sequence`] of the frame this was inferred from; gaps here are frames the
+    /// service skipped, not losses.
+    pub frame_sequence: u64,
     pub capture_timestamp_monotonic_ns: u64,
     pub capture_timestamp_realtime_ns: u64,
     pub exposure_us: u32,
@@ -146,6 +151,7 @@ impl Default for DepthHeader {
             wire_version: WIRE_VERSION,
             depth_kind: DepthKind::Z as u32,
             sequence: 0,
+            frame_sequence: 0,
             capture_timestamp_monotonic_ns: 0,
             capture_timestamp_realtime_ns: 0,
             exposure_us: 0,
@@ -185,7 +191,10 @@ impl DepthHeader {
 pub struct CloudHeader {
     pub wire_version: u32,
     pub depth_kind: u32,
+    /// Per-service message counter, stamped by the publisher.
     pub sequence: u64,
+    /// The [`FrameHeader::sequence`] of the frame this was made from.
+    pub frame_sequence: u64,
     pub capture_timestamp_monotonic_ns: u64,
     pub capture_timestamp_realtime_ns: u64,
     pub exposure_us: u32,
@@ -213,6 +222,7 @@ impl Default for CloudHeader {
             wire_version: WIRE_VERSION,
             depth_kind: DepthKind::Z as u32,
             sequence: 0,
+            frame_sequence: 0,
             capture_timestamp_monotonic_ns: 0,
             capture_timestamp_realtime_ns: 0,
             exposure_us: 0,
@@ -425,12 +435,13 @@ mod layout_tests {
     fn depth_header_layout() {
         assert_eq!(
             (size_of::<DepthHeader>(), align_of::<DepthHeader>()),
-            (112, 8)
+            (120, 8)
         );
         let offsets = [
             offset_of!(DepthHeader, wire_version),
             offset_of!(DepthHeader, depth_kind),
             offset_of!(DepthHeader, sequence),
+            offset_of!(DepthHeader, frame_sequence),
             offset_of!(DepthHeader, capture_timestamp_monotonic_ns),
             offset_of!(DepthHeader, capture_timestamp_realtime_ns),
             offset_of!(DepthHeader, exposure_us),
@@ -446,11 +457,12 @@ mod layout_tests {
         ];
         assert_eq!(
             offsets,
-            [0, 4, 8, 16, 24, 32, 36, 40, 44, 48, 52, 56, 88, 96, 104]
+            [0, 4, 8, 16, 24, 32, 40, 44, 48, 52, 56, 60, 64, 96, 104, 112]
         );
         let mut header = DepthHeader {
             depth_kind: DepthKind::Range as u32,
             sequence: 7,
+            frame_sequence: 8,
             capture_timestamp_monotonic_ns: 1,
             capture_timestamp_realtime_ns: 2,
             exposure_us: 3,
@@ -469,6 +481,7 @@ mod layout_tests {
             hex(&bytes_of(&header)),
             "0100000001000000\
              0700000000000000\
+             0800000000000000\
              0100000000000000\
              0200000000000000\
              030000000000803f\
@@ -485,12 +498,13 @@ mod layout_tests {
     fn cloud_header_layout() {
         assert_eq!(
             (size_of::<CloudHeader>(), align_of::<CloudHeader>()),
-            (128, 8)
+            (136, 8)
         );
         let offsets = [
             offset_of!(CloudHeader, wire_version),
             offset_of!(CloudHeader, depth_kind),
             offset_of!(CloudHeader, sequence),
+            offset_of!(CloudHeader, frame_sequence),
             offset_of!(CloudHeader, capture_timestamp_monotonic_ns),
             offset_of!(CloudHeader, capture_timestamp_realtime_ns),
             offset_of!(CloudHeader, exposure_us),
@@ -510,10 +524,11 @@ mod layout_tests {
         ];
         assert_eq!(
             offsets,
-            [0, 4, 8, 16, 24, 32, 36, 40, 44, 48, 52, 56, 60, 64, 68, 72, 104, 112, 120]
+            [0, 4, 8, 16, 24, 32, 40, 44, 48, 52, 56, 60, 64, 68, 72, 76, 80, 112, 120, 128]
         );
         let header = CloudHeader {
             sequence: 9,
+            frame_sequence: 10,
             width: 640,
             height: 400,
             stride: 2,
@@ -526,6 +541,7 @@ mod layout_tests {
             hex(&bytes_of(&header)),
             "0100000000000000\
              0900000000000000\
+             0a00000000000000\
              0000000000000000\
              0000000000000000\
              000000000000003f\

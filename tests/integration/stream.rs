@@ -1,0 +1,328 @@
+//! The shared-memory streams across real processes: the test binary runs itself as publisher or
+//! subscriber child (`child_process_entry`, selected by environment variables). Each test uses
+//! its own service prefix, so tests run in parallel.
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fisheye_depth::publish::{CameraPublishers, CameraStreamSpec, StreamNode, StreamSettings};
+use fisheye_depth_client::wire::{Calibration, DepthKind, WireError};
+use fisheye_depth_client::{Client, ClientError};
+
+const CAMERA: &str = "cam0";
+const WIDTH: u32 = 32;
+const HEIGHT: u32 = 20;
+/// Generous: only a bound on how long a broken test hangs, never an assertion.
+const DEADLINE: Duration = Duration::from_secs(20);
+
+const ROLE: &str = "FISHEYE_DEPTH_STREAM_TEST_ROLE";
+const PREFIX: &str = "FISHEYE_DEPTH_STREAM_TEST_PREFIX";
+const COUNT: &str = "FISHEYE_DEPTH_STREAM_TEST_COUNT";
+const SUBSCRIBERS: &str = "FISHEYE_DEPTH_STREAM_TEST_SUBSCRIBERS";
+
+fn unique_prefix(test: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    format!("fisheye-depth-test-{test}-{}-{nanos}", std::process::id())
+}
+
+fn settings(prefix: &str) -> StreamSettings {
+    StreamSettings {
+        // Deep queues: at a modest rate no subscriber loses anything even on a loaded machine.
+        subscriber_buffer_size: 64,
+        ..StreamSettings::with_prefix(prefix)
+    }
+}
+
+fn spec() -> CameraStreamSpec {
+    CameraStreamSpec {
+        camera: CAMERA.into(),
+        width: WIDTH,
+        height: HEIGHT,
+        depth_kind: DepthKind::Z,
+        cloud_stride: 2,
+    }
+}
+
+fn calibration() -> Calibration {
+    let mut calibration = Calibration {
+        width: WIDTH,
+        height: HEIGHT,
+        fx_px: 10.0,
+        fy_px: 10.0,
+        cx_px: 16.0,
+        cy_px: 10.0,
+        theta_max_rad: 1.5,
+        ..Calibration::default()
+    };
+    calibration.set_camera_name(CAMERA);
+    calibration
+}
+
+fn send_depth(publishers: &CameraPublishers, value: f32) -> u64 {
+    let mut loan = publishers.depth.loan().expect("loan");
+    loan.header_mut().inference_ns = 1;
+    loan.payload_mut().fill(value);
+    loan.send().expect("send")
+}
+
+fn spawn_child(role: &str, prefix: &str, envs: &[(&str, String)]) -> Child {
+    let exe = std::env::current_exe().expect("test binary path");
+    let mut command = Command::new(exe);
+    command
+        .args([
+            "stream::child_process_entry",
+            "--exact",
+            "--ignored",
+            "--nocapture",
+            "--test-threads=1",
+        ])
+        .env(ROLE, role)
+        .env(PREFIX, prefix)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    for (key, value) in envs {
+        command.env(key, value);
+    }
+    command.spawn().expect("spawn child")
+}
+
+/// The `RESULT ...` line a subscriber child printed.
+fn child_result(child: Child) -> (bool, String) {
+    let output = child.wait_with_output().expect("child output");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    // The test harness prints its own text around it on the same line.
+    let line = stdout
+        .find("RESULT")
+        .and_then(|at| stdout[at..].lines().next())
+        .unwrap_or(&stdout)
+        .to_owned();
+    (output.status.success(), line)
+}
+
+/// Not a test: the body of the child processes (ignored, and a no-op without the role variable).
+#[test]
+#[ignore = "runs only as a child process of the stream tests"]
+fn child_process_entry() {
+    let Ok(role) = std::env::var(ROLE) else {
+        return;
+    };
+    let prefix = std::env::var(PREFIX).expect("prefix");
+    let count: u64 = std::env::var(COUNT).map_or(0, |v| v.parse().expect("count"));
+    match role.as_str() {
+        "publisher" => run_publisher(&prefix, count),
+        "subscriber" => run_subscriber(&prefix, count),
+        other => panic!("unknown role {other}"),
+    }
+}
+
+/// Publishes `count` depth maps after `SUBSCRIBERS` subscribers are connected; `count` 0 means
+/// publish until killed.
+fn run_publisher(prefix: &str, count: u64) {
+    let subscribers: usize = std::env::var(SUBSCRIBERS).map_or(0, |v| v.parse().expect("n"));
+    let node = StreamNode::new(settings(prefix)).expect("node");
+    let publishers = node.camera(&spec()).expect("camera");
+    publishers
+        .calibration
+        .publish(&calibration())
+        .expect("calibration");
+    let start = Instant::now();
+    while publishers.depth.subscriber_count() < subscribers && start.elapsed() < DEADLINE {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let mut sent = 0;
+    while count == 0 || sent < count {
+        publishers.calibration.deliver_history().expect("history");
+        send_depth(&publishers, sent as f32);
+        sent += 1;
+        std::thread::sleep(Duration::from_millis(3));
+    }
+    // Let the subscribers drain before the publisher's samples go away with it.
+    std::thread::sleep(Duration::from_millis(200));
+}
+
+/// Receives `count` depth maps and reports whether every sequence number came, in order.
+fn run_subscriber(prefix: &str, count: u64) {
+    let client = Client::new(prefix).expect("client");
+    let mut depth = client.depth(CAMERA).expect("subscriber");
+    let mut expected = 0;
+    let mut in_order = true;
+    let start = Instant::now();
+    while expected < count && start.elapsed() < DEADLINE {
+        if let Some(message) = depth.recv(Duration::from_millis(200)).expect("recv") {
+            let header = message.header();
+            in_order &= header.sequence == expected;
+            in_order &= message
+                .data()
+                .iter()
+                .all(|&v| v.to_bits() == (header.sequence as f32).to_bits());
+            expected = header.sequence + 1;
+        }
+    }
+    let stats = depth.stats();
+    println!(
+        "RESULT received={} lost={} in_order={in_order}",
+        stats.received, stats.lost
+    );
+    assert!(in_order && stats.received == count && stats.lost == 0);
+}
+
+#[test]
+fn three_subscriber_processes_receive_every_sequence_number_in_order() {
+    let prefix = unique_prefix("fanout");
+    let count = 150;
+    let subscribers: Vec<Child> = (0..3)
+        .map(|_| spawn_child("subscriber", &prefix, &[(COUNT, count.to_string())]))
+        .collect();
+    let publisher = spawn_child(
+        "publisher",
+        &prefix,
+        &[(COUNT, count.to_string()), (SUBSCRIBERS, "3".into())],
+    );
+    for subscriber in subscribers {
+        let (ok, line) = child_result(subscriber);
+        assert!(ok, "subscriber failed: {line}");
+        assert_eq!(
+            line,
+            format!("RESULT received={count} lost=0 in_order=true")
+        );
+    }
+    assert!(child_result(publisher).0);
+}
+
+#[test]
+fn killing_one_subscriber_leaves_the_others_whole() {
+    let prefix = unique_prefix("sigkill");
+    let count = 200;
+    let mut subscribers: Vec<Child> = (0..3)
+        .map(|_| spawn_child("subscriber", &prefix, &[(COUNT, count.to_string())]))
+        .collect();
+    let publisher = spawn_child(
+        "publisher",
+        &prefix,
+        &[(COUNT, count.to_string()), (SUBSCRIBERS, "3".into())],
+    );
+    // Mid-stream (the publisher sends for about a second), SIGKILL the first subscriber.
+    std::thread::sleep(Duration::from_millis(300));
+    let mut victim = subscribers.remove(0);
+    victim.kill().expect("SIGKILL");
+    victim.wait().expect("reap");
+    for subscriber in subscribers {
+        let (ok, line) = child_result(subscriber);
+        assert!(ok, "subscriber failed: {line}");
+        assert_eq!(
+            line,
+            format!("RESULT received={count} lost=0 in_order=true")
+        );
+    }
+    assert!(child_result(publisher).0);
+}
+
+#[test]
+fn a_late_subscriber_gets_the_calibration_at_once() {
+    let prefix = unique_prefix("calibration");
+    let node = StreamNode::new(settings(&prefix)).expect("node");
+    let publishers = node.camera(&spec()).expect("camera");
+    publishers
+        .calibration
+        .publish(&calibration())
+        .expect("publish");
+
+    let client = Client::new(&prefix).expect("client");
+    let mut subscriber = client.calibration(CAMERA).expect("subscriber");
+    // What the capture loop does each frame.
+    publishers.calibration.deliver_history().expect("history");
+    let message = subscriber
+        .recv(DEADLINE)
+        .expect("recv")
+        .expect("the calibration from history");
+    assert_eq!(message.data(), &calibration());
+    assert_eq!(message.data().camera_name(), CAMERA);
+}
+
+#[test]
+fn a_header_whose_sizes_disagree_with_the_payload_is_refused() {
+    let prefix = unique_prefix("invalid");
+    let node = StreamNode::new(settings(&prefix)).expect("node");
+    let publishers = node.camera(&spec()).expect("camera");
+    let client = Client::new(&prefix).expect("client");
+    let mut depth = client.depth(CAMERA).expect("subscriber");
+
+    let mut loan = publishers.depth.loan().expect("loan");
+    loan.header_mut().width = WIDTH + 1;
+    loan.send().expect("send");
+    send_depth(&publishers, 1.0);
+
+    let error = depth.recv(DEADLINE).expect_err("refused");
+    assert!(
+        matches!(
+            error,
+            ClientError::InvalidMessage {
+                source: WireError::PayloadLength { .. },
+                ..
+            }
+        ),
+        "{error:?}"
+    );
+    let valid = depth.recv(DEADLINE).expect("recv").expect("the valid one");
+    assert_eq!(valid.header().sequence, 1);
+    assert_eq!(depth.stats().invalid, 1);
+}
+
+#[test]
+fn a_second_publisher_on_the_same_camera_is_refused() {
+    let prefix = unique_prefix("second");
+    let node = StreamNode::new(settings(&prefix)).expect("node");
+    let _first = node.camera(&spec()).expect("camera");
+    let second = StreamNode::new(settings(&prefix)).expect("node");
+    let error = second.camera(&spec()).expect_err("refused");
+    assert!(
+        matches!(
+            error,
+            fisheye_depth::publish::PublishError::AlreadyPublished { .. }
+        ),
+        "{error:?}"
+    );
+}
+
+#[test]
+fn a_running_subscriber_picks_up_a_restarted_publisher() {
+    let prefix = unique_prefix("restart");
+    let client = Client::new(&prefix).expect("client");
+    let mut depth = client.depth(CAMERA).expect("subscriber");
+
+    let mut first = spawn_child("publisher", &prefix, &[(COUNT, "0".into())]);
+    let start = Instant::now();
+    let mut got_first = false;
+    while !got_first && start.elapsed() < DEADLINE {
+        got_first = depth
+            .recv(Duration::from_millis(200))
+            .expect("recv")
+            .is_some();
+    }
+    assert!(got_first, "no message from the first publisher");
+    first.kill().expect("SIGKILL");
+    first.wait().expect("reap");
+
+    let mut second = spawn_child("publisher", &prefix, &[(COUNT, "0".into())]);
+    let start = Instant::now();
+    let mut got_second = false;
+    while !got_second && start.elapsed() < DEADLINE {
+        // Messages of the first publisher may still be queued; wait for the new one's.
+        if depth
+            .recv(Duration::from_millis(200))
+            .expect("recv")
+            .is_some()
+        {
+            got_second = depth.stats().publisher_changes >= 1;
+        }
+    }
+    second.kill().expect("SIGKILL");
+    second.wait().expect("reap");
+    assert!(
+        got_second,
+        "no message after the restart: {:?}",
+        depth.stats()
+    );
+}
