@@ -1,0 +1,133 @@
+"""Subscribes to a fisheye-depth camera's depth stream from Python, zero-copy into numpy.
+
+    pip install iceoryx2==0.10.0 numpy
+    python subscribe_depth.py --camera cam0 [--prefix fisheye-depth] [--count 100]
+
+Opens the same iceoryx2 services as the Rust client by their cross-language type names
+(docs/wire.md); the ctypes mirror below must match the Rust `#[repr(C)]` layout exactly.
+"""
+
+import argparse
+import ctypes
+import sys
+import time
+
+import numpy as np
+
+import iceoryx2 as iox2
+
+WIRE_VERSION = 1
+WIRE_VERSION_KEY = "fisheye-depth.wire-version"
+
+
+class DepthHeader(ctypes.Structure):
+    """Mirror of `fisheye_depth_wire::DepthHeader` (120 bytes, align 8)."""
+
+    _fields_ = [
+        ("wire_version", ctypes.c_uint32),
+        ("depth_kind", ctypes.c_uint32),
+        ("sequence", ctypes.c_uint64),
+        ("frame_sequence", ctypes.c_uint64),
+        ("capture_timestamp_monotonic_ns", ctypes.c_uint64),
+        ("capture_timestamp_realtime_ns", ctypes.c_uint64),
+        ("exposure_us", ctypes.c_uint32),
+        ("gain", ctypes.c_float),
+        ("width", ctypes.c_uint32),
+        ("height", ctypes.c_uint32),
+        ("scale_units_per_m", ctypes.c_float),
+        ("reserved", ctypes.c_uint32),
+        ("model_id", ctypes.c_uint8 * 32),
+        ("capture_to_inference_start_ns", ctypes.c_uint64),
+        ("inference_ns", ctypes.c_uint64),
+        ("postprocess_ns", ctypes.c_uint64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The cross-language type name the Rust side declares."""
+        return "fisheye_depth_DepthHeader_v1"
+
+
+assert ctypes.sizeof(DepthHeader) == 120 and ctypes.alignment(DepthHeader) == 8
+
+
+def open_depth(node, prefix: str, camera: str):
+    """Opens the depth service and its event service; None while the service is not running."""
+    name = iox2.ServiceName.new(f"{prefix}/{camera}/depth")
+    verifier = iox2.AttributeVerifier.new().require(
+        iox2.AttributeKey.new(WIRE_VERSION_KEY), iox2.AttributeValue.new(str(WIRE_VERSION))
+    )
+    try:
+        service = (
+            node.service_builder(name)
+            .publish_subscribe(iox2.Slice[ctypes.c_float])
+            .user_header(DepthHeader)
+            .open_with_attributes(verifier)
+        )
+        event = node.service_builder(name).event().open()
+    except iox2.PublishSubscribeOpenError as error:
+        if "DoesNotExist" in str(error) or "DoesNotExist" in repr(error):
+            return None
+        raise
+    except iox2.EventOpenError:
+        return None
+    return service, service.subscriber_builder().create(), event.listener_builder().create()
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--prefix", default="fisheye-depth")
+    parser.add_argument("--camera", default="cam0")
+    parser.add_argument("--count", type=int, default=100, help="messages to receive (0: forever)")
+    parser.add_argument("--timeout-s", type=float, default=10.0, help="give up after this long")
+    args = parser.parse_args()
+
+    iox2.set_log_level_from_env_or(iox2.LogLevel.Warn)
+    node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
+
+    received = lost = invalid = 0
+    last_sequence = None
+    deadline = time.monotonic() + args.timeout_s
+    connection = None
+    while (args.count == 0 or received < args.count) and time.monotonic() < deadline:
+        if connection is None:
+            connection = open_depth(node, args.prefix, args.camera)
+            if connection is None:
+                time.sleep(0.05)
+                continue
+        _service, subscriber, listener = connection
+        sample = subscriber.receive()
+        if sample is None:
+            listener.timed_wait(iox2.Duration.from_millis(100))
+            continue
+        header = sample.user_header().contents
+        # The element count from iceoryx2's own sample header: in iceoryx2 0.10 the Python
+        # `sample.payload().len()` of a slice is its size in bytes, and a memoryview built from it
+        # would reach past the payload.
+        elements = sample.header.number_of_elements
+        # Never trust the header's sizes: check them against the payload before indexing.
+        if header.wire_version != WIRE_VERSION or header.width * header.height != elements:
+            invalid += 1
+            sample.delete()
+            continue
+        # A zero-copy view into shared memory, valid until the sample is released.
+        values = (ctypes.c_float * elements).from_address(sample.payload_ptr)
+        depth = np.ctypeslib.as_array(values).reshape(header.height, header.width)
+        if last_sequence is not None and header.sequence > last_sequence:
+            lost += header.sequence - last_sequence - 1
+        last_sequence = header.sequence
+        received += 1
+        if received == 1 or received % 50 == 0:
+            print(
+                f"seq {header.sequence} {header.width}x{header.height} "
+                f"median {float(np.nanmedian(depth)):.3f} inference {header.inference_ns / 1e6:.2f} ms"
+            )
+        del depth, values
+        sample.delete()
+
+    print(f"RESULT received={received} lost={lost} invalid={invalid}")
+    return 0 if args.count == 0 or received >= args.count else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
