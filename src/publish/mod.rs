@@ -11,7 +11,7 @@
 //!   with [`PublishError::AlreadyPublished`].
 //!
 //! The client half (subscribers, reconnection, validation) is the `fisheye-depth-client` crate;
-//! the inference worker uses its `FrameSubscriber::recv_latest`.
+//! the inference worker uses its `FrameSubscriber::recv_latest` ([`StreamNode::frame_subscriber`]).
 
 mod error;
 mod publisher;
@@ -96,6 +96,17 @@ impl StreamNode {
     /// Dead nodes whose resources were removed at start.
     pub fn dead_nodes_removed(&self) -> usize {
         self.dead_nodes_removed
+    }
+
+    /// The inference worker's frame subscriber: `recv_latest(timeout)` waits (on the frame
+    /// service's event, no polling) and returns the newest frame, dropping and counting older
+    /// ones (`stats().skipped`; `stats().lost` counts frames overwritten before it looked).
+    /// Validated like any client's; drop the previous frame before the next call.
+    pub fn frame_subscriber(
+        &self,
+        camera: &str,
+    ) -> Result<fisheye_depth_client::FrameSubscriber, fisheye_depth_client::ClientError> {
+        fisheye_depth_client::Client::new(&self.settings.service_prefix)?.frames(camera)
     }
 
     pub fn service_name(&self, camera: &str, stream: Stream) -> String {

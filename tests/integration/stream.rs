@@ -326,3 +326,26 @@ fn a_running_subscriber_picks_up_a_restarted_publisher() {
         depth.stats()
     );
 }
+
+#[test]
+fn the_worker_takes_the_newest_frame_and_counts_the_skipped() {
+    let prefix = unique_prefix("latest");
+    let node = StreamNode::new(settings(&prefix)).expect("node");
+    let publishers = node.camera(&spec()).expect("camera");
+    let mut frames = node.frame_subscriber(CAMERA).expect("subscriber");
+    for value in 0..5u8 {
+        let mut loan = publishers.frame.loan().expect("loan");
+        loan.payload_mut().fill(value);
+        loan.send().expect("send");
+    }
+    let newest = frames
+        .recv_latest(DEADLINE)
+        .expect("recv")
+        .expect("a frame");
+    assert_eq!(newest.header().sequence, 4);
+    assert!(newest.data().iter().all(|&pixel| pixel == 4));
+    assert_eq!(newest.data().len(), (WIDTH * HEIGHT) as usize);
+    drop(newest);
+    assert_eq!(frames.stats().skipped, 4);
+    assert!(frames.try_recv().expect("try_recv").is_none());
+}

@@ -83,7 +83,9 @@ def main() -> int:
     args = parser.parse_args()
 
     iox2.set_log_level_from_env_or(iox2.LogLevel.Warn)
-    node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
+    # An explicit default config: iceoryx2 then reads no config file and does not warn that it
+    # found none (the Rust service and client do the same).
+    node = iox2.NodeBuilder.new().config(iox2.config.default()).create(iox2.ServiceType.Ipc)
 
     received = lost = invalid = 0
     last_sequence = None

@@ -1,0 +1,144 @@
+//! Publish -> receive latency of the shared-memory streams, next to a plain memcpy of the same
+//! payload: `cargo bench --bench handoff [-- messages]`.
+//!
+//! Cross-thread (publisher thread, subscriber thread using the client SDK, each with its own
+//! iceoryx2 node, through the same inter-process shared memory and wake-up path as between
+//! processes). Lock-step: the next message is sent after the previous one was received, so the
+//! figure is the hand-off itself, not queueing. Latency runs from just before `send` (the payload
+//! already written in place) to `recv` returning a validated message in the subscriber.
+//! Percentiles, not means: the tail is what a 30 fps pipeline feels.
+
+use std::hint::black_box;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use fisheye_depth::publish::{CameraStreamSpec, StreamNode, StreamSettings};
+use fisheye_depth_client::wire::DepthKind;
+use fisheye_depth_client::Client;
+
+const WIDTH: u32 = 640;
+const HEIGHT: u32 = 400;
+const CAMERA: &str = "bench";
+
+fn percentile(sorted_ns: &[u64], fraction: f64) -> f64 {
+    let index = ((sorted_ns.len() - 1) as f64 * fraction).round() as usize;
+    sorted_ns[index] as f64 / 1000.0
+}
+
+fn report(name: &str, bytes: usize, mut samples_ns: Vec<u64>) {
+    samples_ns.sort_unstable();
+    println!(
+        "{name:<28} {:>9.1} KiB  p50 {:>8.1} us  p99 {:>8.1} us  max {:>8.1} us  (n = {})",
+        bytes as f64 / 1024.0,
+        percentile(&samples_ns, 0.5),
+        percentile(&samples_ns, 0.99),
+        percentile(&samples_ns, 1.0),
+        samples_ns.len()
+    );
+}
+
+fn memcpy_ns(bytes: usize, messages: usize) -> Vec<u64> {
+    let source = vec![1u8; bytes];
+    let mut destination = vec![0u8; bytes];
+    (0..messages)
+        .map(|_| {
+            let start = Instant::now();
+            destination.copy_from_slice(black_box(&source));
+            black_box(&destination);
+            start.elapsed().as_nanos() as u64
+        })
+        .collect()
+}
+
+/// Which stream a run measures.
+#[derive(Clone, Copy)]
+enum Kind {
+    Frame,
+    Depth,
+    Cloud,
+}
+
+fn handoff_ns(kind: Kind, messages: usize) -> Vec<u64> {
+    let prefix = format!("fisheye-depth-bench-{}", std::process::id());
+    let spec = CameraStreamSpec {
+        camera: CAMERA.into(),
+        width: WIDTH,
+        height: HEIGHT,
+        depth_kind: DepthKind::Z,
+        cloud_stride: 1,
+    };
+    let base = Instant::now();
+    let (ready_tx, ready_rx) = mpsc::sync_channel::<()>(1);
+    let (received_tx, received_rx) = mpsc::sync_channel::<u64>(1);
+
+    let subscriber_prefix = prefix.clone();
+    let subscriber = std::thread::spawn(move || {
+        let client = Client::new(&subscriber_prefix).expect("client");
+        let timeout = Duration::from_secs(5);
+        macro_rules! receive_loop {
+            ($subscriber:expr) => {{
+                let mut subscriber = $subscriber.expect("subscriber");
+                // Connected once the publisher's services exist (the publisher waits for us).
+                while !subscriber.is_connected() {
+                    let _ = subscriber.try_recv();
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                ready_tx.send(()).expect("ready");
+                for _ in 0..messages {
+                    let message = subscriber.recv(timeout).expect("recv").expect("in time");
+                    let received_ns = base.elapsed().as_nanos() as u64;
+                    black_box(message.data()[0]);
+                    let sent_ns = message.header().capture_timestamp_monotonic_ns;
+                    drop(message);
+                    received_tx.send(received_ns - sent_ns).expect("report");
+                }
+            }};
+        }
+        match kind {
+            Kind::Frame => receive_loop!(client.frames(CAMERA)),
+            Kind::Depth => receive_loop!(client.depth(CAMERA)),
+            Kind::Cloud => receive_loop!(client.cloud(CAMERA)),
+        }
+    });
+
+    let node = StreamNode::new(StreamSettings::with_prefix(&prefix)).expect("node");
+    let publishers = node.camera(&spec).expect("camera");
+    ready_rx.recv().expect("subscriber ready");
+    let mut latencies = Vec::with_capacity(messages);
+    macro_rules! send_loop {
+        ($publisher:expr) => {{
+            for _ in 0..messages {
+                let mut loan = $publisher.loan().expect("loan");
+                loan.payload_mut()[0] = Default::default();
+                loan.header_mut().capture_timestamp_monotonic_ns = base.elapsed().as_nanos() as u64;
+                loan.send().expect("send");
+                latencies.push(received_rx.recv().expect("latency"));
+            }
+        }};
+    }
+    match kind {
+        Kind::Frame => send_loop!(publishers.frame),
+        Kind::Depth => send_loop!(publishers.depth),
+        Kind::Cloud => send_loop!(publishers.cloud),
+    }
+    subscriber.join().expect("subscriber thread");
+    latencies
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; a number sets the message count.
+    let messages = std::env::args()
+        .skip(1)
+        .find_map(|arg| arg.parse::<usize>().ok())
+        .unwrap_or(10_000);
+    let pixels = (WIDTH * HEIGHT) as usize;
+    println!("hand-off latency, {messages} messages each, {WIDTH}x{HEIGHT}");
+    for (name, kind, bytes) in [
+        ("frame u8", Kind::Frame, pixels),
+        ("depth f32", Kind::Depth, pixels * 4),
+        ("cloud xyz f32", Kind::Cloud, pixels * 12),
+    ] {
+        report(&format!("shm {name}"), bytes, handoff_ns(kind, messages));
+        report(&format!("memcpy {name}"), bytes, memcpy_ns(bytes, messages));
+    }
+}
