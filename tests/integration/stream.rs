@@ -349,3 +349,54 @@ fn the_worker_takes_the_newest_frame_and_counts_the_skipped() {
     assert_eq!(frames.stats().skipped, 4);
     assert!(frames.try_recv().expect("try_recv").is_none());
 }
+
+mod newer {
+    // The derive names the trait unqualified: it must be in scope.
+    use iceoryx2::prelude::ZeroCopySend;
+
+    /// A later wire version's depth header, as a newer service would publish it.
+    #[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
+    #[repr(C)]
+    #[type_name("fisheye_depth_DepthHeader_v2")]
+    pub struct DepthHeaderV2 {
+        pub wire_version: u32,
+        pub more: u32,
+    }
+}
+
+#[test]
+fn an_old_client_reports_the_wire_version_it_found() {
+    use iceoryx2::prelude::{ipc_threadsafe, AttributeSpecifier, NodeBuilder, ServiceName};
+    let prefix = unique_prefix("version");
+    let node = NodeBuilder::new()
+        .config(&iceoryx2::config::Config::default())
+        .create::<ipc_threadsafe::Service>()
+        .expect("node");
+    let name = format!("{prefix}/{CAMERA}/depth");
+    let attributes = AttributeSpecifier::new()
+        .define(
+            &"fisheye-depth.wire-version".try_into().expect("key"),
+            &"2".try_into().expect("value"),
+        )
+        .expect("attribute");
+    let _service = node
+        .service_builder(&ServiceName::new(&name).expect("name"))
+        .publish_subscribe::<[f32]>()
+        .user_header::<newer::DepthHeaderV2>()
+        .create_with_attributes(&attributes)
+        .expect("a newer service");
+
+    let client = Client::new(&prefix).expect("client");
+    let error = client.depth(CAMERA).expect_err("refused");
+    assert!(
+        matches!(
+            error,
+            ClientError::WireVersionMismatch {
+                expected: 1,
+                found: Some(2),
+                ..
+            }
+        ),
+        "{error:?}"
+    );
+}
