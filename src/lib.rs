@@ -10,4 +10,6 @@ pub mod config;
 pub mod infer;
 pub mod npy;
 pub mod output;
+pub mod pipeline;
+pub mod publish;
 pub mod synth;

@@ -178,7 +178,8 @@ pub fn encode_f32(shape: &[usize], data: &[f32]) -> Vec<u8> {
     bytes
 }
 
-fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), NpyError> {
+/// Writes an array of any shape (C order).
+pub fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), NpyError> {
     if shape.iter().product::<usize>() != data.len() {
         return Err(NpyError::ValueCount {
             path: path.to_owned(),

@@ -6,6 +6,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 
 mod calib;
+mod cloud;
+mod echo;
+mod infer;
+mod run;
+mod source;
 mod synth;
 
 #[derive(Debug, Parser)]
@@ -38,6 +43,15 @@ pub enum Command {
     Calib(CalibCommand),
     /// Write a synthetic fisheye sequence with exact ground truth (ASL / EuRoC layout).
     Synth(synth::SynthArgs),
+    /// Run a recording or the synthetic camera through the depth model and write the results.
+    Infer(infer::InferArgs),
+    /// Turn a depth map (.npy) into a point cloud (.ply or organised .npy).
+    Cloud(cloud::CloudArgs),
+    /// The daemon: capture, depth and point clouds for every camera of the config, published
+    /// over iceoryx2 shared memory until SIGINT or SIGTERM.
+    Run(run::RunArgs),
+    /// Print a line per message of one stream (frame, depth, cloud, calibration) of a camera.
+    Echo(echo::EchoArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -82,5 +96,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Config(ConfigCommand::Check { file }) => calib::check_config(&file),
         Command::Calib(CalibCommand::Check { file, json }) => calib::check(&file, json),
         Command::Synth(args) => synth::run(&args),
+        Command::Infer(args) => infer::run(&args),
+        Command::Cloud(args) => cloud::run(&args),
+        Command::Run(args) => run::run(&args),
+        Command::Echo(args) => echo::run(&args),
     }
 }

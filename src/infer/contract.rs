@@ -36,6 +36,8 @@ impl fmt::Display for TensorSignature {
 #[derive(Clone, Debug)]
 pub struct ModelSignature {
     pub opset: Option<i64>,
+    /// The model's and graph's doc strings (where an exporter says what the model is).
+    pub doc: String,
     pub inputs: Vec<TensorSignature>,
     pub outputs: Vec<TensorSignature>,
 }
@@ -60,11 +62,18 @@ impl ModelSignature {
             let outputs = graph.output.iter().map(signature_of).collect();
             (inputs, outputs)
         });
+        let graph_doc = proto.graph.as_ref().map_or("", |g| g.doc_string.as_str());
         Self {
             opset,
+            doc: format!("{} {graph_doc}", proto.doc_string).trim().to_owned(),
             inputs,
             outputs,
         }
+    }
+
+    /// Whether the file says its weights are untrained (the generated timing student does).
+    pub fn declares_untrained(&self) -> bool {
+        self.doc.to_ascii_lowercase().contains("untrained")
     }
 
     fn describe(&self) -> String {

@@ -6,4 +6,6 @@ mod camera_roundtrip;
 mod common;
 mod model_contract;
 mod model_golden;
+mod stream;
 mod synth;
+

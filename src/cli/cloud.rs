@@ -1,0 +1,94 @@
+//! `cloud`: any depth map (.npy) to a point cloud through a calibration.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use clap::{Args, ValueEnum};
+use fisheye_depth::calibration;
+use fisheye_depth::camera::RayTable;
+use fisheye_depth::cloud::{cloud_size, unproject_depth};
+use fisheye_depth::infer::DepthKind;
+use fisheye_depth::{npy, output};
+
+#[derive(Debug, Args)]
+pub struct CloudArgs {
+    /// Calibration file of any supported format, or a config file.
+    #[arg(long)]
+    pub calib: PathBuf,
+    /// Depth map: float32 .npy of shape (height, width) in the camera's resolution.
+    #[arg(long)]
+    pub depth: PathBuf,
+    /// Output: `.ply` (the valid points) or `.npy` (organised HxWx3 float32, NaN invalid).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// What the depth measures.
+    #[arg(long, value_enum, default_value_t = DepthKindArg::Z)]
+    pub depth_kind: DepthKindArg,
+    /// Keep every N-th pixel in each direction.
+    #[arg(long, default_value_t = 1)]
+    pub stride: u32,
+    /// Which camera of the calibration (default: the first).
+    #[arg(long)]
+    pub camera: Option<String>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DepthKindArg {
+    Z,
+    Range,
+}
+
+pub fn run(args: &CloudArgs) -> anyhow::Result<ExitCode> {
+    let rig = calibration::load(&args.calib)?;
+    let camera = match &args.camera {
+        Some(name) => rig
+            .cameras
+            .iter()
+            .find(|c| &c.name == name)
+            .with_context(|| format!("{}: no camera `{name}`", args.calib.display()))?,
+        None => rig
+            .cameras
+            .first()
+            .with_context(|| format!("{}: holds no camera", args.calib.display()))?,
+    };
+    let depth = npy::read_f32_hw(&args.depth)?;
+    let (width, height) = (camera.model.width(), camera.model.height());
+    if (depth.width, depth.height) != (width as usize, height as usize) {
+        bail!(
+            "{}: depth map is {}x{} (width x height) but camera `{}` of {} is {width}x{height}",
+            args.depth.display(),
+            depth.width,
+            depth.height,
+            camera.name,
+            args.calib.display()
+        );
+    }
+    if args.stride == 0 {
+        bail!("--stride must be at least 1");
+    }
+    let rays = RayTable::new(&camera.model);
+    let kind = match args.depth_kind {
+        DepthKindArg::Z => DepthKind::Z,
+        DepthKindArg::Range => DepthKind::Range,
+    };
+    let (columns, rows) = cloud_size(width, height, args.stride);
+    let mut points = vec![0.0f32; 3 * columns as usize * rows as usize];
+    let valid = unproject_depth(&depth.data, &rays, kind, args.stride, &mut points)?;
+    match args.out.extension().and_then(|e| e.to_str()) {
+        Some("ply") => {
+            output::write_ply(&args.out, &points, None)?;
+        }
+        Some("npy") => npy::write_f32_hw3(&args.out, rows as usize, columns as usize, &points)?,
+        _ => bail!(
+            "{}: expected an output ending in .ply or .npy",
+            args.out.display()
+        ),
+    }
+    println!(
+        "{} valid points of {columns}x{rows} -> {}",
+        valid,
+        args.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

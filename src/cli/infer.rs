@@ -1,0 +1,306 @@
+//! `infer`: a replay or the synthetic camera through the depth runner, written to files.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use clap::{Args, ValueEnum};
+use fisheye_depth::camera::RayTable;
+use fisheye_depth::capture::Next;
+use fisheye_depth::cloud::{cloud_size, unproject_depth};
+use fisheye_depth::config::Config;
+use fisheye_depth::infer::{contract, Backend, DepthEstimator, ModelSettings};
+use fisheye_depth::{npy, output};
+
+use super::source;
+
+#[derive(Debug, Args)]
+pub struct InferArgs {
+    /// Config file (default: the built-in synthetic camera and the default student).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// `synthetic`, `synthetic:<condition>` or a recording path.
+    #[arg(long, default_value = "synthetic")]
+    pub source: String,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Model file (overrides the config's `model.path`).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Runtime (overrides the config's `model.backend`).
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendArg>,
+    /// What to write, comma-separated: depth (.npy), depth-mm (16-bit PNG), png (turbo),
+    /// side-by-side (image | depth PNG), cloud (.ply).
+    #[arg(long, value_delimiter = ',', default_value = "depth,png,cloud")]
+    pub save: Vec<SaveKind>,
+    /// Also write the exact network input and raw output of each frame (tensors/<ts>.*.npy).
+    #[arg(long)]
+    pub dump_tensors: bool,
+    /// Stop after this many frames (the synthetic source is endless).
+    #[arg(long)]
+    pub frames: Option<u64>,
+    /// Which camera of the config (default: the first).
+    #[arg(long)]
+    pub camera: Option<String>,
+    /// Point cloud decimation stride.
+    #[arg(long, default_value_t = 1)]
+    pub stride: u32,
+    /// Seed of the synthetic source.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BackendArg {
+    Tract,
+    Ort,
+}
+
+impl From<BackendArg> for Backend {
+    fn from(value: BackendArg) -> Self {
+        match value {
+            BackendArg::Tract => Backend::Tract,
+            BackendArg::Ort => Backend::Ort,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SaveKind {
+    Depth,
+    DepthMm,
+    Png,
+    SideBySide,
+    Cloud,
+}
+
+/// Loads the config (or the defaults) with the command line's overrides applied.
+pub fn load_config(
+    config: Option<&Path>,
+    model: Option<&Path>,
+    backend: Option<BackendArg>,
+) -> anyhow::Result<Config> {
+    let mut config = match config {
+        Some(path) => Config::load(path)?,
+        None => Config::synthetic_default(),
+    };
+    if let Some(model) = model {
+        config.model.path = model.to_owned();
+    }
+    if let Some(backend) = backend {
+        config.model.backend = backend.into();
+    }
+    Ok(config)
+}
+
+/// Says loudly when the model declares untrained weights.
+pub fn warn_if_untrained(settings: &ModelSettings) {
+    let untrained = contract::read_proto(&settings.path)
+        .map(|proto| contract::ModelSignature::from_proto(&proto).declares_untrained())
+        .unwrap_or(false);
+    if untrained {
+        tracing::warn!(
+            model = %settings.path.display(),
+            "the model's weights are UNTRAINED: its output is not depth; use it for timing and plumbing only"
+        );
+    }
+}
+
+pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
+    let config = load_config(args.config.as_deref(), args.model.as_deref(), args.backend)?;
+    let camera = match &args.camera {
+        Some(name) => config
+            .cameras
+            .iter()
+            .find(|c| &c.name == name)
+            .with_context(|| format!("the config has no camera `{name}`"))?,
+        None => &config.cameras[0],
+    };
+    if args.stride == 0 {
+        bail!("--stride must be at least 1");
+    }
+    let rays = RayTable::new(&camera.model);
+    warn_if_untrained(&config.model);
+    let mut estimator = DepthEstimator::new(&camera.model, &rays, &config.model)
+        .context("cannot load the depth model")?;
+    let mut source = source::open(&args.source, &camera.model, args.frames, args.seed)?;
+    let (width, height) = (camera.model.width(), camera.model.height());
+    if (source.width(), source.height()) != (width, height) {
+        bail!(
+            "source `{}` gives {}x{} frames but camera `{}` is {width}x{height}",
+            args.source,
+            source.width(),
+            source.height(),
+            camera.name
+        );
+    }
+    let dirs = OutputDirs::create(&args.out, &args.save, args.dump_tensors)?;
+    let pixels = width as usize * height as usize;
+    let mut frame = vec![0u8; pixels];
+    let mut depth = vec![0.0f32; pixels];
+    let (columns, rows) = cloud_size(width, height, args.stride);
+    let mut points = vec![0.0f32; 3 * columns as usize * rows as usize];
+    let mut rgb = vec![0u8; 3 * pixels];
+    let progress = indicatif::ProgressBar::new(args.frames.unwrap_or(0));
+    let mut inference_ms = Vec::new();
+    let mut written = 0u64;
+    loop {
+        if args.frames.is_some_and(|n| written >= n) {
+            break;
+        }
+        let meta = match source.next_frame(&mut frame)? {
+            Next::Frame(meta) => meta,
+            Next::EndOfStream => break,
+        };
+        let (timings, stats) = estimator.estimate(&frame, &mut depth)?;
+        if stats.non_finite_outputs > 0 {
+            tracing::warn!(
+                frame = meta.sequence,
+                count = stats.non_finite_outputs,
+                "the network output holds NaN or infinite values; their pixels are invalid"
+            );
+        }
+        inference_ms.push(timings.inference.as_secs_f64() * 1e3);
+        let stem = meta.timestamp_ns.to_string();
+        dirs.write_frame(
+            &stem,
+            FrameOutputs {
+                width,
+                height,
+                frame: &frame,
+                depth: &depth,
+                rgb: &mut rgb,
+            },
+        )?;
+        if let Some(dir) = &dirs.cloud {
+            unproject_depth(
+                &depth,
+                &rays,
+                config.model.depth_kind,
+                args.stride,
+                &mut points,
+            )?;
+            let intensity: Vec<u8> = (0..height as usize)
+                .step_by(args.stride as usize)
+                .flat_map(|v| {
+                    frame[v * width as usize..][..width as usize]
+                        .iter()
+                        .step_by(args.stride as usize)
+                        .copied()
+                })
+                .collect();
+            output::write_ply(&dir.join(format!("{stem}.ply")), &points, Some(&intensity))?;
+        }
+        if let Some(dir) = &dirs.tensors {
+            let (channels, nh, nw) = (
+                estimator.runner().channels().count(),
+                config.model.network_height as usize,
+                config.model.network_width as usize,
+            );
+            let output_tensor = estimator.last_output().to_vec();
+            npy::write_f32(
+                &dir.join(format!("{stem}.input.npy")),
+                &[1, channels, nh, nw],
+                estimator.last_input(),
+            )?;
+            npy::write_f32(
+                &dir.join(format!("{stem}.output.npy")),
+                &[1, 1, nh, nw],
+                &output_tensor,
+            )?;
+        }
+        written += 1;
+        progress.inc(1);
+    }
+    progress.finish_and_clear();
+    inference_ms.sort_by(f64::total_cmp);
+    let median = inference_ms.get(inference_ms.len() / 2).copied().unwrap_or(0.0);
+    tracing::info!(
+        frames = written,
+        backend = estimator.runner().backend(),
+        model = estimator.runner().model_id(),
+        inference_median_ms = format!("{median:.1}"),
+        out = %args.out.display(),
+        "infer finished"
+    );
+    println!(
+        "{written} frames -> {} (inference median {median:.1} ms on {})",
+        args.out.display(),
+        estimator.runner().backend()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+struct FrameOutputs<'a> {
+    width: u32,
+    height: u32,
+    frame: &'a [u8],
+    depth: &'a [f32],
+    rgb: &'a mut [u8],
+}
+
+/// The output folders that were asked for.
+struct OutputDirs {
+    depth: Option<PathBuf>,
+    depth_mm: Option<PathBuf>,
+    png: Option<PathBuf>,
+    side_by_side: Option<PathBuf>,
+    cloud: Option<PathBuf>,
+    tensors: Option<PathBuf>,
+}
+
+impl OutputDirs {
+    fn create(out: &Path, save: &[SaveKind], dump_tensors: bool) -> anyhow::Result<Self> {
+        let make = |wanted: bool, name: &str| -> anyhow::Result<Option<PathBuf>> {
+            if !wanted {
+                return Ok(None);
+            }
+            let dir = out.join(name);
+            std::fs::create_dir_all(&dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+            Ok(Some(dir))
+        };
+        Ok(Self {
+            depth: make(save.contains(&SaveKind::Depth), "depth")?,
+            depth_mm: make(save.contains(&SaveKind::DepthMm), "depth_mm")?,
+            png: make(save.contains(&SaveKind::Png), "png")?,
+            side_by_side: make(save.contains(&SaveKind::SideBySide), "side_by_side")?,
+            cloud: make(save.contains(&SaveKind::Cloud), "cloud")?,
+            tensors: make(dump_tensors, "tensors")?,
+        })
+    }
+
+    fn write_frame(&self, stem: &str, outputs: FrameOutputs<'_>) -> anyhow::Result<()> {
+        let FrameOutputs {
+            width,
+            height,
+            frame,
+            depth,
+            rgb,
+        } = outputs;
+        if let Some(dir) = &self.depth {
+            npy::write_f32_hw(
+                &dir.join(format!("{stem}.npy")),
+                height as usize,
+                width as usize,
+                depth,
+            )?;
+        }
+        if let Some(dir) = &self.depth_mm {
+            output::write_depth_png_mm(&dir.join(format!("{stem}.png")), depth, width, height)?;
+        }
+        if self.png.is_some() || self.side_by_side.is_some() {
+            output::colorize_depth(depth, rgb);
+        }
+        if let Some(dir) = &self.png {
+            output::write_rgb_png(&dir.join(format!("{stem}.png")), rgb, width, height)?;
+        }
+        if let Some(dir) = &self.side_by_side {
+            let picture = output::side_by_side(frame, rgb, width, height);
+            output::write_rgb_png(&dir.join(format!("{stem}.png")), &picture, 2 * width, height)?;
+        }
+        Ok(())
+    }
+}

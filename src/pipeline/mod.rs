@@ -1,0 +1,339 @@
+//! The daemon's threads: per camera a capture loop (source -> loaned frame sample -> send) and an
+//! inference worker (newest frame -> depth written into a loaned depth sample -> cloud written
+//! into a loaned cloud sample -> send). Capture never waits for inference: the worker always
+//! takes the newest frame and the skipped ones are counted.
+
+mod stats;
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use fisheye_depth_wire::{Calibration, FrameHeader};
+
+use crate::calibration::RigCamera;
+use crate::camera::RayTable;
+use crate::capture::{FrameSource, Next};
+use crate::cloud::unproject_depth;
+use crate::infer::DepthEstimator;
+use crate::publish::{
+    CalibrationPublisher, CloudPublisher, DepthPublisher, FramePublisher, StreamNode,
+};
+
+pub use stats::{LatencyWindow, StageStats};
+
+/// How the capture loop paces a source that is not a live camera.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pacing {
+    /// Sleep to the source's timestamps (a replay or the synthetic camera at its rate).
+    Realtime,
+    /// As fast as the source gives frames.
+    Max,
+}
+
+/// How often the stats line is logged.
+pub const STATS_INTERVAL: Duration = Duration::from_secs(5);
+/// How long the worker waits for a frame before checking whether to stop.
+const WORKER_WAIT: Duration = Duration::from_millis(100);
+/// Back-off after a source error before the next try.
+const SOURCE_RETRY: Duration = Duration::from_millis(500);
+
+/// CLOCK_MONOTONIC in nanoseconds: system-wide, so latencies hold across processes.
+pub fn monotonic_ns() -> u64 {
+    let now = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
+    now.tv_sec as u64 * 1_000_000_000 + now.tv_nsec as u64
+}
+
+/// CLOCK_REALTIME in nanoseconds since the Unix epoch.
+pub fn realtime_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// The calibration message of a camera.
+pub fn calibration_message(camera: &RigCamera) -> Calibration {
+    let p = camera.model.params();
+    let mut message = Calibration {
+        width: p.width,
+        height: p.height,
+        fx_px: p.fx,
+        fy_px: p.fy,
+        cx_px: p.cx,
+        cy_px: p.cy,
+        k: p.k,
+        theta_max_rad: camera.model.theta_max(),
+        ..Calibration::default()
+    };
+    message.set_camera_name(&camera.name);
+    if let Some(pose) = camera.body_from_camera {
+        // Row-major 4x4.
+        let m = glam::DMat4::from(pose).transpose().to_cols_array();
+        message.body_from_camera = m;
+    }
+    message
+}
+
+/// What a capture loop did, returned when it ends.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CaptureReport {
+    pub frames: u64,
+    pub source_errors: u64,
+}
+
+/// Runs one camera's capture loop until `stop`, the end of the source, or `max_frames`.
+pub struct CaptureLoop {
+    pub camera: String,
+    pub source: Box<dyn FrameSource>,
+    pub frames: FramePublisher,
+    pub calibration: CalibrationPublisher,
+    pub calibration_message: Calibration,
+    pub pacing: Pacing,
+    /// Start again at the end of the source (`loop` pacing).
+    pub repeat: bool,
+    pub max_frames: Option<u64>,
+}
+
+impl CaptureLoop {
+    pub fn run(mut self, stop: &AtomicBool) -> CaptureReport {
+        let mut report = CaptureReport::default();
+        if let Err(error) = self.calibration.publish(&self.calibration_message) {
+            tracing::error!(camera = %self.camera, %error, "cannot publish the calibration");
+        }
+        let (width, height) = (self.source.width(), self.source.height());
+        let started = Instant::now();
+        let mut first_timestamp_ns = None;
+        while !stop.load(Ordering::Relaxed) {
+            if self.max_frames.is_some_and(|n| report.frames >= n) {
+                break;
+            }
+            let mut loan = match self.frames.loan() {
+                Ok(loan) => loan,
+                Err(error) => {
+                    report.source_errors += 1;
+                    tracing::warn!(camera = %self.camera, %error, "cannot loan a frame sample");
+                    std::thread::sleep(SOURCE_RETRY);
+                    continue;
+                }
+            };
+            let meta = match self.source.next_frame(loan.payload_mut()) {
+                Ok(Next::Frame(meta)) => meta,
+                Ok(Next::EndOfStream) => {
+                    if self.repeat && self.source.rewind().is_ok() {
+                        first_timestamp_ns = None;
+                        continue;
+                    }
+                    tracing::info!(camera = %self.camera, frames = report.frames, "source ended");
+                    break;
+                }
+                Err(error) => {
+                    report.source_errors += 1;
+                    tracing::warn!(camera = %self.camera, %error, "source failed; retrying");
+                    std::thread::sleep(SOURCE_RETRY);
+                    continue;
+                }
+            };
+            if self.pacing == Pacing::Realtime {
+                let first = *first_timestamp_ns.get_or_insert(meta.timestamp_ns);
+                let due = Duration::from_nanos(meta.timestamp_ns.saturating_sub(first));
+                if let Some(wait) = due.checked_sub(started.elapsed()) {
+                    std::thread::sleep(wait);
+                }
+            }
+            *loan.header_mut() = FrameHeader {
+                capture_timestamp_monotonic_ns: monotonic_ns(),
+                capture_timestamp_realtime_ns: realtime_ns(),
+                exposure_us: meta.exposure_us.map_or(0, |e| e.round() as u32),
+                gain: meta.gain.unwrap_or(f32::NAN),
+                width,
+                height,
+                stride_bytes: width,
+                ..FrameHeader::default()
+            };
+            if let Err(error) = loan.send() {
+                report.source_errors += 1;
+                tracing::warn!(camera = %self.camera, %error, "cannot send a frame");
+                continue;
+            }
+            // Late subscribers get the calibration from the history on the next connection update.
+            if let Err(error) = self.calibration.deliver_history() {
+                tracing::debug!(camera = %self.camera, %error, "calibration history not delivered");
+            }
+            report.frames += 1;
+        }
+        report
+    }
+}
+
+/// Why one frame could not be turned into depth and a cloud; the worker goes on with the next.
+#[derive(Debug, thiserror::Error)]
+pub enum FrameError {
+    #[error(transparent)]
+    Publish(#[from] crate::publish::PublishError),
+    #[error(transparent)]
+    Infer(#[from] crate::infer::InferError),
+    #[error(transparent)]
+    Cloud(#[from] crate::cloud::CloudError),
+}
+
+/// What an inference worker did, returned when it ends.
+#[derive(Clone, Debug, Default)]
+pub struct WorkerReport {
+    pub frames_in: u64,
+    pub frames_out: u64,
+    pub skipped: u64,
+    pub errors: u64,
+    pub stages: StageStats,
+}
+
+/// Runs one camera's inference worker.
+pub struct InferenceWorker {
+    pub camera: String,
+    pub node: Arc<StreamNode>,
+    pub estimator: DepthEstimator,
+    pub rays: RayTable,
+    pub depth: DepthPublisher,
+    pub cloud: CloudPublisher,
+    pub cloud_stride: u32,
+}
+
+impl InferenceWorker {
+    /// Runs until `stop`, or until `capture_done` is set and no frame is left.
+    pub fn run(mut self, stop: &AtomicBool, capture_done: &AtomicBool) -> WorkerReport {
+        let mut report = WorkerReport::default();
+        let mut frames = match self.node.frame_subscriber(&self.camera) {
+            Ok(frames) => frames,
+            Err(error) => {
+                tracing::error!(camera = %self.camera, %error, "cannot subscribe to frames");
+                report.errors += 1;
+                return report;
+            }
+        };
+        let depth_kind = self.estimator.settings().depth_kind;
+        let model_id = self.estimator.runner().model_id().to_owned();
+        let mut last_stats = Instant::now();
+        let mut window_frames = (0u64, 0u64);
+        while !stop.load(Ordering::Relaxed) {
+            let frame = match frames.recv_latest(WORKER_WAIT) {
+                Ok(Some(frame)) => frame,
+                Ok(None) => {
+                    if capture_done.load(Ordering::Acquire) {
+                        break;
+                    }
+                    continue;
+                }
+                Err(error) => {
+                    report.errors += 1;
+                    tracing::warn!(camera = %self.camera, %error, "frame receive failed");
+                    std::thread::sleep(WORKER_WAIT);
+                    continue;
+                }
+            };
+            let inference_start_ns = monotonic_ns();
+            let header = *frame.header();
+            report.frames_in += 1;
+            let processed = self.process(
+                &header,
+                frame.data(),
+                (depth_kind, &model_id),
+                inference_start_ns,
+                &mut report.stages,
+            );
+            match processed {
+                Ok(()) => {
+                    report.frames_out += 1;
+                    let end_to_end = monotonic_ns().saturating_sub(header.capture_timestamp_monotonic_ns);
+                    report.stages.end_to_end.push_ns(end_to_end);
+                    report.stages.handoff.push_ns(
+                        inference_start_ns.saturating_sub(header.capture_timestamp_monotonic_ns),
+                    );
+                }
+                Err(error) => {
+                    report.errors += 1;
+                    tracing::warn!(camera = %self.camera, frame = header.sequence, %error, "frame dropped");
+                }
+            }
+            drop(frame);
+            if last_stats.elapsed() >= STATS_INTERVAL {
+                let seconds = last_stats.elapsed().as_secs_f64();
+                let stats = frames.stats();
+                let skipped = stats.skipped + stats.lost;
+                tracing::info!(
+                    camera = %self.camera,
+                    fps_in = format!("{:.1}", (report.frames_in - window_frames.0 + skipped - window_frames.1) as f64 / seconds),
+                    fps_out = format!("{:.1}", (report.frames_out - window_frames.0) as f64 / seconds),
+                    skipped_total = skipped,
+                    stages = %report.stages.summary(),
+                    "stats"
+                );
+                window_frames = (report.frames_out, skipped);
+                last_stats = Instant::now();
+            }
+        }
+        let stats = frames.stats();
+        report.skipped = stats.skipped + stats.lost;
+        report
+    }
+
+    fn process(
+        &mut self,
+        frame_header: &FrameHeader,
+        pixels: &[u8],
+        (depth_kind, model_id): (fisheye_depth_wire::DepthKind, &str),
+        inference_start_ns: u64,
+        stages: &mut StageStats,
+    ) -> Result<(), FrameError> {
+        let mut depth = self.depth.loan()?;
+        let (timings, _stats) = self.estimator.estimate(pixels, depth.payload_mut())?;
+        let cloud_started = Instant::now();
+        let mut cloud = self.cloud.loan()?;
+        unproject_depth(
+            depth.payload(),
+            &self.rays,
+            depth_kind,
+            self.cloud_stride,
+            cloud.payload_mut(),
+        )?;
+        let cloud_time = cloud_started.elapsed();
+        let postprocess_ns = (timings.postprocess + cloud_time).as_nanos() as u64;
+        {
+            let h = depth.header_mut();
+            h.frame_sequence = frame_header.sequence;
+            h.capture_timestamp_monotonic_ns = frame_header.capture_timestamp_monotonic_ns;
+            h.capture_timestamp_realtime_ns = frame_header.capture_timestamp_realtime_ns;
+            h.exposure_us = frame_header.exposure_us;
+            h.gain = frame_header.gain;
+            h.depth_kind = depth_kind as u32;
+            h.scale_units_per_m = 0.0;
+            h.set_model_id(model_id);
+            h.capture_to_inference_start_ns =
+                inference_start_ns.saturating_sub(frame_header.capture_timestamp_monotonic_ns);
+            h.inference_ns = timings.inference.as_nanos() as u64;
+            h.postprocess_ns = postprocess_ns;
+        }
+        {
+            let h = cloud.header_mut();
+            h.frame_sequence = frame_header.sequence;
+            h.capture_timestamp_monotonic_ns = frame_header.capture_timestamp_monotonic_ns;
+            h.capture_timestamp_realtime_ns = frame_header.capture_timestamp_realtime_ns;
+            h.exposure_us = frame_header.exposure_us;
+            h.gain = frame_header.gain;
+            h.depth_kind = depth_kind as u32;
+            h.scale_units_per_m = 0.0;
+            h.set_model_id(model_id);
+            h.capture_to_inference_start_ns =
+                inference_start_ns.saturating_sub(frame_header.capture_timestamp_monotonic_ns);
+            h.inference_ns = timings.inference.as_nanos() as u64;
+            h.postprocess_ns = postprocess_ns;
+        }
+        let publish_started = Instant::now();
+        depth.send()?;
+        cloud.send()?;
+        stages.preprocess.push(timings.preprocess);
+        stages.inference.push(timings.inference);
+        stages.postprocess.push(timings.postprocess);
+        stages.cloud.push(cloud_time);
+        stages.publish.push(publish_started.elapsed());
+        Ok(())
+    }
+}
