@@ -2,6 +2,9 @@
 //! recordings, and V4L2 devices). A source writes each frame into a buffer the caller provides
 //! (in the daemon, a loaned shared-memory sample), so no source allocates per frame.
 
+pub mod pacing;
+pub mod replay;
+
 use std::path::PathBuf;
 
 /// What a source knows about one frame besides its pixels.
@@ -57,4 +60,12 @@ pub enum SourceError {
     },
     #[error("this source cannot start again from its first frame")]
     CannotRewind,
+    #[error(transparent)]
+    Replay(Box<replay::ReplayError>),
+}
+
+impl From<replay::ReplayError> for SourceError {
+    fn from(error: replay::ReplayError) -> Self {
+        Self::Replay(Box::new(error))
+    }
 }

@@ -1,3 +1,4 @@
 //! Integration tests: one binary, helpers in `common`.
 
 mod common;
+mod replay;

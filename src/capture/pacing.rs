@@ -1,0 +1,429 @@
+//! Pacing of replayed frames: at the recording's own speed (`realtime`), as fast as the
+//! consumer takes them (`max`), and optionally starting over at the end (`loop`).
+//!
+//! [`Paced`] wraps any [`FrameSource`] and keeps no per-frame allocations: it only compares
+//! timestamps and sleeps.
+
+use std::str::FromStr;
+use std::time::{Duration, Instant};
+
+use super::{FrameMeta, FrameSource, Next, SourceError};
+
+/// How fast frames are delivered.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PacingSpeed {
+    /// Sleep so that frames come out at their recorded times relative to the first (or at
+    /// [`Pacing::rate_hz`] where set).
+    Realtime,
+    /// No sleeping.
+    Max,
+}
+
+/// Pacing of a replay.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pacing {
+    pub speed: PacingSpeed,
+    /// A fixed rate that replaces the recorded timestamps for `realtime` pacing.
+    pub rate_hz: Option<f64>,
+    /// Start over from the first frame at the end of the recording.
+    pub looping: bool,
+}
+
+impl Default for Pacing {
+    fn default() -> Self {
+        Self {
+            speed: PacingSpeed::Realtime,
+            rate_hz: None,
+            looping: false,
+        }
+    }
+}
+
+/// A pacing name that is not one of `realtime`, `max`, `loop`, `realtime-loop`, `max-loop`.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("pacing `{found}` is not one of realtime, max, loop (= realtime-loop), max-loop")]
+pub struct PacingParseError {
+    pub found: String,
+}
+
+impl FromStr for Pacing {
+    type Err = PacingParseError;
+
+    fn from_str(name: &str) -> Result<Self, Self::Err> {
+        let (speed, looping) = match name {
+            "realtime" => (PacingSpeed::Realtime, false),
+            "max" => (PacingSpeed::Max, false),
+            "loop" | "realtime-loop" => (PacingSpeed::Realtime, true),
+            "max-loop" => (PacingSpeed::Max, true),
+            _ => {
+                return Err(PacingParseError {
+                    found: name.to_owned(),
+                })
+            }
+        };
+        Ok(Self {
+            speed,
+            rate_hz: None,
+            looping,
+        })
+    }
+}
+
+/// Where pacing gets the time and how it waits; tests substitute a simulated clock.
+pub trait Clock: Send {
+    fn now(&self) -> Instant;
+    fn sleep(&mut self, duration: Duration);
+}
+
+/// The system's monotonic clock and `thread::sleep`.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SystemClock;
+
+impl Clock for SystemClock {
+    fn now(&self) -> Instant {
+        Instant::now()
+    }
+
+    fn sleep(&mut self, duration: Duration) {
+        std::thread::sleep(duration);
+    }
+}
+
+/// A wait longer than this (a gap in the recording) is not slept through: the schedule is
+/// re-anchored at the late frame instead, with a warning.
+pub const MAX_WAIT: Duration = Duration::from_secs(5);
+
+/// Frame period used to space loops when neither a rate nor two timestamps give one (30 Hz).
+const FALLBACK_PERIOD_NS: u64 = 33_333_333;
+
+/// A source delivered at a chosen pace. Timestamps and sequence numbers keep increasing across
+/// loops, so consumers see one continuous stream.
+#[derive(Debug)]
+pub struct Paced<S, C = SystemClock> {
+    inner: S,
+    pacing: Pacing,
+    clock: C,
+    /// The instant the first frame was delivered and its (adjusted) timestamp.
+    anchor: Option<(Instant, u64)>,
+    frames_since_anchor: u64,
+    /// Added to the inner source's timestamps and sequence numbers after each loop.
+    loop_timestamp_offset_ns: u64,
+    loop_sequence_offset: u64,
+    first_timestamp_ns: Option<u64>,
+    last_timestamp_ns: u64,
+    last_sequence: u64,
+    frames_this_pass: u64,
+    loops_completed: u64,
+}
+
+impl<S: FrameSource> Paced<S, SystemClock> {
+    pub fn new(inner: S, pacing: Pacing) -> Self {
+        Self::with_clock(inner, pacing, SystemClock)
+    }
+}
+
+impl<S: FrameSource, C: Clock> Paced<S, C> {
+    pub fn with_clock(inner: S, pacing: Pacing, clock: C) -> Self {
+        Self {
+            inner,
+            pacing,
+            clock,
+            anchor: None,
+            frames_since_anchor: 0,
+            loop_timestamp_offset_ns: 0,
+            loop_sequence_offset: 0,
+            first_timestamp_ns: None,
+            last_timestamp_ns: 0,
+            last_sequence: 0,
+            frames_this_pass: 0,
+            loops_completed: 0,
+        }
+    }
+
+    /// How many times the recording has been started over.
+    pub fn loops_completed(&self) -> u64 {
+        self.loops_completed
+    }
+
+    pub fn inner(&self) -> &S {
+        &self.inner
+    }
+
+    pub fn into_inner(self) -> S {
+        self.inner
+    }
+
+    fn period_ns(&self) -> u64 {
+        if let Some(rate_hz) = self
+            .pacing
+            .rate_hz
+            .filter(|rate| rate.is_finite() && *rate > 0.0)
+        {
+            return (1e9 / rate_hz).round().max(1.0) as u64;
+        }
+        match self.first_timestamp_ns {
+            Some(first) if self.frames_this_pass > 1 && self.last_timestamp_ns > first => {
+                (self.last_timestamp_ns - first) / (self.frames_this_pass - 1)
+            }
+            _ => FALLBACK_PERIOD_NS,
+        }
+    }
+
+    /// Starts the recording over; `false` where the source cannot or has no frames.
+    fn start_next_loop(&mut self) -> Result<bool, SourceError> {
+        if !self.pacing.looping || self.frames_this_pass == 0 {
+            return Ok(false);
+        }
+        let period_ns = self.period_ns();
+        let duration_ns = self
+            .first_timestamp_ns
+            .map_or(0, |first| self.last_timestamp_ns.saturating_sub(first));
+        self.inner.rewind()?;
+        self.loop_timestamp_offset_ns = self
+            .loop_timestamp_offset_ns
+            .saturating_add(duration_ns)
+            .saturating_add(period_ns);
+        self.loop_sequence_offset = self
+            .loop_sequence_offset
+            .saturating_add(self.last_sequence + 1);
+        self.first_timestamp_ns = None;
+        self.frames_this_pass = 0;
+        self.loops_completed += 1;
+        Ok(true)
+    }
+
+    /// Sleeps until the frame with this (adjusted) timestamp is due.
+    fn wait_for(&mut self, timestamp_ns: u64) {
+        let Some((anchor_instant, anchor_timestamp_ns)) = self.anchor else {
+            self.anchor = Some((self.clock.now(), timestamp_ns));
+            self.frames_since_anchor = 1;
+            return;
+        };
+        let offset_ns = match self
+            .pacing
+            .rate_hz
+            .filter(|rate| rate.is_finite() && *rate > 0.0)
+        {
+            Some(rate_hz) => (self.frames_since_anchor as f64 * 1e9 / rate_hz) as u64,
+            // A timestamp earlier than the anchor is due at once.
+            None => timestamp_ns.saturating_sub(anchor_timestamp_ns),
+        };
+        self.frames_since_anchor += 1;
+        let due = anchor_instant + Duration::from_nanos(offset_ns);
+        let now = self.clock.now();
+        if due <= now {
+            return;
+        }
+        let wait = due - now;
+        if wait > MAX_WAIT {
+            tracing::warn!(
+                wait_ms = wait.as_millis(),
+                timestamp_ns,
+                "gap in the recording's timestamps; delivering the next frame now"
+            );
+            self.anchor = Some((now, timestamp_ns));
+            self.frames_since_anchor = 1;
+            return;
+        }
+        self.clock.sleep(wait);
+    }
+}
+
+impl<S: FrameSource, C: Clock> FrameSource for Paced<S, C> {
+    fn width(&self) -> u32 {
+        self.inner.width()
+    }
+
+    fn height(&self) -> u32 {
+        self.inner.height()
+    }
+
+    fn next_frame(&mut self, pixels: &mut [u8]) -> Result<Next, SourceError> {
+        let meta = loop {
+            match self.inner.next_frame(pixels)? {
+                Next::Frame(meta) => break meta,
+                Next::EndOfStream => {
+                    if !self.start_next_loop()? {
+                        return Ok(Next::EndOfStream);
+                    }
+                }
+            }
+        };
+        self.first_timestamp_ns.get_or_insert(meta.timestamp_ns);
+        self.last_timestamp_ns = meta.timestamp_ns;
+        self.last_sequence = meta.sequence;
+        self.frames_this_pass += 1;
+        let paced = FrameMeta {
+            sequence: meta.sequence.saturating_add(self.loop_sequence_offset),
+            timestamp_ns: meta
+                .timestamp_ns
+                .saturating_add(self.loop_timestamp_offset_ns),
+            ..meta
+        };
+        if self.pacing.speed == PacingSpeed::Realtime {
+            self.wait_for(paced.timestamp_ns);
+        }
+        Ok(Next::Frame(paced))
+    }
+
+    fn rewind(&mut self) -> Result<(), SourceError> {
+        self.inner.rewind()?;
+        self.anchor = None;
+        self.loop_timestamp_offset_ns = 0;
+        self.loop_sequence_offset = 0;
+        self.first_timestamp_ns = None;
+        self.frames_this_pass = 0;
+        Ok(())
+    }
+}
+
+/// Lets a boxed source (as [`crate::capture::replay::open_replay`] returns) be wrapped.
+impl<T: FrameSource + ?Sized> FrameSource for Box<T> {
+    fn width(&self) -> u32 {
+        (**self).width()
+    }
+
+    fn height(&self) -> u32 {
+        (**self).height()
+    }
+
+    fn next_frame(&mut self, pixels: &mut [u8]) -> Result<Next, SourceError> {
+        (**self).next_frame(pixels)
+    }
+
+    fn rewind(&mut self) -> Result<(), SourceError> {
+        (**self).rewind()
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    /// A source of `count` 1x1 frames stamped `first + i * step`.
+    struct Counting {
+        count: u64,
+        next: u64,
+        first_ns: u64,
+        step_ns: u64,
+    }
+
+    impl FrameSource for Counting {
+        fn width(&self) -> u32 {
+            1
+        }
+        fn height(&self) -> u32 {
+            1
+        }
+        fn next_frame(&mut self, pixels: &mut [u8]) -> Result<Next, SourceError> {
+            if self.next == self.count {
+                return Ok(Next::EndOfStream);
+            }
+            pixels[0] = self.next as u8;
+            let meta = FrameMeta {
+                sequence: self.next,
+                timestamp_ns: self.first_ns + self.next * self.step_ns,
+                ..FrameMeta::default()
+            };
+            self.next += 1;
+            Ok(Next::Frame(meta))
+        }
+        fn rewind(&mut self) -> Result<(), SourceError> {
+            self.next = 0;
+            Ok(())
+        }
+    }
+
+    /// Simulated time: sleeping advances it, and every requested sleep is recorded.
+    struct SimulatedClock {
+        now: Instant,
+        sleeps: Vec<Duration>,
+    }
+
+    impl Clock for SimulatedClock {
+        fn now(&self) -> Instant {
+            self.now
+        }
+        fn sleep(&mut self, duration: Duration) {
+            self.sleeps.push(duration);
+            self.now += duration;
+        }
+    }
+
+    fn counting(count: u64) -> Counting {
+        Counting {
+            count,
+            next: 0,
+            first_ns: 1_000_000_000,
+            step_ns: 50_000_000,
+        }
+    }
+
+    fn clock() -> SimulatedClock {
+        SimulatedClock {
+            now: Instant::now(),
+            sleeps: Vec::new(),
+        }
+    }
+
+    fn drain<S: FrameSource, C: Clock>(source: &mut Paced<S, C>, limit: usize) -> Vec<FrameMeta> {
+        let mut pixel = [0_u8];
+        let mut metas = Vec::new();
+        while metas.len() < limit {
+            match source.next_frame(&mut pixel).unwrap() {
+                Next::Frame(meta) => metas.push(meta),
+                Next::EndOfStream => break,
+            }
+        }
+        metas
+    }
+
+    #[test]
+    fn realtime_sleeps_the_recorded_gaps() {
+        let mut paced = Paced::with_clock(counting(3), Pacing::default(), clock());
+        assert_eq!(drain(&mut paced, 10).len(), 3);
+        assert_eq!(paced.clock.sleeps, vec![Duration::from_millis(50); 2]);
+    }
+
+    #[test]
+    fn a_configured_rate_replaces_the_timestamps() {
+        let pacing = Pacing {
+            rate_hz: Some(10.0),
+            ..Pacing::default()
+        };
+        let mut paced = Paced::with_clock(counting(3), pacing, clock());
+        drain(&mut paced, 10);
+        assert_eq!(paced.clock.sleeps, vec![Duration::from_millis(100); 2]);
+    }
+
+    #[test]
+    fn max_never_sleeps_and_loop_keeps_time_increasing() {
+        let pacing: Pacing = "max-loop".parse().unwrap();
+        let mut paced = Paced::with_clock(counting(3), pacing, clock());
+        let metas = drain(&mut paced, 7);
+        assert!(paced.clock.sleeps.is_empty());
+        let sequences: Vec<u64> = metas.iter().map(|meta| meta.sequence).collect();
+        assert_eq!(sequences, [0, 1, 2, 3, 4, 5, 6]);
+        for pair in metas.windows(2) {
+            assert_eq!(pair[1].timestamp_ns - pair[0].timestamp_ns, 50_000_000);
+        }
+        assert_eq!(paced.loops_completed(), 2);
+    }
+
+    #[test]
+    fn a_long_gap_is_not_slept_through() {
+        let mut source = counting(3);
+        source.step_ns = 60_000_000_000;
+        let mut paced = Paced::with_clock(source, Pacing::default(), clock());
+        drain(&mut paced, 10);
+        assert!(paced.clock.sleeps.is_empty());
+    }
+
+    #[test]
+    fn names_parse() {
+        assert_eq!("max".parse::<Pacing>().unwrap().speed, PacingSpeed::Max);
+        assert!("loop".parse::<Pacing>().unwrap().looping);
+        assert!("fast".parse::<Pacing>().is_err());
+    }
+}
