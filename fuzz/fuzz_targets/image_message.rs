@@ -16,6 +16,7 @@ fuzz_target!(|data: &[u8]| {
     };
     if let Ok(message) = decoded {
         let mut gray = vec![0_u8; message.width as usize * message.height as usize];
-        message.write_gray(&mut gray, u32::from(selector >> 1) % 9);
+        // Sizes were validated by the decoder, so writing must succeed.
+        assert!(message.write_gray(&mut gray, u32::from(selector >> 1) % 9).is_ok());
     }
 });

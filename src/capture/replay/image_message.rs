@@ -111,6 +111,8 @@ pub enum ImageMessageError {
         height: u32,
         max_pixels: u64,
     },
+    #[error("gray frame holds {found} bytes, the image needs {expected}")]
+    OutputSize { expected: usize, found: usize },
     #[error("{width}x{height} image is empty")]
     EmptyImage { width: u32, height: u32 },
     #[error("protobuf at byte {offset}: {reason}")]
@@ -236,8 +238,20 @@ impl ImageMessage<'_> {
     /// Writes the image as 8-bit gray into `gray` (`width * height` bytes, stride = width).
     /// 16-bit samples are shifted right by `sixteen_bit_shift` (8 for full-range data, 4 for
     /// 12-bit data) and saturated; color is weighted by BT.601 luma.
-    pub fn write_gray(&self, gray: &mut [u8], sixteen_bit_shift: u32) {
+    pub fn write_gray(
+        &self,
+        gray: &mut [u8],
+        sixteen_bit_shift: u32,
+    ) -> Result<(), ImageMessageError> {
+        self.validate()?;
         let width = self.width as usize;
+        let expected = width * self.height as usize;
+        if gray.len() != expected {
+            return Err(ImageMessageError::OutputSize {
+                expected,
+                found: gray.len(),
+            });
+        }
         let bytes_per_pixel = self.encoding.bytes_per_pixel() as usize;
         let rows = self.data.chunks_exact(self.step as usize);
         for (source_row, gray_row) in rows.zip(gray.chunks_exact_mut(width)) {
@@ -273,6 +287,7 @@ impl ImageMessage<'_> {
                 }
             }
         }
+        Ok(())
     }
 }
 
@@ -600,7 +615,7 @@ mod tests {
             (width, height, step)
         );
         let mut gray = vec![0; 15];
-        message.write_gray(&mut gray, 8);
+        message.write_gray(&mut gray, 8).unwrap();
         for row in 0..3 {
             assert_eq!(&gray[row * 5..row * 5 + 5], &data[row * 8..row * 8 + 5]);
         }
@@ -617,7 +632,7 @@ mod tests {
         assert_eq!(message.timestamp_ns, 42);
         assert_eq!(message.encoding, PixelEncoding::Mono16);
         let mut gray = vec![0; 4];
-        message.write_gray(&mut gray, 8);
+        message.write_gray(&mut gray, 8).unwrap();
         assert_eq!(gray, [0x12, 0xff, 0x00, 0x80]);
     }
 
@@ -670,7 +685,8 @@ mod tests {
         let mut gray = [0];
         decode_ros2_image(&payload)
             .unwrap()
-            .write_gray(&mut gray, 8);
+            .write_gray(&mut gray, 8)
+            .unwrap();
         assert_eq!(gray[0], luma(255, 0, 0));
     }
 }

@@ -387,25 +387,28 @@ impl FrameSource for McapSource {
             };
             let sequence = self.next_sequence;
             self.next_sequence += 1;
+            let bad_message = |source| ReplayError::BadMessage {
+                path: self.path.clone(),
+                topic: self.topic.clone(),
+                log_time_ns,
+                source,
+            };
             let decoded = kind
                 .decode(payload)
-                .map_err(|source| ReplayError::BadMessage {
-                    path: self.path.clone(),
-                    topic: self.topic.clone(),
-                    log_time_ns,
-                    source,
-                })
+                .map_err(bad_message)
                 .and_then(|message| {
                     check_resolution(
                         &self.path,
                         (self.width, self.height),
                         (message.width, message.height),
                     )?;
+                    message
+                        .write_gray(pixels, self.sixteen_bit_shift)
+                        .map_err(bad_message)?;
                     Ok(message)
                 });
             match decoded {
                 Ok(message) => {
-                    message.write_gray(pixels, self.sixteen_bit_shift);
                     if message.encoding.is_color() {
                         note_color_frame(&self.path, &mut self.warned_color, &self.counters);
                     }
