@@ -6,7 +6,9 @@ use std::time::{Duration, Instant};
 
 use clap::{Args, ValueEnum};
 use fisheye_depth::pipeline::monotonic_ns;
-use fisheye_depth_client::{CalibrationStream, Client, CloudStream, DepthStream, FrameStream, Message};
+use fisheye_depth_client::{
+    CalibrationStream, Client, CloudStream, DepthStream, FrameStream, Message,
+};
 
 #[derive(Debug, Args)]
 pub struct EchoArgs {
@@ -78,21 +80,26 @@ pub fn run(args: &EchoArgs) -> anyhow::Result<ExitCode> {
     }
     let age_ms = |capture_ns: u64| monotonic_ns().saturating_sub(capture_ns) as f64 / 1e6;
     match args.stream {
-        StreamArg::Frame => pump!(client.frames(&args.camera)?, |m: &Message<FrameStream>, lost, _: &mut Vec<f32>| {
-            let h = m.header();
-            format!(
-                "frame seq {} age {:.2} ms {}x{} {} bytes drops {lost}",
-                h.sequence,
-                age_ms(h.capture_timestamp_monotonic_ns),
-                h.width,
-                h.height,
-                m.data().len()
-            )
-        }),
-        StreamArg::Depth => pump!(client.depth(&args.camera)?, |m: &Message<DepthStream>, lost, scratch: &mut Vec<f32>| {
-            let h = m.header();
-            let (min, median) = median_finite(m.data(), scratch);
-            format!(
+        StreamArg::Frame => pump!(
+            client.frames(&args.camera)?,
+            |m: &Message<FrameStream>, lost, _: &mut Vec<f32>| {
+                let h = m.header();
+                format!(
+                    "frame seq {} age {:.2} ms {}x{} {} bytes drops {lost}",
+                    h.sequence,
+                    age_ms(h.capture_timestamp_monotonic_ns),
+                    h.width,
+                    h.height,
+                    m.data().len()
+                )
+            }
+        ),
+        StreamArg::Depth => pump!(
+            client.depth(&args.camera)?,
+            |m: &Message<DepthStream>, lost, scratch: &mut Vec<f32>| {
+                let h = m.header();
+                let (min, median) = median_finite(m.data(), scratch);
+                format!(
                 "depth seq {} frame {} age {:.2} ms {}x{} min {min:.3} median {median:.3} model {} drops {lost}",
                 h.sequence,
                 h.frame_sequence,
@@ -101,22 +108,32 @@ pub fn run(args: &EchoArgs) -> anyhow::Result<ExitCode> {
                 h.height,
                 h.model_id()
             )
-        }),
-        StreamArg::Cloud => pump!(client.cloud(&args.camera)?, |m: &Message<CloudStream>, lost, _: &mut Vec<f32>| {
-            let h = m.header();
-            let valid = m.data().chunks_exact(3).filter(|p| p[2].is_finite()).count();
-            format!(
-                "cloud seq {} frame {} age {:.2} ms {}x{} points, {valid} valid, drops {lost}",
-                h.sequence,
-                h.frame_sequence,
-                age_ms(h.capture_timestamp_monotonic_ns),
-                h.columns,
-                h.rows
-            )
-        }),
-        StreamArg::Calibration => pump!(client.calibration(&args.camera)?, |m: &Message<CalibrationStream>, _lost: u64, _: &mut Vec<f32>| {
-            let c = m.data();
-            format!(
+            }
+        ),
+        StreamArg::Cloud => pump!(
+            client.cloud(&args.camera)?,
+            |m: &Message<CloudStream>, lost, _: &mut Vec<f32>| {
+                let h = m.header();
+                let valid = m
+                    .data()
+                    .chunks_exact(3)
+                    .filter(|p| p[2].is_finite())
+                    .count();
+                format!(
+                    "cloud seq {} frame {} age {:.2} ms {}x{} points, {valid} valid, drops {lost}",
+                    h.sequence,
+                    h.frame_sequence,
+                    age_ms(h.capture_timestamp_monotonic_ns),
+                    h.columns,
+                    h.rows
+                )
+            }
+        ),
+        StreamArg::Calibration => pump!(
+            client.calibration(&args.camera)?,
+            |m: &Message<CalibrationStream>, _lost: u64, _: &mut Vec<f32>| {
+                let c = m.data();
+                format!(
                 "calibration {} {}x{} fx {:.3} fy {:.3} cx {:.3} cy {:.3} k {:?} theta_max {:.1} deg",
                 c.camera_name(),
                 c.width,
@@ -128,7 +145,8 @@ pub fn run(args: &EchoArgs) -> anyhow::Result<ExitCode> {
                 c.k,
                 c.theta_max_rad.to_degrees()
             )
-        }),
+            }
+        ),
     }
     Ok(ExitCode::SUCCESS)
 }

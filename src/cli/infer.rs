@@ -97,9 +97,8 @@ pub fn load_config(
 
 /// Says loudly when the model declares untrained weights.
 pub fn warn_if_untrained(settings: &ModelSettings) {
-    let untrained = contract::read_proto(&settings.path)
-        .map(|proto| contract::ModelSignature::from_proto(&proto).declares_untrained())
-        .unwrap_or(false);
+    let untrained = contract::ModelSignature::read(&settings.path)
+        .is_ok_and(|signature| signature.declares_untrained());
     if untrained {
         tracing::warn!(
             model = %settings.path.display(),
@@ -216,7 +215,10 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
     }
     progress.finish_and_clear();
     inference_ms.sort_by(f64::total_cmp);
-    let median = inference_ms.get(inference_ms.len() / 2).copied().unwrap_or(0.0);
+    let median = inference_ms
+        .get(inference_ms.len() / 2)
+        .copied()
+        .unwrap_or(0.0);
     tracing::info!(
         frames = written,
         backend = estimator.runner().backend(),
@@ -299,7 +301,12 @@ impl OutputDirs {
         }
         if let Some(dir) = &self.side_by_side {
             let picture = output::side_by_side(frame, rgb, width, height);
-            output::write_rgb_png(&dir.join(format!("{stem}.png")), &picture, 2 * width, height)?;
+            output::write_rgb_png(
+                &dir.join(format!("{stem}.png")),
+                &picture,
+                2 * width,
+                height,
+            )?;
         }
         Ok(())
     }

@@ -88,20 +88,22 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         let rays = RayTable::new(&camera.model);
         let estimator = DepthEstimator::new(&camera.model, &rays, &config.model)
             .with_context(|| format!("camera `{}`: cannot load the depth model", camera.name))?;
-        let source_spec = args.source.clone().unwrap_or_else(|| "synthetic".to_owned());
-        let source = source::open(
-            &source_spec,
-            &camera.model,
-            None,
-            args.seed + index as u64,
-        )?;
+        let source_spec = args
+            .source
+            .clone()
+            .unwrap_or_else(|| "synthetic".to_owned());
+        let source = source::open(&source_spec, &camera.model, None, args.seed + index as u64)?;
         let capture = CaptureLoop {
             camera: camera.name.clone(),
             source,
             frames: publishers.frame,
             calibration: publishers.calibration,
             calibration_message: calibration_message(camera),
-            pacing: if args.max_rate { Pacing::Max } else { Pacing::Realtime },
+            pacing: if args.max_rate {
+                Pacing::Max
+            } else {
+                Pacing::Realtime
+            },
             repeat: args.repeat,
             max_frames: args.frames,
         };

@@ -1,7 +1,10 @@
 //! The `--source` strings every command that reads frames understands.
 
+use std::path::Path;
+
 use anyhow::Context;
 use fisheye_depth::camera::KannalaBrandt;
+use fisheye_depth::capture::replay::{open_replay, ReplayOptions};
 use fisheye_depth::capture::synthetic::SyntheticSource;
 use fisheye_depth::capture::FrameSource;
 use fisheye_depth::synth::{Condition, SynthSettings};
@@ -32,5 +35,11 @@ pub fn open(
         };
         return Ok(Box::new(SyntheticSource::new(camera, settings, frames)));
     }
-    anyhow::bail!("source `{spec}`: replay sources are opened by the replay module")
+    let options = ReplayOptions {
+        frame_size: Some((camera.width(), camera.height())),
+        ..ReplayOptions::default()
+    };
+    let source = open_replay(Path::new(spec), &options)
+        .with_context(|| format!("cannot open the recording `{spec}`"))?;
+    Ok(source)
 }

@@ -65,10 +65,17 @@ impl ModelSignature {
         let graph_doc = proto.graph.as_ref().map_or("", |g| g.doc_string.as_str());
         Self {
             opset,
-            doc: format!("{} {graph_doc}", proto.doc_string).trim().to_owned(),
+            doc: format!("{} {graph_doc}", proto.doc_string)
+                .trim()
+                .to_owned(),
             inputs,
             outputs,
         }
+    }
+
+    /// Reads the signature of a model file.
+    pub fn read(path: &Path) -> Result<Self, ModelError> {
+        Ok(Self::from_proto(&read_proto(path)?))
     }
 
     /// Whether the file says its weights are untrained (the generated timing student does).

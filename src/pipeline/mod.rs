@@ -242,7 +242,8 @@ impl InferenceWorker {
             match processed {
                 Ok(()) => {
                     report.frames_out += 1;
-                    let end_to_end = monotonic_ns().saturating_sub(header.capture_timestamp_monotonic_ns);
+                    let end_to_end =
+                        monotonic_ns().saturating_sub(header.capture_timestamp_monotonic_ns);
                     report.stages.end_to_end.push_ns(end_to_end);
                     report.stages.handoff.push_ns(
                         inference_start_ns.saturating_sub(header.capture_timestamp_monotonic_ns),

@@ -51,7 +51,8 @@ impl LatencyWindow {
             return None;
         }
         self.scratch.clear();
-        self.scratch.extend_from_slice(&self.samples_ns[..self.filled]);
+        self.scratch
+            .extend_from_slice(&self.samples_ns[..self.filled]);
         let index = ((self.filled - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize;
         let (_, value, _) = self.scratch.select_nth_unstable(index);
         Some(*value as f64 / 1e6)

@@ -4,8 +4,9 @@ mod calibration;
 mod camera_golden;
 mod camera_roundtrip;
 mod common;
+mod daemon;
 mod model_contract;
 mod model_golden;
+mod replay;
 mod stream;
 mod synth;
-

@@ -98,35 +98,6 @@ impl DepthKind {
     }
 }
 
-/// What a depth value measures.
-#[repr(u32)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
-pub enum DepthKind {
-    /// Distance along the optical axis (z), as the paper's student predicts.
-    #[default]
-    Z = 0,
-    /// Euclidean distance from the camera centre along the pixel's ray.
-    Range = 1,
-}
-
-impl DepthKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Z => "z",
-            Self::Range => "range",
-        }
-    }
-
-    /// The kind from its wire value, `None` for an unknown value.
-    pub fn from_wire(value: u32) -> Option<Self> {
-        match value {
-            0 => Some(Self::Z),
-            1 => Some(Self::Range),
-            _ => None,
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -138,14 +109,6 @@ mod tests {
             service_name_with_prefix("test-1", "cam0", Stream::Cloud.name()),
             "test-1/cam0/cloud"
         );
-    }
-
-    #[test]
-    fn depth_kind_round_trips_through_its_wire_value() {
-        for kind in [DepthKind::Z, DepthKind::Range] {
-            assert_eq!(DepthKind::from_wire(kind as u32), Some(kind));
-        }
-        assert_eq!(DepthKind::from_wire(7), None);
     }
 
     #[test]
