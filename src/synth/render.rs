@@ -35,6 +35,32 @@ const READ_NOISE_ELECTRONS: f32 = 4.0;
 /// Exposure time of the `normal` condition; radiance 1 then exposes to full scale at gain 1.
 pub const NORMAL_EXPOSURE_US: f32 = 8000.0;
 
+/// Sensor noise draws its standard normal values from a table of this many (a power of two),
+/// indexed by `GAUSSIAN_INDEX_BITS` random bits: several pixels per random draw, no arithmetic.
+const GAUSSIAN_INDEX_BITS: u32 = 12;
+const GAUSSIAN_INDEX_MASK: u64 = (1 << GAUSSIAN_INDEX_BITS) - 1;
+const GAUSSIANS_PER_DRAW: u32 = 64 / GAUSSIAN_INDEX_BITS;
+
+/// Standard normal values (sums of twelve uniforms, then shifted and scaled to mean 0 and
+/// variance 1 exactly), made once with IEEE-exact arithmetic only.
+fn gaussian_table() -> &'static [f32] {
+    static TABLE: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut rng = SplitMix64::new(0x6A05_5C1A_7AB1);
+        let mut values: Vec<f64> = (0..1_usize << GAUSSIAN_INDEX_BITS)
+            .map(|_| (0..12).map(|_| rng.next_f64()).sum::<f64>() - 6.0)
+            .collect();
+        let count = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / count;
+        let variance = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / count;
+        let scale = 1.0 / variance.sqrt();
+        for value in &mut values {
+            *value = (*value - mean) * scale;
+        }
+        values.into_iter().map(|v| v as f32).collect()
+    })
+}
+
 /// The buffers one frame is written into; depth and labels are optional.
 pub struct FrameOut<'a> {
     /// Gray image, row-major, `width * height` bytes.
@@ -82,10 +108,14 @@ pub struct Renderer {
     candidates: Vec<Candidate>,
     /// Bounding spheres of the boxes for culling, several per elongated box.
     spheres: Vec<CullSphere>,
+    /// Distance from the camera to the nearest point of each box this frame.
+    box_nearest_m: Vec<f64>,
     tile_offsets: Vec<usize>,
     radiance: Vec<f32>,
     lamp_groups: Vec<LampGroup>,
     blur_scratch: Vec<f32>,
+    /// One running sum per image column of the vertical blur pass.
+    column_sums: Vec<f32>,
     bloom: Vec<f32>,
 }
 
@@ -106,10 +136,16 @@ struct Candidate {
     nearest_m: f64,
 }
 
+/// A bounding sphere as seen from this frame's camera position: what the cone test of every
+/// tile needs, computed once per frame.
 #[derive(Clone, Copy)]
 struct CullSphere {
-    centre: DVec3,
-    radius: f64,
+    to_centre: DVec3,
+    distance: f64,
+    sin_radius: f64,
+    cos_radius: f64,
+    /// The camera is inside the sphere: every tile keeps the box.
+    contains_camera: bool,
     box_index: u16,
 }
 
@@ -175,10 +211,12 @@ impl Renderer {
             tiles,
             candidates: Vec::new(),
             spheres: Vec::new(),
+            box_nearest_m: Vec::new(),
             tile_offsets: Vec::with_capacity(tile_count + 1),
             radiance: vec![0.0; pixel_count],
             lamp_groups: Vec::new(),
             blur_scratch: Vec::new(),
+            column_sums: Vec::new(),
             bloom: Vec::new(),
         }
     }
@@ -232,14 +270,20 @@ impl Renderer {
         } = out;
         let rotation = world_from_camera.matrix3;
         let origin = world_from_camera.translation;
+        let width = self.width;
         for (tile_index, tile) in self.tiles.iter().enumerate() {
             let candidates =
                 &self.candidates[self.tile_offsets[tile_index]..self.tile_offsets[tile_index + 1]];
             for y in tile.y0..tile.y1 {
-                for x in tile.x0..tile.x1 {
-                    let index = y * self.width + x;
-                    if !self.pixel_valid[index] {
-                        self.radiance[index] = 0.0;
+                let row = y * width + tile.x0..y * width + tile.x1;
+                let pixels = self.rays[row.clone()]
+                    .iter()
+                    .zip(&self.pixel_valid[row.clone()])
+                    .zip(&self.depth_valid[row.clone()])
+                    .zip(&mut self.radiance[row.clone()]);
+                for (index, (((&ray, &pixel_valid), &depth_valid), radiance)) in row.zip(pixels) {
+                    if !pixel_valid {
+                        *radiance = 0.0;
                         if let Some(depth) = depth_m.as_deref_mut() {
                             depth[index] = f32::NAN;
                         }
@@ -248,10 +292,8 @@ impl Renderer {
                         }
                         continue;
                     }
-                    let ray = self.rays[index];
                     let direction = rotation * ray;
                     let hit = cast(room, candidates, origin, direction);
-                    let depth_valid = self.depth_valid[index];
                     if let Some(depth) = depth_m.as_deref_mut() {
                         depth[index] = if depth_valid {
                             (hit.distance * ray.z) as f32
@@ -262,7 +304,7 @@ impl Renderer {
                     if let Some(labels) = labels.as_deref_mut() {
                         labels[index] = if depth_valid { hit.label } else { 0 };
                     }
-                    self.radiance[index] = if self.sub_rays.is_empty() {
+                    *radiance = if self.sub_rays.is_empty() {
                         shade(room, lamps, &hit, origin, direction, textured)
                     } else {
                         let mut sum = 0.0;
@@ -287,6 +329,7 @@ impl Renderer {
     fn cull(&mut self, room: &Room, world_from_camera: &DAffine3) {
         let origin = world_from_camera.translation;
         self.spheres.clear();
+        self.box_nearest_m.clear();
         for (index, scene_box) in room.boxes.iter().enumerate() {
             let extent = scene_box.max - scene_box.min;
             let axis = if extent.x >= extent.y && extent.x >= extent.z {
@@ -307,12 +350,26 @@ impl Renderer {
             for piece in 0..pieces as usize {
                 let mut centre = scene_box.min + piece_extent * 0.5;
                 centre[axis] += piece_extent[axis] * piece as f64;
+                let to_centre = centre - origin;
+                let distance_sq = to_centre.length_squared();
+                let distance = distance_sq.sqrt();
+                let contains_camera = distance_sq <= radius * radius;
+                let sin_radius = if contains_camera {
+                    1.0
+                } else {
+                    radius / distance
+                };
                 self.spheres.push(CullSphere {
-                    centre,
-                    radius,
+                    to_centre,
+                    distance,
+                    sin_radius,
+                    cos_radius: (1.0 - sin_radius * sin_radius).sqrt(),
+                    contains_camera,
                     box_index: index as u16,
                 });
             }
+            let closest = origin.clamp(scene_box.min, scene_box.max);
+            self.box_nearest_m.push((closest - origin).length());
         }
         self.candidates.clear();
         self.tile_offsets.clear();
@@ -326,25 +383,16 @@ impl Renderer {
                     if sphere.box_index == last_box {
                         continue;
                     }
-                    let to_centre = sphere.centre - origin;
-                    let distance_sq = to_centre.length_squared();
-                    let keep = if distance_sq <= sphere.radius * sphere.radius {
-                        true
-                    } else {
-                        let distance = distance_sq.sqrt();
-                        let sin_sphere = sphere.radius / distance;
-                        let cos_sphere = (1.0 - sin_sphere * sin_sphere).sqrt();
-                        let cos_sum =
-                            tile.cos_half_angle * cos_sphere - tile.sin_half_angle * sin_sphere;
-                        to_centre.dot(direction) >= distance * cos_sum
+                    let keep = sphere.contains_camera || {
+                        let cos_sum = tile.cos_half_angle * sphere.cos_radius
+                            - tile.sin_half_angle * sphere.sin_radius;
+                        sphere.to_centre.dot(direction) >= sphere.distance * cos_sum
                     };
                     if keep {
                         last_box = sphere.box_index;
-                        let scene_box = &room.boxes[usize::from(sphere.box_index)];
-                        let closest = origin.clamp(scene_box.min, scene_box.max);
                         self.candidates.push(Candidate {
                             box_index: sphere.box_index,
-                            nearest_m: (closest - origin).length(),
+                            nearest_m: self.box_nearest_m[usize::from(sphere.box_index)],
                         });
                     }
                 }
@@ -366,11 +414,16 @@ impl Renderer {
             }
             Condition::LowLight => {
                 // Shot noise (Poisson, as a Gaussian of variance = mean) and read noise, in
-                // electrons, then the analogue gain.
+                // electrons, then the analogue gain. Both are Gaussian, so one draw of their
+                // summed variance stands for the two.
+                let gaussians = gaussian_table();
                 let mut rng = SplitMix64::for_stream(noise_stream.0, noise_stream.1);
                 let electrons_per_radiance =
                     ELECTRONS_AT_UNIT_RADIANCE * exposure_us / NORMAL_EXPOSURE_US;
                 let to_signal = gain / ELECTRONS_AT_UNIT_RADIANCE;
+                let read_variance = READ_NOISE_ELECTRONS * READ_NOISE_ELECTRONS;
+                let mut bits = 0_u64;
+                let mut bits_left = 0_u32;
                 for ((pixel, &radiance), &valid) in
                     image.iter_mut().zip(&self.radiance).zip(&self.pixel_valid)
                 {
@@ -378,11 +431,16 @@ impl Renderer {
                         *pixel = 0;
                         continue;
                     }
+                    if bits_left == 0 {
+                        bits = rng.next_u64();
+                        bits_left = GAUSSIANS_PER_DRAW;
+                    }
+                    let gaussian = gaussians[(bits & GAUSSIAN_INDEX_MASK) as usize];
+                    bits >>= GAUSSIAN_INDEX_BITS;
+                    bits_left -= 1;
                     let electrons = radiance * electrons_per_radiance;
-                    let noisy = electrons
-                        + electrons.max(0.0).sqrt() * rng.next_gaussian_f32()
-                        + READ_NOISE_ELECTRONS * rng.next_gaussian_f32();
-                    *pixel = encode(noisy * to_signal);
+                    let sigma = (electrons.max(0.0) + read_variance).sqrt();
+                    *pixel = encode((electrons + sigma * gaussian) * to_signal);
                 }
             }
             Condition::OverExposed => {
@@ -397,6 +455,7 @@ impl Renderer {
                     box_blur(
                         &mut self.bloom,
                         &mut self.blur_scratch,
+                        &mut self.column_sums,
                         self.width,
                         self.height,
                         9,
@@ -474,6 +533,26 @@ fn build_tiles(
     tiles
 }
 
+/// The smaller of two distances by one comparison (`f64::min` also orders NaN, which costs
+/// several instructions per call; a NaN here only makes the slab test fail).
+#[inline]
+fn lesser(a: f64, b: f64) -> f64 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
+#[inline]
+fn greater(a: f64, b: f64) -> f64 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
 /// The nearest surface along a ray from inside the room.
 #[inline]
 fn cast(room: &Room, candidates: &[Candidate], origin: DVec3, direction: DVec3) -> Hit {
@@ -524,10 +603,17 @@ fn cast(room: &Room, candidates: &[Candidate], origin: DVec3, direction: DVec3) 
         let scene_box = &room.boxes[usize::from(index)];
         let t_min = (scene_box.min - origin) * inverse;
         let t_max = (scene_box.max - origin) * inverse;
-        let near = t_min.min(t_max);
-        let far = t_min.max(t_max);
-        let entry = near.max_element();
-        if entry > MIN_HIT_DISTANCE_M && entry <= far.min_element() && entry < best.distance {
+        let near = DVec3::new(
+            lesser(t_min.x, t_max.x),
+            lesser(t_min.y, t_max.y),
+            lesser(t_min.z, t_max.z),
+        );
+        let entry = greater(greater(near.x, near.y), near.z);
+        let exit = lesser(
+            lesser(greater(t_min.x, t_max.x), greater(t_min.y, t_max.y)),
+            greater(t_min.z, t_max.z),
+        );
+        if entry > MIN_HIT_DISTANCE_M && entry <= exit && entry < best.distance {
             let axis = if near.x >= near.y && near.x >= near.z {
                 0
             } else if near.y >= near.z {
@@ -605,16 +691,18 @@ fn shade(
     } else {
         texture::albedo(material, uv)
     };
-    let mut normal = [0.0_f32; 3];
-    normal[hit.axis] = normal_sign;
+    // Faces are axis-aligned: only the lamps' offset along the normal's axis decides whether
+    // they face the surface.
     let (px, py, pz) = (point.x as f32, point.y as f32, point.z as f32);
+    let along_normal = [px, py, pz][hit.axis];
     let softening_sq = (LAMP_SOFTENING_M * LAMP_SOFTENING_M) as f32;
     let mut irradiance = AMBIENT;
     for group in lamps {
+        let lamp_along = [&group.x, &group.y, &group.z][hit.axis];
         let mut contribution = [0.0_f32; 4];
         for (slot, contribution) in contribution.iter_mut().enumerate() {
             let (dx, dy, dz) = (group.x[slot] - px, group.y[slot] - py, group.z[slot] - pz);
-            let facing = (dx * normal[0] + dy * normal[1] + dz * normal[2]).max(0.0);
+            let facing = ((lamp_along[slot] - along_normal) * normal_sign).max(0.0);
             // Softened inverse square: the lamps are small area lights, not points, so surfaces
             // right next to them do not blow up.
             let distance_sq = dx * dx + dy * dy + dz * dz + softening_sq;
@@ -626,27 +714,51 @@ fn shade(
 }
 
 /// One pass of a separable box blur of radius `radius` (clamped at the edges).
-fn box_blur(values: &mut [f32], scratch: &mut [f32], width: usize, height: usize, radius: usize) {
+fn box_blur(
+    values: &mut [f32],
+    scratch: &mut [f32],
+    column_sums: &mut Vec<f32>,
+    width: usize,
+    height: usize,
+    radius: usize,
+) {
     let norm = 1.0 / (2 * radius + 1) as f32;
-    for y in 0..height {
-        let row = &values[y * width..(y + 1) * width];
-        let out = &mut scratch[y * width..(y + 1) * width];
+    let last_x = width - 1;
+    for (row, out) in values
+        .chunks_exact(width)
+        .zip(scratch.chunks_exact_mut(width))
+    {
         let mut sum: f32 = (0..=2 * radius)
-            .map(|i| row[(i as isize - radius as isize).clamp(0, width as isize - 1) as usize])
+            .map(|i| row[i.saturating_sub(radius).min(last_x)])
             .sum();
         for (x, value) in out.iter_mut().enumerate() {
             *value = sum * norm;
-            let add = (x + radius + 1).min(width - 1);
-            let remove = (x as isize - radius as isize).max(0) as usize;
+            let add = (x + radius + 1).min(last_x);
+            let remove = x.saturating_sub(radius);
             sum += row[add] - row[remove];
         }
     }
-    for x in 0..width {
-        let at = |y: isize| scratch[y.clamp(0, height as isize - 1) as usize * width + x];
-        let mut sum: f32 = (-(radius as isize)..=radius as isize).map(at).sum();
-        for y in 0..height {
-            values[y * width + x] = sum * norm;
-            sum += at((y + radius + 1) as isize) - at(y as isize - radius as isize);
+    // Vertically, whole rows at a time: one running sum per column, read and written in order
+    // (the same additions in the same order as a column-by-column pass).
+    let row_at = |y: isize| {
+        let y = y.clamp(0, height as isize - 1) as usize;
+        &scratch[y * width..(y + 1) * width]
+    };
+    column_sums.clear();
+    column_sums.resize(width, 0.0);
+    for y in -(radius as isize)..=radius as isize {
+        for (sum, &value) in column_sums.iter_mut().zip(row_at(y)) {
+            *sum += value;
+        }
+    }
+    for (y, out) in values.chunks_exact_mut(width).enumerate() {
+        for (value, &sum) in out.iter_mut().zip(column_sums.iter()) {
+            *value = sum * norm;
+        }
+        let add = row_at((y + radius + 1) as isize);
+        let remove = row_at(y as isize - radius as isize);
+        for ((sum, &added), &removed) in column_sums.iter_mut().zip(add).zip(remove) {
+            *sum += added - removed;
         }
     }
 }

@@ -23,15 +23,24 @@ fn noise_table() -> &'static [f32] {
     })
 }
 
+/// `x.floor()` as an integer. `f64::floor` is a library call on the baseline x86-64 target (no
+/// SSE4.1 rounding instruction), which the per-pixel textures cannot afford; this is exact for
+/// every |x| < 2^63.
+#[inline]
+pub fn floor_i64(x: f64) -> i64 {
+    let truncated = x as i64;
+    truncated - i64::from((truncated as f64) > x)
+}
+
 /// Smooth value noise in [0, 1) at `point` (lattice spacing 1); `seed` shifts the lattice.
 pub fn value_noise(seed: u64, point: DVec2) -> f32 {
     let table = noise_table();
-    let cell = point.floor();
-    let frac = point - cell;
+    let (cell_x, cell_y) = (floor_i64(point.x), floor_i64(point.y));
+    let frac = point - DVec2::new(cell_x as f64, cell_y as f64);
     let offset = mix(seed);
     let mask = NOISE_SIZE as i64 - 1;
-    let x0 = ((cell.x as i64).wrapping_add(offset as i64) & mask) as usize;
-    let y0 = ((cell.y as i64).wrapping_add((offset >> 16) as i64) & mask) as usize;
+    let x0 = (cell_x.wrapping_add(offset as i64) & mask) as usize;
+    let y0 = (cell_y.wrapping_add((offset >> 16) as i64) & mask) as usize;
     let x1 = (x0 + 1) & (NOISE_SIZE - 1);
     let y1 = (y0 + 1) & (NOISE_SIZE - 1);
     let sx = (frac.x * frac.x * (3.0 - 2.0 * frac.x)) as f32;
@@ -47,7 +56,7 @@ pub fn value_noise(seed: u64, point: DVec2) -> f32 {
 
 /// Triangle wave of period 1 in [0, 1].
 fn triangle(x: f64) -> f32 {
-    let f = x - x.floor();
+    let f = x - floor_i64(x) as f64;
     (2.0 * f - 1.0).abs() as f32
 }
 
@@ -80,8 +89,8 @@ pub fn albedo(material: Material, uv: DVec2) -> f32 {
 }
 
 fn checker(uv: DVec2, cell_m: f64) -> f32 {
-    let cell = (uv / cell_m).floor();
-    if (cell.x as i64 + cell.y as i64) & 1 == 0 {
+    let cell = uv / cell_m;
+    if (floor_i64(cell.x) + floor_i64(cell.y)) & 1 == 0 {
         0.07
     } else {
         0.86
@@ -135,9 +144,9 @@ fn poster(seed: u64, local: DVec2) -> f32 {
             if local.y > 0.78 {
                 return 0.12 + 0.2 * tone;
             }
-            let row = (local.y * 22.0).floor() as i64;
-            let column = (local.x * 14.0).floor() as i64;
-            let in_line = (local.y * 22.0).fract() < 0.6;
+            let row = floor_i64(local.y * 22.0);
+            let column = floor_i64(local.x * 14.0);
+            let in_line = local.y * 22.0 - (row as f64) < 0.6;
             if in_line && hash2_unit(seed, column, row) > 0.35 {
                 0.1
             } else {
