@@ -87,7 +87,7 @@ pub fn load_config(
         None => Config::synthetic_default(),
     };
     if let Some(model) = model {
-        config.model.path = model.to_owned();
+        model.clone_into(&mut config.model.path);
     }
     if let Some(backend) = backend {
         config.model.backend = backend.into();
@@ -107,6 +107,8 @@ pub fn warn_if_untrained(settings: &ModelSettings) {
     }
 }
 
+// One straight sequence: set up, then the per-frame loop and its outputs.
+#[allow(clippy::too_many_lines)]
 pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
     let config = load_config(args.config.as_deref(), args.model.as_deref(), args.backend)?;
     let camera = match &args.camera {

@@ -51,6 +51,8 @@ pub struct RunArgs {
     pub seed: u64,
 }
 
+// One straight sequence: signals, node, then per camera its services and two threads.
+#[allow(clippy::too_many_lines)]
 pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let config = load_config(args.config.as_deref(), args.model.as_deref(), args.backend)?;
     if args.source.is_some() && config.cameras.len() > 1 {
