@@ -1,5 +1,6 @@
 # Multi-stage build of the fisheye-depth binary and a small runtime image.
-FROM rust:1.85-bookworm AS build
+# Run ./scripts/setup.sh first: it generates models/student-r18-untrained.onnx, copied below.
+FROM rust:1.89-bookworm AS build
 RUN apt-get update && apt-get install -y --no-install-recommends libclang-dev && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
@@ -10,8 +11,10 @@ RUN apt-get update && apt-get install -y --no-install-recommends ca-certificates
     && useradd --system --create-home --groups video fisheye
 COPY --from=build /src/target/release/fisheye-depth /usr/local/bin/fisheye-depth
 COPY configs /etc/fisheye-depth/configs
+COPY models /opt/fisheye-depth/models
 USER fisheye
-# iceoryx2 shared memory lives in /dev/shm: run with --ipc=host (or a shared --shm-size) so that
-# clients in other containers see the services.
+WORKDIR /opt/fisheye-depth
+# iceoryx2 shared memory lives in /dev/shm and /tmp/iceoryx2: run with --ipc=host (and a shared
+# /tmp/iceoryx2) so that clients in other containers see the services.
 ENTRYPOINT ["fisheye-depth"]
-CMD ["calib", "check", "/etc/fisheye-depth/configs/synthetic.toml"]
+CMD ["run"]
