@@ -515,7 +515,7 @@ pub mod encode {
     ) -> Vec<u8> {
         let mut out = vec![0, 1, 0, 0];
         let push_u32 = |out: &mut Vec<u8>, value: u32| {
-            while (out.len() - 4) % 4 != 0 {
+            while !(out.len() - 4).is_multiple_of(4) {
                 out.push(0);
             }
             out.extend_from_slice(&value.to_le_bytes());
