@@ -147,6 +147,7 @@ impl KannalaBrandt {
         let k = &self.params.k;
         let (mut lo, mut hi) = (0.0, self.theta_max);
         let mut theta = theta_d.min(self.theta_max);
+        let mut previous_residual = f64::INFINITY;
         for _ in 0..NEWTON_MAX_ITERATIONS {
             let residual = distort_with(k, theta) - theta_d;
             if residual == 0.0 {
@@ -157,9 +158,13 @@ impl KannalaBrandt {
             } else {
                 lo = theta;
             }
+            // Near a fold Newton can bounce between the bracket's ends without shrinking it:
+            // whenever a step did not at least halve the residual, bisect instead.
+            let converging = residual.abs() <= 0.5 * previous_residual;
+            previous_residual = residual.abs();
             let slope = distort_derivative_with(k, theta);
             let newton = theta - residual / slope;
-            let next = if slope > 0.0 && newton > lo && newton < hi {
+            let next = if converging && slope > 0.0 && newton > lo && newton < hi {
                 newton
             } else {
                 0.5 * (lo + hi)
@@ -469,5 +474,34 @@ mod tests {
         let crop = cropped.project(ray).expect("projects");
         assert!((full - crop - DVec2::new(0.0, 8.0)).length() < 1e-9);
         assert!(camera.cropped(0, 20, 640, 384).is_err());
+    }
+}
+
+#[cfg(test)]
+mod regression {
+    use super::*;
+
+    #[test]
+    /// Found by the round-trip proptest: Newton bounced between the ends of its bracket.
+    fn proptest_case_near_the_fold() {
+        let camera = KannalaBrandt::new(KannalaBrandtParams {
+            fx: 486.747_006_263_931_1,
+            fy: 234.255_951_338_717_15,
+            cx: 241.020_171_122_433,
+            cy: 421.645_100_061_533_47,
+            k: [
+                0.079_313_656_192_700_34,
+                0.013_199_080_483_861_35,
+                -0.005_185_827_293_993_679,
+                -0.001_334_536_372_648_048_2,
+            ],
+            width: 522,
+            height: 870,
+        })
+        .expect("valid");
+        let pixel = DVec2::new(216.180_435_160_767_22, 837.223_835_537_403_5);
+        let ray = camera.unproject(pixel).expect("valid");
+        let back = camera.project(ray).expect("projects");
+        assert!((back - pixel).length() < 1e-6, "{back:?}");
     }
 }
