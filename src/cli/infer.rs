@@ -144,6 +144,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
     let (columns, rows) = cloud_size(width, height, args.stride);
     let mut points = vec![0.0f32; 3 * columns as usize * rows as usize];
     let mut rgb = vec![0u8; 3 * pixels];
+    let mut intensity = Vec::with_capacity(points.len() / 3);
     let progress = indicatif::ProgressBar::new(args.frames.unwrap_or(0));
     let mut inference_ms = Vec::new();
     let mut written = 0u64;
@@ -183,15 +184,13 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
                 args.stride,
                 &mut points,
             )?;
-            let intensity: Vec<u8> = (0..height as usize)
-                .step_by(args.stride as usize)
-                .flat_map(|v| {
-                    frame[v * width as usize..][..width as usize]
-                        .iter()
-                        .step_by(args.stride as usize)
-                        .copied()
-                })
-                .collect();
+            intensity.clear();
+            intensity.extend(
+                frame
+                    .chunks_exact(width as usize)
+                    .step_by(args.stride as usize)
+                    .flat_map(|row| row.iter().step_by(args.stride as usize).copied()),
+            );
             output::write_ply(&dir.join(format!("{stem}.ply")), &points, Some(&intensity))?;
         }
         if let Some(dir) = &dirs.tensors {
@@ -200,16 +199,15 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
                 config.model.network_height as usize,
                 config.model.network_width as usize,
             );
-            let output_tensor = estimator.last_output().to_vec();
+            npy::write_f32(
+                &dir.join(format!("{stem}.output.npy")),
+                &[1, 1, nh, nw],
+                estimator.last_output(),
+            )?;
             npy::write_f32(
                 &dir.join(format!("{stem}.input.npy")),
                 &[1, channels, nh, nw],
                 estimator.last_input(),
-            )?;
-            npy::write_f32(
-                &dir.join(format!("{stem}.output.npy")),
-                &[1, 1, nh, nw],
-                &output_tensor,
             )?;
         }
         written += 1;

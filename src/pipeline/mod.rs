@@ -297,36 +297,26 @@ impl InferenceWorker {
         )?;
         let cloud_time = cloud_started.elapsed();
         let postprocess_ns = (timings.postprocess + cloud_time).as_nanos() as u64;
-        {
-            let h = depth.header_mut();
-            h.frame_sequence = frame_header.sequence;
-            h.capture_timestamp_monotonic_ns = frame_header.capture_timestamp_monotonic_ns;
-            h.capture_timestamp_realtime_ns = frame_header.capture_timestamp_realtime_ns;
-            h.exposure_us = frame_header.exposure_us;
-            h.gain = frame_header.gain;
-            h.depth_kind = depth_kind as u32;
-            h.scale_units_per_m = 0.0;
-            h.set_model_id(model_id);
-            h.capture_to_inference_start_ns =
-                inference_start_ns.saturating_sub(frame_header.capture_timestamp_monotonic_ns);
-            h.inference_ns = timings.inference.as_nanos() as u64;
-            h.postprocess_ns = postprocess_ns;
+        // Depth and cloud headers share these fields by name.
+        macro_rules! stamp {
+            ($header:expr) => {{
+                let h = $header;
+                h.frame_sequence = frame_header.sequence;
+                h.capture_timestamp_monotonic_ns = frame_header.capture_timestamp_monotonic_ns;
+                h.capture_timestamp_realtime_ns = frame_header.capture_timestamp_realtime_ns;
+                h.exposure_us = frame_header.exposure_us;
+                h.gain = frame_header.gain;
+                h.depth_kind = depth_kind as u32;
+                h.scale_units_per_m = 0.0;
+                h.set_model_id(model_id);
+                h.capture_to_inference_start_ns =
+                    inference_start_ns.saturating_sub(frame_header.capture_timestamp_monotonic_ns);
+                h.inference_ns = timings.inference.as_nanos() as u64;
+                h.postprocess_ns = postprocess_ns;
+            }};
         }
-        {
-            let h = cloud.header_mut();
-            h.frame_sequence = frame_header.sequence;
-            h.capture_timestamp_monotonic_ns = frame_header.capture_timestamp_monotonic_ns;
-            h.capture_timestamp_realtime_ns = frame_header.capture_timestamp_realtime_ns;
-            h.exposure_us = frame_header.exposure_us;
-            h.gain = frame_header.gain;
-            h.depth_kind = depth_kind as u32;
-            h.scale_units_per_m = 0.0;
-            h.set_model_id(model_id);
-            h.capture_to_inference_start_ns =
-                inference_start_ns.saturating_sub(frame_header.capture_timestamp_monotonic_ns);
-            h.inference_ns = timings.inference.as_nanos() as u64;
-            h.postprocess_ns = postprocess_ns;
-        }
+        stamp!(depth.header_mut());
+        stamp!(cloud.header_mut());
         let publish_started = Instant::now();
         depth.send()?;
         cloud.send()?;

@@ -7,17 +7,10 @@ use std::time::{Duration, Instant};
 
 use fisheye_depth_client::Client;
 
-use crate::common::repo_path;
+use crate::common::{repo_path, unique_prefix};
 
 /// Only a bound on how long a broken test hangs, never an assertion on speed.
 const DEADLINE: Duration = Duration::from_secs(60);
-
-fn unique_prefix(test: &str) -> String {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.subsec_nanos());
-    format!("fisheye-depth-test-{test}-{}-{nanos}", std::process::id())
-}
 
 fn binary() -> Command {
     let mut command = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"));

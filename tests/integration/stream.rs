@@ -9,6 +9,8 @@ use fisheye_depth::publish::{CameraPublishers, CameraStreamSpec, StreamNode, Str
 use fisheye_depth_client::wire::{Calibration, DepthKind, WireError};
 use fisheye_depth_client::{Client, ClientError};
 
+use crate::common::unique_prefix;
+
 const CAMERA: &str = "cam0";
 const WIDTH: u32 = 32;
 const HEIGHT: u32 = 20;
@@ -19,13 +21,6 @@ const ROLE: &str = "FISHEYE_DEPTH_STREAM_TEST_ROLE";
 const PREFIX: &str = "FISHEYE_DEPTH_STREAM_TEST_PREFIX";
 const COUNT: &str = "FISHEYE_DEPTH_STREAM_TEST_COUNT";
 const SUBSCRIBERS: &str = "FISHEYE_DEPTH_STREAM_TEST_SUBSCRIBERS";
-
-fn unique_prefix(test: &str) -> String {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.subsec_nanos());
-    format!("fisheye-depth-test-{test}-{}-{nanos}", std::process::id())
-}
 
 fn settings(prefix: &str) -> StreamSettings {
     StreamSettings {

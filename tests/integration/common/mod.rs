@@ -55,3 +55,11 @@ impl SeededRng {
         lo + (hi - lo) * unit
     }
 }
+
+/// A service-name prefix no other test (or run) uses, so tests run in parallel.
+pub fn unique_prefix(test: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    format!("fisheye-depth-test-{test}-{}-{nanos}", std::process::id())
+}
