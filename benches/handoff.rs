@@ -1,17 +1,21 @@
 //! Publish -> receive latency of the shared-memory streams, next to a plain memcpy of the same
 //! payload: `cargo bench --bench handoff [-- messages]`.
 //!
-//! Cross-thread (publisher thread, subscriber thread using the client SDK, each with its own
-//! iceoryx2 node, through the same inter-process shared memory and wake-up path as between
-//! processes). Lock-step: the next message is sent after the previous one was received, so the
-//! figure is the hand-off itself, not queueing. Latency runs from just before `send` (the payload
-//! already written in place) to `recv` returning a validated message in the subscriber.
-//! Percentiles, not means: the tail is what a 30 fps pipeline feels.
+//! Two set-ups: cross-process (the subscriber is this bench binary started again as a child
+//! process, using the client SDK) and cross-thread (a subscriber thread with its own iceoryx2
+//! node). Lock-step: the next message is sent after the previous one was received, so the figure
+//! is the hand-off itself, not queueing. Latency runs from just before `send` (the payload already
+//! written in place) to `recv` returning a validated message in the subscriber, on
+//! CLOCK_MONOTONIC, which all processes share. Percentiles, not means: the tail is what a 30 fps
+//! pipeline feels.
 
 use std::hint::black_box;
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use fisheye_depth::pipeline::monotonic_ns;
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode, StreamSettings};
 use fisheye_depth_client::wire::DepthKind;
 use fisheye_depth_client::Client;
@@ -58,16 +62,116 @@ enum Kind {
     Cloud,
 }
 
-fn handoff_ns(kind: Kind, messages: usize) -> Vec<u64> {
-    let prefix = format!("fisheye-depth-bench-{}", std::process::id());
-    let spec = CameraStreamSpec {
+impl Kind {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Frame => "frame",
+            Self::Depth => "depth",
+            Self::Cloud => "cloud",
+        }
+    }
+
+    fn parse(name: &str) -> Option<Self> {
+        [Self::Frame, Self::Depth, Self::Cloud]
+            .into_iter()
+            .find(|kind| kind.name() == name)
+    }
+}
+
+fn spec() -> CameraStreamSpec {
+    CameraStreamSpec {
         camera: CAMERA.into(),
         width: WIDTH,
         height: HEIGHT,
         depth_kind: DepthKind::Z,
         cloud_stride: 1,
+    }
+}
+
+/// Set in the child process: `<kind> <prefix> <messages>`.
+const SUBSCRIBER_ROLE: &str = "FISHEYE_DEPTH_HANDOFF_SUBSCRIBER";
+
+/// The child: subscribe, say `ready`, then answer every message with its latency in ns (the
+/// answer is also the parent's cue to send the next).
+fn subscriber_process(role: &str) {
+    let mut words = role.split_whitespace();
+    let (Some(kind), Some(prefix), Some(messages)) = (
+        words.next().and_then(Kind::parse),
+        words.next(),
+        words.next().and_then(|n| n.parse::<usize>().ok()),
+    ) else {
+        panic!("bad {SUBSCRIBER_ROLE}: {role}");
     };
-    let base = Instant::now();
+    let client = Client::new(prefix).expect("client");
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    let timeout = Duration::from_secs(5);
+    macro_rules! answer_loop {
+        ($subscriber:expr) => {{
+            let mut subscriber = $subscriber.expect("subscriber");
+            while !subscriber.is_connected() {
+                let _ = subscriber.try_recv();
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            writeln!(out, "ready").expect("stdout");
+            out.flush().expect("stdout");
+            for _ in 0..messages {
+                let message = subscriber.recv(timeout).expect("recv").expect("in time");
+                let received_ns = monotonic_ns();
+                black_box(message.data()[0]);
+                let sent_ns = message.header().capture_timestamp_monotonic_ns;
+                drop(message);
+                writeln!(out, "{}", received_ns - sent_ns).expect("stdout");
+                out.flush().expect("stdout");
+            }
+        }};
+    }
+    match kind {
+        Kind::Frame => answer_loop!(client.frames(CAMERA)),
+        Kind::Depth => answer_loop!(client.depth(CAMERA)),
+        Kind::Cloud => answer_loop!(client.cloud(CAMERA)),
+    }
+}
+
+fn cross_process_ns(kind: Kind, messages: usize) -> Vec<u64> {
+    let prefix = format!("fisheye-depth-bench-process-{}", std::process::id());
+    let node = StreamNode::new(StreamSettings::with_prefix(&prefix)).expect("node");
+    let publishers = node.camera(&spec()).expect("camera");
+    let mut child = Command::new(std::env::current_exe().expect("bench binary"))
+        .env(
+            SUBSCRIBER_ROLE,
+            format!("{} {prefix} {messages}", kind.name()),
+        )
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("subscriber process");
+    let mut answers = BufReader::new(child.stdout.take().expect("stdout")).lines();
+    let mut next_answer = || answers.next().expect("answer").expect("answer line");
+    assert_eq!(next_answer(), "ready");
+    let mut latencies = Vec::with_capacity(messages);
+    macro_rules! send_loop {
+        ($publisher:expr) => {{
+            for _ in 0..messages {
+                let mut loan = $publisher.loan().expect("loan");
+                loan.payload_mut()[0] = Default::default();
+                loan.header_mut().capture_timestamp_monotonic_ns = monotonic_ns();
+                loan.send().expect("send");
+                latencies.push(next_answer().parse().expect("latency"));
+            }
+        }};
+    }
+    match kind {
+        Kind::Frame => send_loop!(publishers.frame),
+        Kind::Depth => send_loop!(publishers.depth),
+        Kind::Cloud => send_loop!(publishers.cloud),
+    }
+    assert!(child.wait().expect("subscriber exits").success());
+    latencies
+}
+
+fn cross_thread_ns(kind: Kind, messages: usize) -> Vec<u64> {
+    let prefix = format!("fisheye-depth-bench-thread-{}", std::process::id());
+    let spec = spec();
     let (ready_tx, ready_rx) = mpsc::sync_channel::<()>(1);
     let (received_tx, received_rx) = mpsc::sync_channel::<u64>(1);
 
@@ -86,7 +190,7 @@ fn handoff_ns(kind: Kind, messages: usize) -> Vec<u64> {
                 ready_tx.send(()).expect("ready");
                 for _ in 0..messages {
                     let message = subscriber.recv(timeout).expect("recv").expect("in time");
-                    let received_ns = base.elapsed().as_nanos() as u64;
+                    let received_ns = monotonic_ns();
                     black_box(message.data()[0]);
                     let sent_ns = message.header().capture_timestamp_monotonic_ns;
                     drop(message);
@@ -110,7 +214,7 @@ fn handoff_ns(kind: Kind, messages: usize) -> Vec<u64> {
             for _ in 0..messages {
                 let mut loan = $publisher.loan().expect("loan");
                 loan.payload_mut()[0] = Default::default();
-                loan.header_mut().capture_timestamp_monotonic_ns = base.elapsed().as_nanos() as u64;
+                loan.header_mut().capture_timestamp_monotonic_ns = monotonic_ns();
                 loan.send().expect("send");
                 latencies.push(received_rx.recv().expect("latency"));
             }
@@ -126,6 +230,10 @@ fn handoff_ns(kind: Kind, messages: usize) -> Vec<u64> {
 }
 
 fn main() {
+    if let Ok(role) = std::env::var(SUBSCRIBER_ROLE) {
+        subscriber_process(&role);
+        return;
+    }
     // `cargo bench` passes `--bench`; a number sets the message count.
     let messages = std::env::args()
         .skip(1)
@@ -138,7 +246,16 @@ fn main() {
         ("depth f32", Kind::Depth, pixels * 4),
         ("cloud xyz f32", Kind::Cloud, pixels * 12),
     ] {
-        report(&format!("shm {name}"), bytes, handoff_ns(kind, messages));
+        report(
+            &format!("process {name}"),
+            bytes,
+            cross_process_ns(kind, messages),
+        );
+        report(
+            &format!("thread {name}"),
+            bytes,
+            cross_thread_ns(kind, messages),
+        );
         report(&format!("memcpy {name}"), bytes, memcpy_ns(bytes, messages));
     }
 }

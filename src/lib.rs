@@ -2,6 +2,7 @@
 //!
 //! See ARCHITECTURE.md for the data flow and the code map.
 
+pub mod allocations;
 pub mod calibration;
 pub mod camera;
 pub mod capture;

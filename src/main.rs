@@ -6,6 +6,11 @@ use clap::Parser;
 
 mod cli;
 
+// Counts allocations so that `bench` can report them per frame (a few atomic adds each).
+#[global_allocator]
+static ALLOCATOR: fisheye_depth::allocations::CountingAllocator =
+    fisheye_depth::allocations::CountingAllocator;
+
 fn main() -> ExitCode {
     let args = cli::Args::parse();
     if let Err(error) = cli::init_logging(args.log_format) {

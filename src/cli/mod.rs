@@ -9,6 +9,7 @@ mod calib;
 mod cloud;
 mod echo;
 mod infer;
+mod record;
 mod run;
 mod source;
 mod synth;
@@ -50,8 +51,17 @@ pub enum Command {
     /// The daemon: capture, depth and point clouds for every camera of the config, published
     /// over iceoryx2 shared memory until SIGINT or SIGTERM.
     Run(run::RunArgs),
+    /// The capture half of the daemon alone: frames and calibration of every camera, for an
+    /// `infer-worker` and other readers (a SLAM) in other processes.
+    Capture(run::CaptureArgs),
+    /// The inference half of the daemon alone: depth and clouds from the frames a `capture`
+    /// process publishes.
+    InferWorker(run::InferWorkerArgs),
     /// Print a line per message of one stream (frame, depth, cloud, calibration) of a camera.
     Echo(echo::EchoArgs),
+    /// Record the frames (and optionally depth) of running cameras into an MCAP file that
+    /// `--source FILE.mcap` replays.
+    Record(record::RecordArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -99,6 +109,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Infer(args) => infer::run(&args),
         Command::Cloud(args) => cloud::run(&args),
         Command::Run(args) => run::run(&args),
+        Command::Capture(args) => run::capture(&args),
+        Command::InferWorker(args) => run::infer_worker(&args),
         Command::Echo(args) => echo::run(&args),
+        Command::Record(args) => record::run(&args),
     }
 }

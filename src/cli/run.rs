@@ -1,5 +1,6 @@
-//! `run`: the daemon. Per camera a capture thread and an inference worker, publishing frames,
-//! depth, clouds and calibration over iceoryx2 until SIGINT or SIGTERM.
+//! `run`, `capture` and `infer-worker`: the daemon. Per camera a capture thread (source -> frame
+//! service) and an inference worker (frame service -> depth and cloud services), in one process
+//! (`run`) or split over two (`capture`, `infer-worker`), until SIGINT or SIGTERM.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,28 +10,34 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use clap::Args;
+use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::camera::RayTable;
+use fisheye_depth::config::Config;
 use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{calibration_message, CaptureLoop, InferenceWorker, Pacing};
-use fisheye_depth::publish::{CameraStreamSpec, StreamNode, StreamSettings};
+use fisheye_depth::publish::{CameraStreamSpec, StreamNode};
 
 use super::infer::{load_config, warn_if_untrained, BackendArg};
 use super::source;
 
+/// What every process of the daemon shares.
 #[derive(Debug, Args)]
-pub struct RunArgs {
+pub struct ServiceArgs {
     /// Config file (default: the built-in synthetic camera and the default student).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Service-name prefix (overrides the config's `streams.prefix`, default `fisheye-depth`).
+    #[arg(long)]
+    pub prefix: Option<String>,
+}
+
+/// Where frames come from and how fast.
+#[derive(Debug, Args)]
+pub struct SourceArgs {
     /// Source of a single-camera config: `synthetic`, `synthetic:<condition>` or a recording.
     /// Every camera of the config uses the synthetic camera when absent.
     #[arg(long)]
     pub source: Option<String>,
-    /// Model file (overrides the config's `model.path`).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    #[arg(long, value_enum)]
-    pub backend: Option<BackendArg>,
     /// Stop each camera after this many frames (default: run until SIGINT / SIGTERM).
     #[arg(long)]
     pub frames: Option<u64>,
@@ -40,22 +47,88 @@ pub struct RunArgs {
     /// Start a recording again at its end.
     #[arg(long = "loop")]
     pub repeat: bool,
-    /// Service-name prefix (default `fisheye-depth`); tests use their own.
-    #[arg(long, default_value = fisheye_depth_wire::SERVICE_PREFIX)]
-    pub prefix: String,
-    /// Point cloud decimation stride.
-    #[arg(long, default_value_t = 1)]
-    pub cloud_stride: u32,
     /// Seed of the synthetic source.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }
 
-// One straight sequence: signals, node, then per camera its services and two threads.
-#[allow(clippy::too_many_lines)]
+/// The depth model and what is published from it.
+#[derive(Debug, Args)]
+pub struct ModelArgs {
+    /// Model file (overrides the config's `model.path`).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendArg>,
+    /// Point cloud decimation stride (overrides the config's `streams.cloud-stride`).
+    #[arg(long)]
+    pub cloud_stride: Option<u32>,
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub service: ServiceArgs,
+    #[command(flatten)]
+    pub source: SourceArgs,
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct CaptureArgs {
+    #[command(flatten)]
+    pub service: ServiceArgs,
+    #[command(flatten)]
+    pub source: SourceArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct InferWorkerArgs {
+    #[command(flatten)]
+    pub service: ServiceArgs,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Stop each camera's worker after this many depth maps (default: until SIGINT / SIGTERM).
+    #[arg(long)]
+    pub frames: Option<u64>,
+}
+
 pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
-    let config = load_config(args.config.as_deref(), args.model.as_deref(), args.backend)?;
-    if args.source.is_some() && config.cameras.len() > 1 {
+    serve(&args.service, Some(&args.source), Some((&args.model, None)))
+}
+
+pub fn capture(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
+    serve(&args.service, Some(&args.source), None)
+}
+
+pub fn infer_worker(args: &InferWorkerArgs) -> anyhow::Result<ExitCode> {
+    serve(&args.service, None, Some((&args.model, args.frames)))
+}
+
+/// The threads of one daemon process: capture threads when `source` is given, inference workers
+/// when `model` is (with a limit on their outputs).
+fn serve(
+    service: &ServiceArgs,
+    source: Option<&SourceArgs>,
+    model: Option<(&ModelArgs, Option<u64>)>,
+) -> anyhow::Result<ExitCode> {
+    let model_args = model.map(|(args, _)| args);
+    let mut config = load_config(
+        service.config.as_deref(),
+        model_args.and_then(|m| m.model.as_deref()),
+        model_args.and_then(|m| m.backend),
+    )?;
+    if let Some(prefix) = &service.prefix {
+        prefix.clone_into(&mut config.streams.service_prefix);
+    }
+    if let Some(stride) = model_args.and_then(|m| m.cloud_stride) {
+        if stride == 0 {
+            bail!("--cloud-stride must be at least 1");
+        }
+        config.cloud_stride = stride;
+    }
+    if source.is_some_and(|s| s.source.is_some()) && config.cameras.len() > 1 {
         bail!(
             "--source names one source but the config has {} cameras; give each camera its source in the config",
             config.cameras.len()
@@ -66,9 +139,16 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .context("cannot install the signal handlers")?;
     }
-    warn_if_untrained(&config.model);
-    let mut settings = StreamSettings::with_prefix(&args.prefix);
-    settings.node_name = format!("fisheye-depth-{}", std::process::id());
+    if model.is_some() {
+        warn_if_untrained(&config.model);
+    }
+    let role = match (source.is_some(), model.is_some()) {
+        (true, true) => "daemon",
+        (true, false) => "capture",
+        _ => "infer-worker",
+    };
+    let mut settings = config.streams.clone();
+    settings.node_name = format!("fisheye-depth-{role}-{}", std::process::id());
     let node = Arc::new(StreamNode::new(settings).context("cannot start the iceoryx2 node")?);
     let mut threads = Vec::new();
     for (index, camera) in config.cameras.iter().enumerate() {
@@ -77,80 +157,52 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             width: camera.model.width(),
             height: camera.model.height(),
             depth_kind: config.model.depth_kind,
-            cloud_stride: args.cloud_stride,
+            cloud_stride: config.cloud_stride,
         };
-        let publishers = node
-            .camera(&spec)
-            .with_context(|| format!("camera `{}`", camera.name))?;
-        tracing::info!(
-            camera = %camera.name,
-            shared_memory_mb = format!("{:.1}", publishers.budget.total_bytes() as f64 / 1e6),
-            "services created"
-        );
-        let rays = RayTable::new(&camera.model);
-        let estimator = DepthEstimator::new(&camera.model, &rays, &config.model)
-            .with_context(|| format!("camera `{}`: cannot load the depth model", camera.name))?;
-        let source_spec = args
-            .source
-            .clone()
-            .unwrap_or_else(|| "synthetic".to_owned());
-        let source = source::open(&source_spec, &camera.model, None, args.seed + index as u64)?;
-        let capture = CaptureLoop {
-            camera: camera.name.clone(),
-            source,
-            frames: publishers.frame,
-            calibration: publishers.calibration,
-            calibration_message: calibration_message(camera),
-            pacing: if args.max_rate {
-                Pacing::Max
-            } else {
-                Pacing::Realtime
-            },
-            repeat: args.repeat,
-            max_frames: args.frames,
-        };
-        let worker = InferenceWorker {
-            camera: camera.name.clone(),
-            node: Arc::clone(&node),
-            estimator,
-            rays,
-            depth: publishers.depth,
-            cloud: publishers.cloud,
-            cloud_stride: args.cloud_stride,
-        };
+        // Without a capture thread here, the worker must not wait for one to finish.
         let capture_done = Arc::new(AtomicBool::new(false));
-        let (stop_capture, done) = (Arc::clone(&stop), Arc::clone(&capture_done));
-        let name = camera.name.clone();
-        threads.push(
-            std::thread::Builder::new()
-                .name(format!("capture-{name}"))
-                .spawn(move || {
-                    let report = capture.run(&stop_capture);
-                    done.store(true, Ordering::Release);
-                    tracing::info!(camera = %name, frames = report.frames, errors = report.source_errors, "capture stopped");
-                })?,
-        );
-        let (stop_worker, name) = (Arc::clone(&stop), camera.name.clone());
-        threads.push(
-            std::thread::Builder::new()
-                .name(format!("infer-{name}"))
-                .spawn(move || {
-                    let report = worker.run(&stop_worker, &capture_done);
-                    tracing::info!(
-                        camera = %name,
-                        frames_in = report.frames_in,
-                        frames_out = report.frames_out,
-                        skipped = report.skipped,
-                        errors = report.errors,
-                        "inference stopped"
-                    );
-                })?,
-        );
+        if let Some(source_args) = source {
+            let capture = capture_loop(&node, &spec, camera, source_args, index)?;
+            let (stop, done, name) = (
+                Arc::clone(&stop),
+                Arc::clone(&capture_done),
+                spec.camera.clone(),
+            );
+            threads.push(
+                std::thread::Builder::new()
+                    .name(format!("capture-{name}"))
+                    .spawn(move || {
+                        let report = capture.run(&stop);
+                        done.store(true, Ordering::Release);
+                        tracing::info!(camera = %name, frames = report.frames, errors = report.source_errors, "capture stopped");
+                    })?,
+            );
+        }
+        if let Some((_, max_frames)) = model {
+            let worker = inference_worker(&node, &spec, camera, &config, max_frames)?;
+            let (stop, name) = (Arc::clone(&stop), spec.camera.clone());
+            threads.push(
+                std::thread::Builder::new()
+                    .name(format!("infer-{name}"))
+                    .spawn(move || {
+                        let report = worker.run(&stop, &capture_done);
+                        tracing::info!(
+                            camera = %name,
+                            frames_in = report.frames_in,
+                            frames_out = report.frames_out,
+                            skipped = report.skipped,
+                            errors = report.errors,
+                            "inference stopped"
+                        );
+                    })?,
+            );
+        }
     }
     tracing::info!(
+        role,
         cameras = config.cameras.len(),
-        prefix = %args.prefix,
-        "fisheye-depth daemon running; SIGINT or SIGTERM stops it"
+        prefix = %config.streams.service_prefix,
+        "fisheye-depth running; SIGINT or SIGTERM stops it"
     );
     for thread in threads {
         if thread.join().is_err() {
@@ -163,4 +215,57 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     // Give subscribers a moment to take the last samples before the services go.
     std::thread::sleep(Duration::from_millis(50));
     Ok(ExitCode::SUCCESS)
+}
+
+fn capture_loop(
+    node: &StreamNode,
+    spec: &CameraStreamSpec,
+    camera: &RigCamera,
+    args: &SourceArgs,
+    index: usize,
+) -> anyhow::Result<CaptureLoop> {
+    let publishers = node
+        .capture_publishers(spec)
+        .with_context(|| format!("camera `{}`", camera.name))?;
+    let source_spec = args.source.as_deref().unwrap_or("synthetic");
+    let source = source::open(source_spec, &camera.model, None, args.seed + index as u64)?;
+    Ok(CaptureLoop {
+        camera: camera.name.clone(),
+        source,
+        frames: publishers.frame,
+        calibration: publishers.calibration,
+        calibration_message: calibration_message(camera),
+        pacing: if args.max_rate {
+            Pacing::Max
+        } else {
+            Pacing::Realtime
+        },
+        repeat: args.repeat,
+        max_frames: args.frames,
+    })
+}
+
+fn inference_worker(
+    node: &Arc<StreamNode>,
+    spec: &CameraStreamSpec,
+    camera: &RigCamera,
+    config: &Config,
+    max_frames: Option<u64>,
+) -> anyhow::Result<InferenceWorker> {
+    let publishers = node
+        .depth_publishers(spec)
+        .with_context(|| format!("camera `{}`", camera.name))?;
+    let rays = RayTable::new(&camera.model);
+    let estimator = DepthEstimator::new(&camera.model, &rays, &config.model)
+        .with_context(|| format!("camera `{}`: cannot load the depth model", camera.name))?;
+    Ok(InferenceWorker {
+        camera: camera.name.clone(),
+        node: Arc::clone(node),
+        estimator,
+        rays,
+        depth: publishers.depth,
+        cloud: publishers.cloud,
+        cloud_stride: config.cloud_stride,
+        max_frames,
+    })
 }

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::calibration::{self, CalibrationError, RigCamera};
 use crate::camera::{KannalaBrandt, KannalaBrandtParams};
 use crate::infer::{Backend, DepthKind, FrameFit, InputChannels, ModelSettings};
+use crate::publish::StreamSettings;
 
 /// A quaternion whose norm is this far from 1 is refused rather than silently normalised.
 const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
@@ -22,6 +23,8 @@ pub struct RawConfig {
     pub cameras: Vec<RawCamera>,
     #[serde(default)]
     pub model: RawModel,
+    #[serde(default)]
+    pub streams: RawStreams,
 }
 
 impl Default for RawConfig {
@@ -29,6 +32,43 @@ impl Default for RawConfig {
         Self {
             cameras: default_cameras(),
             model: RawModel::default(),
+            streams: RawStreams::default(),
+        }
+    }
+}
+
+/// The `[streams]` section: the shared-memory services. iceoryx2 preallocates every sample these
+/// counts allow when a service is created; the daemon logs the resulting budget at start.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct RawStreams {
+    /// Services are named `<prefix>/<camera>/<stream>`.
+    pub prefix: String,
+    /// Subscribers one stream accepts at once.
+    pub max_subscribers: usize,
+    /// Samples queued per subscriber; when full, the oldest is overwritten (latest wins).
+    pub subscriber_buffer_size: usize,
+    /// Samples a subscriber may hold at once.
+    pub subscriber_max_borrowed_samples: usize,
+    /// Frame, depth and cloud samples a late subscriber gets at once (0: none).
+    pub history_size: usize,
+    /// Processes that may open one service.
+    pub max_nodes: usize,
+    /// Point cloud decimation: one point every `cloud-stride` pixels in each direction.
+    pub cloud_stride: u32,
+}
+
+impl Default for RawStreams {
+    fn default() -> Self {
+        let settings = StreamSettings::default();
+        Self {
+            prefix: settings.service_prefix,
+            max_subscribers: settings.max_subscribers,
+            subscriber_buffer_size: settings.subscriber_buffer_size,
+            subscriber_max_borrowed_samples: settings.subscriber_max_borrowed_samples,
+            history_size: settings.data_history_size,
+            max_nodes: settings.max_nodes,
+            cloud_stride: 1,
         }
     }
 }
@@ -151,6 +191,10 @@ pub struct Config {
     pub path: Option<PathBuf>,
     pub cameras: Vec<RigCamera>,
     pub model: ModelSettings,
+    /// The shared-memory services (the node name is set by the process that opens them).
+    pub streams: StreamSettings,
+    /// Point cloud decimation stride (1 = every pixel).
+    pub cloud_stride: u32,
 }
 
 /// Why a config file could not be used. Every variant names the file.
@@ -240,10 +284,13 @@ impl Config {
             cameras.push(validated);
         }
         let model = validate_model(&raw.model, &shown, base_dir)?;
+        let streams = validate_streams(&raw.streams, &shown)?;
         Ok(Self {
             path: path.map(Path::to_owned),
             cameras,
             model,
+            streams,
+            cloud_stride: raw.streams.cloud_stride,
         })
     }
 
@@ -257,6 +304,59 @@ impl Config {
              # `calibration-file = \"...\"` naming a Kalibr, EuRoC, OpenCV, ROS or Basalt calibration.\n\n{body}"
         )
     }
+}
+
+fn validate_streams(raw: &RawStreams, path: &Path) -> Result<StreamSettings, ConfigError> {
+    let bad = |field: &str, expected: &'static str, found: String| ConfigError::BadField {
+        path: path.to_owned(),
+        field: format!("streams.{field}"),
+        expected,
+        found,
+    };
+    let valid_prefix = !raw.prefix.is_empty()
+        && raw.prefix.len() <= 64
+        && raw
+            .prefix
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '/'));
+    if !valid_prefix {
+        return Err(bad(
+            "prefix",
+            "1 to 64 letters, digits, '_', '-' or '/'",
+            format!("{:?}", raw.prefix),
+        ));
+    }
+    for (field, value, range, expected) in [
+        ("max-subscribers", raw.max_subscribers, 1..=64, "1 to 64"),
+        (
+            "subscriber-buffer-size",
+            raw.subscriber_buffer_size,
+            1..=16,
+            "1 to 16",
+        ),
+        (
+            "subscriber-max-borrowed-samples",
+            raw.subscriber_max_borrowed_samples,
+            1..=16,
+            "1 to 16",
+        ),
+        ("history-size", raw.history_size, 0..=16, "0 to 16"),
+        ("max-nodes", raw.max_nodes, 2..=64, "2 to 64"),
+        ("cloud-stride", raw.cloud_stride as usize, 1..=64, "1 to 64"),
+    ] {
+        if !range.contains(&value) {
+            return Err(bad(field, expected, value.to_string()));
+        }
+    }
+    Ok(StreamSettings {
+        service_prefix: raw.prefix.clone(),
+        max_subscribers: raw.max_subscribers,
+        subscriber_buffer_size: raw.subscriber_buffer_size,
+        subscriber_max_borrowed_samples: raw.subscriber_max_borrowed_samples,
+        data_history_size: raw.history_size,
+        max_nodes: raw.max_nodes,
+        ..StreamSettings::default()
+    })
 }
 
 fn validate_camera(
@@ -556,5 +656,25 @@ mod tests {
             message.contains("cam0") && message.contains("fx"),
             "{message}"
         );
+    }
+
+    #[test]
+    fn streams_section_sets_the_service_sizes_and_is_bounded() {
+        let text = "[streams]\nmax-subscribers = 4\nhistory-size = 1\ncloud-stride = 2\n";
+        let config = Config::parse(text, Path::new("x.toml")).expect("valid");
+        assert_eq!(config.streams.max_subscribers, 4);
+        assert_eq!(config.streams.data_history_size, 1);
+        assert_eq!(config.cloud_stride, 2);
+        let message = Config::parse("[streams]\nmax-subscribers = 0\n", Path::new("x.toml"))
+            .expect_err("must fail")
+            .to_string();
+        assert!(
+            message.contains("streams.max-subscribers") && message.contains("1 to 64"),
+            "{message}"
+        );
+        let message = Config::parse("[streams]\nprefix = \"a b\"\n", Path::new("x.toml"))
+            .expect_err("must fail")
+            .to_string();
+        assert!(message.contains("streams.prefix"), "{message}");
     }
 }

@@ -94,74 +94,119 @@ pub struct CaptureLoop {
     pub max_frames: Option<u64>,
 }
 
+/// What one capture step did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CaptureStep {
+    /// A frame was sent.
+    Sent,
+    /// Something failed (counted in the report); the loop goes on after a back-off.
+    Failed,
+    /// The source ended and was started again (`repeat`).
+    Rewound,
+    /// The source has no more frames.
+    Ended,
+}
+
+/// What the capture loop keeps between steps.
+#[derive(Debug)]
+pub struct CaptureState {
+    pub report: CaptureReport,
+    started: Instant,
+    first_timestamp_ns: Option<u64>,
+    width: u32,
+    height: u32,
+}
+
 impl CaptureLoop {
     pub fn run(mut self, stop: &AtomicBool) -> CaptureReport {
-        let mut report = CaptureReport::default();
+        let mut state = self.start();
+        let mut rewound_without_frame = false;
+        while !stop.load(Ordering::Relaxed) {
+            if self.max_frames.is_some_and(|n| state.report.frames >= n) {
+                break;
+            }
+            match self.step(&mut state) {
+                CaptureStep::Sent => rewound_without_frame = false,
+                CaptureStep::Failed => std::thread::sleep(SOURCE_RETRY),
+                // A source that ends again right after a rewind has no frames at all.
+                CaptureStep::Rewound if rewound_without_frame => break,
+                CaptureStep::Rewound => rewound_without_frame = true,
+                CaptureStep::Ended => break,
+            }
+        }
+        state.report
+    }
+
+    /// Publishes the calibration and returns the loop's state.
+    pub fn start(&mut self) -> CaptureState {
         if let Err(error) = self.calibration.publish(&self.calibration_message) {
             tracing::error!(camera = %self.camera, %error, "cannot publish the calibration");
         }
-        let (width, height) = (self.source.width(), self.source.height());
-        let started = Instant::now();
-        let mut first_timestamp_ns = None;
-        while !stop.load(Ordering::Relaxed) {
-            if self.max_frames.is_some_and(|n| report.frames >= n) {
-                break;
-            }
-            let mut loan = match self.frames.loan() {
-                Ok(loan) => loan,
-                Err(error) => {
-                    report.source_errors += 1;
-                    tracing::warn!(camera = %self.camera, %error, "cannot loan a frame sample");
-                    std::thread::sleep(SOURCE_RETRY);
-                    continue;
-                }
-            };
-            let meta = match self.source.next_frame(loan.payload_mut()) {
-                Ok(Next::Frame(meta)) => meta,
-                Ok(Next::EndOfStream) => {
-                    if self.repeat && self.source.rewind().is_ok() {
-                        first_timestamp_ns = None;
-                        continue;
-                    }
-                    tracing::info!(camera = %self.camera, frames = report.frames, "source ended");
-                    break;
-                }
-                Err(error) => {
-                    report.source_errors += 1;
-                    tracing::warn!(camera = %self.camera, %error, "source failed; retrying");
-                    std::thread::sleep(SOURCE_RETRY);
-                    continue;
-                }
-            };
-            if self.pacing == Pacing::Realtime {
-                let first = *first_timestamp_ns.get_or_insert(meta.timestamp_ns);
-                let due = Duration::from_nanos(meta.timestamp_ns.saturating_sub(first));
-                if let Some(wait) = due.checked_sub(started.elapsed()) {
-                    std::thread::sleep(wait);
-                }
-            }
-            *loan.header_mut() = FrameHeader {
-                capture_timestamp_monotonic_ns: monotonic_ns(),
-                capture_timestamp_realtime_ns: realtime_ns(),
-                exposure_us: meta.exposure_us.map_or(0, |e| e.round() as u32),
-                gain: meta.gain.unwrap_or(f32::NAN),
-                width,
-                height,
-                stride_bytes: width,
-                ..FrameHeader::default()
-            };
-            if let Err(error) = loan.send() {
-                report.source_errors += 1;
-                tracing::warn!(camera = %self.camera, %error, "cannot send a frame");
-                continue;
-            }
-            // Late subscribers get the calibration from the history on the next connection update.
-            if let Err(error) = self.calibration.deliver_history() {
-                tracing::debug!(camera = %self.camera, %error, "calibration history not delivered");
-            }
-            report.frames += 1;
+        CaptureState {
+            report: CaptureReport::default(),
+            started: Instant::now(),
+            first_timestamp_ns: None,
+            width: self.source.width(),
+            height: self.source.height(),
         }
-        report
+    }
+
+    /// One frame: loan a sample, let the source write the pixels straight into it, stamp the
+    /// header, pace, send.
+    pub fn step(&mut self, state: &mut CaptureState) -> CaptureStep {
+        let mut loan = match self.frames.loan() {
+            Ok(loan) => loan,
+            Err(error) => {
+                state.report.source_errors += 1;
+                tracing::warn!(camera = %self.camera, %error, "cannot loan a frame sample");
+                return CaptureStep::Failed;
+            }
+        };
+        let meta = match self.source.next_frame(loan.payload_mut()) {
+            Ok(Next::Frame(meta)) => meta,
+            Ok(Next::EndOfStream) => {
+                if self.repeat && self.source.rewind().is_ok() {
+                    state.first_timestamp_ns = None;
+                    state.started = Instant::now();
+                    return CaptureStep::Rewound;
+                }
+                tracing::info!(camera = %self.camera, frames = state.report.frames, "source ended");
+                return CaptureStep::Ended;
+            }
+            Err(error) => {
+                state.report.source_errors += 1;
+                tracing::warn!(camera = %self.camera, %error, "source failed; retrying");
+                return CaptureStep::Failed;
+            }
+        };
+        if self.pacing == Pacing::Realtime {
+            let first = *state.first_timestamp_ns.get_or_insert(meta.timestamp_ns);
+            let due = Duration::from_nanos(meta.timestamp_ns.saturating_sub(first));
+            if let Some(wait) = due.checked_sub(state.started.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        *loan.header_mut() = FrameHeader {
+            capture_timestamp_monotonic_ns: monotonic_ns(),
+            capture_timestamp_realtime_ns: realtime_ns(),
+            exposure_us: meta.exposure_us.map_or(0, |e| e.round() as u32),
+            gain: meta.gain.unwrap_or(f32::NAN),
+            width: state.width,
+            height: state.height,
+            stride_bytes: state.width,
+            ..FrameHeader::default()
+        };
+        if let Err(error) = loan.send() {
+            state.report.source_errors += 1;
+            tracing::warn!(camera = %self.camera, %error, "cannot send a frame");
+            return CaptureStep::Failed;
+        }
+        // Late subscribers get the calibration from the history on the next connection update.
+        if let Err(error) = self.calibration.deliver_history() {
+            tracing::debug!(camera = %self.camera, %error, "calibration history not delivered");
+        }
+        state.report.frames += 1;
+        CaptureStep::Sent
     }
 }
 
@@ -195,13 +240,27 @@ pub struct InferenceWorker {
     pub depth: DepthPublisher,
     pub cloud: CloudPublisher,
     pub cloud_stride: u32,
+    /// Stop after this many depth maps (`None`: until `stop`).
+    pub max_frames: Option<u64>,
+}
+
+/// What one worker step did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WorkerStep {
+    /// A frame became depth and a cloud, both sent.
+    Processed,
+    /// No frame came within the wait.
+    Idle,
+    /// Receiving or processing failed (counted in the report).
+    Failed,
 }
 
 impl InferenceWorker {
-    /// Runs until `stop`, or until `capture_done` is set and no frame is left.
+    /// Runs until `stop`, `max_frames` depth maps, or until `capture_done` is set and no frame
+    /// is left.
     pub fn run(mut self, stop: &AtomicBool, capture_done: &AtomicBool) -> WorkerReport {
         let mut report = WorkerReport::default();
-        let mut frames = match self.node.frame_subscriber(&self.camera) {
+        let mut frames = match self.subscribe() {
             Ok(frames) => frames,
             Err(error) => {
                 tracing::error!(camera = %self.camera, %error, "cannot subscribe to frames");
@@ -209,65 +268,31 @@ impl InferenceWorker {
                 return report;
             }
         };
-        let depth_kind = self.estimator.settings().depth_kind;
-        let model_id = self.estimator.runner().model_id().to_owned();
         let mut last_stats = Instant::now();
-        let mut window_frames = (0u64, 0u64);
+        let mut window_start = (0u64, 0u64);
         while !stop.load(Ordering::Relaxed) {
-            let frame = match frames.recv_latest(WORKER_WAIT) {
-                Ok(Some(frame)) => frame,
-                Ok(None) => {
-                    if capture_done.load(Ordering::Acquire) {
-                        break;
-                    }
-                    continue;
-                }
-                Err(error) => {
-                    report.errors += 1;
-                    tracing::warn!(camera = %self.camera, %error, "frame receive failed");
-                    std::thread::sleep(WORKER_WAIT);
-                    continue;
-                }
-            };
-            let inference_start_ns = monotonic_ns();
-            let header = *frame.header();
-            report.frames_in += 1;
-            let processed = self.process(
-                &header,
-                frame.data(),
-                (depth_kind, &model_id),
-                inference_start_ns,
-                &mut report.stages,
-            );
-            match processed {
-                Ok(()) => {
-                    report.frames_out += 1;
-                    let end_to_end =
-                        monotonic_ns().saturating_sub(header.capture_timestamp_monotonic_ns);
-                    report.stages.end_to_end.push_ns(end_to_end);
-                    report.stages.handoff.push_ns(
-                        inference_start_ns.saturating_sub(header.capture_timestamp_monotonic_ns),
-                    );
-                }
-                Err(error) => {
-                    report.errors += 1;
-                    tracing::warn!(camera = %self.camera, frame = header.sequence, %error, "frame dropped");
-                }
+            if self.max_frames.is_some_and(|n| report.frames_out >= n) {
+                break;
             }
-            drop(frame);
+            match self.step(&mut frames, WORKER_WAIT, &mut report) {
+                WorkerStep::Idle if capture_done.load(Ordering::Acquire) => break,
+                WorkerStep::Processed | WorkerStep::Idle => {}
+                WorkerStep::Failed => std::thread::sleep(WORKER_WAIT),
+            }
             if last_stats.elapsed() >= STATS_INTERVAL {
                 let seconds = last_stats.elapsed().as_secs_f64();
                 let stats = frames.stats();
                 let skipped = stats.skipped + stats.lost;
+                let frames_seen = report.frames_in + skipped;
                 tracing::info!(
                     camera = %self.camera,
-                    fps_in = format!("{:.1}", (report.frames_in - window_frames.0 + skipped - window_frames.1) as f64 / seconds),
-                    fps_out = format!("{:.1}", (report.frames_out - window_frames.0) as f64 / seconds),
+                    fps_in = format!("{:.1}", (frames_seen - window_start.0) as f64 / seconds),
+                    fps_out = format!("{:.1}", (report.frames_out - window_start.1) as f64 / seconds),
                     skipped_total = skipped,
                     stages = %report.stages.summary(),
                     "stats"
                 );
-                window_frames = (report.frames_out, skipped);
+                window_start = (frames_seen, report.frames_out);
                 last_stats = Instant::now();
             }
         }
@@ -276,16 +301,68 @@ impl InferenceWorker {
         report
     }
 
+    /// The worker's frame subscriber.
+    pub fn subscribe(
+        &self,
+    ) -> Result<fisheye_depth_client::FrameSubscriber, fisheye_depth_client::ClientError> {
+        self.node.frame_subscriber(&self.camera)
+    }
+
+    /// Waits up to `wait` for the newest frame, turns it into depth and a cloud written straight
+    /// into loaned samples, and sends them.
+    pub fn step(
+        &mut self,
+        frames: &mut fisheye_depth_client::FrameSubscriber,
+        wait: Duration,
+        report: &mut WorkerReport,
+    ) -> WorkerStep {
+        let frame = match frames.recv_latest(wait) {
+            Ok(Some(frame)) => frame,
+            Ok(None) => return WorkerStep::Idle,
+            Err(error) => {
+                report.errors += 1;
+                tracing::warn!(camera = %self.camera, %error, "frame receive failed");
+                return WorkerStep::Failed;
+            }
+        };
+        let inference_start_ns = monotonic_ns();
+        let header = *frame.header();
+        report.frames_in += 1;
+        match self.process(
+            &header,
+            frame.data(),
+            inference_start_ns,
+            &mut report.stages,
+        ) {
+            Ok(()) => {
+                report.frames_out += 1;
+                let end_to_end =
+                    monotonic_ns().saturating_sub(header.capture_timestamp_monotonic_ns);
+                report.stages.end_to_end.push_ns(end_to_end);
+                report.stages.handoff.push_ns(
+                    inference_start_ns.saturating_sub(header.capture_timestamp_monotonic_ns),
+                );
+                WorkerStep::Processed
+            }
+            Err(error) => {
+                report.errors += 1;
+                tracing::warn!(camera = %self.camera, frame = header.sequence, %error, "frame dropped");
+                WorkerStep::Failed
+            }
+        }
+    }
+
     fn process(
         &mut self,
         frame_header: &FrameHeader,
         pixels: &[u8],
-        (depth_kind, model_id): (fisheye_depth_wire::DepthKind, &str),
         inference_start_ns: u64,
         stages: &mut StageStats,
     ) -> Result<(), FrameError> {
         let mut depth = self.depth.loan()?;
         let (timings, _stats) = self.estimator.estimate(pixels, depth.payload_mut())?;
+        let depth_kind = self.estimator.settings().depth_kind;
+        let model_id = self.estimator.runner().model_id();
         let cloud_started = Instant::now();
         let mut cloud = self.cloud.loan()?;
         unproject_depth(

@@ -59,6 +59,17 @@ pub enum PublishError {
          fisheye-depth instance?)"
     )]
     AlreadyPublished { camera: String, service: String },
+    #[error(
+        "camera {camera:?}: its streams need {needed_bytes} bytes of shared memory but {dir} has \
+         {available_bytes} free; lower [streams] max-subscribers / subscriber-buffer-size / \
+         history-size or cloud resolution (cloud-stride), or enlarge {dir}"
+    )]
+    SharedMemoryTooSmall {
+        camera: String,
+        needed_bytes: usize,
+        available_bytes: u64,
+        dir: &'static str,
+    },
     #[error("cannot create the publisher of {service:?}")]
     Publisher {
         service: String,

@@ -118,17 +118,29 @@ impl StreamNode {
     }
 
     /// Creates (or joins, when subscribers keep them alive across a restart) the four services of
-    /// one camera and their publishers.
+    /// one camera and their publishers (the daemon running capture and inference in one process).
     pub fn camera(&self, spec: &CameraStreamSpec) -> Result<CameraPublishers, PublishError> {
+        let capture = self.capture_publishers(spec)?;
+        let depth = self.depth_publishers(spec)?;
+        let budget = SharedMemoryBudget::new(&self.settings, spec);
+        Ok(CameraPublishers {
+            frame: capture.frame,
+            calibration: capture.calibration,
+            depth: depth.depth,
+            cloud: depth.cloud,
+            budget,
+        })
+    }
+
+    /// The frame and calibration services of one camera: what a capture process publishes.
+    pub fn capture_publishers(
+        &self,
+        spec: &CameraStreamSpec,
+    ) -> Result<CapturePublishers, PublishError> {
         check_spec(spec)?;
         let budget = SharedMemoryBudget::new(&self.settings, spec);
-        let common = [
-            (attribute::WIRE_VERSION, WIRE_VERSION.to_string()),
-            (attribute::WIDTH, spec.width.to_string()),
-            (attribute::HEIGHT, spec.height.to_string()),
-        ];
-        let depth_kind = (attribute::DEPTH_KIND, spec.depth_kind.name().to_owned());
-
+        check_free_shared_memory(&spec.camera, budget.frame_bytes + budget.calibration_bytes)?;
+        let common = common_attributes(spec);
         let frame_template = FrameHeader {
             width: spec.width,
             height: spec.height,
@@ -146,7 +158,29 @@ impl StreamNode {
             ),
             frame_template,
         )?;
+        let calibration = self.calibration_publisher(
+            spec,
+            &attributes(&common, &[(attribute::FORMAT, "calibration".into())]),
+        )?;
+        tracing::info!(
+            camera = %spec.camera,
+            frame_bytes = budget.frame_bytes,
+            calibration_bytes = budget.calibration_bytes,
+            "shared-memory budget of the frame and calibration streams"
+        );
+        Ok(CapturePublishers { frame, calibration })
+    }
 
+    /// The depth and cloud services of one camera: what an inference worker publishes.
+    pub fn depth_publishers(
+        &self,
+        spec: &CameraStreamSpec,
+    ) -> Result<DepthPublishers, PublishError> {
+        check_spec(spec)?;
+        let budget = SharedMemoryBudget::new(&self.settings, spec);
+        check_free_shared_memory(&spec.camera, budget.depth_bytes + budget.cloud_bytes)?;
+        let common = common_attributes(spec);
+        let depth_kind = (attribute::DEPTH_KIND, spec.depth_kind.name().to_owned());
         let depth_template = DepthHeader {
             width: spec.width,
             height: spec.height,
@@ -163,7 +197,6 @@ impl StreamNode {
             ),
             depth_template,
         )?;
-
         let cloud_template = CloudHeader {
             width: spec.width,
             height: spec.height,
@@ -187,28 +220,13 @@ impl StreamNode {
             ),
             cloud_template,
         )?;
-
-        let calibration = self.calibration_publisher(
-            spec,
-            &attributes(&common, &[(attribute::FORMAT, "calibration".into())]),
-        )?;
-
         tracing::info!(
             camera = %spec.camera,
-            frame_bytes = budget.frame_bytes,
             depth_bytes = budget.depth_bytes,
             cloud_bytes = budget.cloud_bytes,
-            calibration_bytes = budget.calibration_bytes,
-            total_mib = budget.total_bytes() as f64 / f64::from(1u32 << 20),
-            "shared-memory budget of the camera's streams"
+            "shared-memory budget of the depth and cloud streams"
         );
-        Ok(CameraPublishers {
-            frame,
-            depth,
-            cloud,
-            calibration,
-            budget,
-        })
+        Ok(DepthPublishers { depth, cloud })
     }
 
     fn verifier(pairs: &[(&'static str, String)]) -> Result<AttributeVerifier, PublishError> {
@@ -367,6 +385,20 @@ impl StreamNode {
     }
 }
 
+/// The publishers of a capture process (or thread) for one camera.
+#[derive(Debug)]
+pub struct CapturePublishers {
+    pub frame: FramePublisher,
+    pub calibration: CalibrationPublisher,
+}
+
+/// The publishers of an inference worker for one camera.
+#[derive(Debug)]
+pub struct DepthPublishers {
+    pub depth: DepthPublisher,
+    pub cloud: CloudPublisher,
+}
+
 /// The publishers of one camera. The capture thread takes `frame` and `calibration`, the
 /// inference worker `depth` and `cloud` (each is `Send`).
 #[derive(Debug)]
@@ -376,6 +408,37 @@ pub struct CameraPublishers {
     pub cloud: CloudPublisher,
     pub calibration: CalibrationPublisher,
     pub budget: SharedMemoryBudget,
+}
+
+fn common_attributes(spec: &CameraStreamSpec) -> [(&'static str, String); 3] {
+    [
+        (attribute::WIRE_VERSION, WIRE_VERSION.to_string()),
+        (attribute::WIDTH, spec.width.to_string()),
+        (attribute::HEIGHT, spec.height.to_string()),
+    ]
+}
+
+/// Where iceoryx2 keeps its shared-memory segments on Linux.
+const SHARED_MEMORY_DIR: &str = "/dev/shm";
+
+/// Refuses to start when the shared-memory file system cannot hold `needed_bytes` more: iceoryx2
+/// would otherwise fail deep inside service creation, or the process would die with SIGBUS
+/// on first touch of a page that tmpfs cannot back.
+fn check_free_shared_memory(camera: &str, needed_bytes: usize) -> Result<(), PublishError> {
+    let Ok(stats) = rustix::fs::statvfs(SHARED_MEMORY_DIR) else {
+        // No /dev/shm to ask (not Linux): iceoryx2 reports its own errors.
+        return Ok(());
+    };
+    let available_bytes = stats.f_bavail.saturating_mul(stats.f_frsize);
+    if (needed_bytes as u64) > available_bytes {
+        return Err(PublishError::SharedMemoryTooSmall {
+            camera: camera.to_owned(),
+            needed_bytes,
+            available_bytes,
+            dir: SHARED_MEMORY_DIR,
+        });
+    }
+    Ok(())
 }
 
 fn attributes(

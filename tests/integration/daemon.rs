@@ -18,15 +18,71 @@ fn binary() -> Command {
     command
 }
 
+fn tiny_model() -> std::path::PathBuf {
+    repo_path("tests/fixtures/models/tiny-student.onnx")
+}
+
 fn spawn_daemon(prefix: &str, frames: u32) -> Child {
     binary()
         .args(["run", "--prefix", prefix, "--frames", &frames.to_string()])
         .arg("--model")
-        .arg(repo_path("tests/fixtures/models/tiny-student.onnx"))
+        .arg(tiny_model())
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
         .spawn()
         .expect("daemon starts")
+}
+
+/// The Python of the project's environment (scripts/setup.sh creates it).
+fn venv_python() -> std::path::PathBuf {
+    let cache = std::env::var_os("FISHEYE_DEPTH_CACHE").map_or_else(
+        || {
+            std::path::PathBuf::from(std::env::var_os("HOME").expect("HOME"))
+                .join(".cache/fisheye-depth")
+        },
+        std::path::PathBuf::from,
+    );
+    let python = cache.join("venv/bin/python");
+    assert!(
+        python.exists(),
+        "{} is missing: run ./scripts/setup.sh",
+        python.display()
+    );
+    python
+}
+
+fn spawn_python_subscriber(prefix: &str) -> Child {
+    Command::new(venv_python())
+        .arg(repo_path(
+            "crates/fisheye-depth-client/examples/python/subscribe_depth.py",
+        ))
+        .args(["--prefix", prefix, "--camera", "cam0", "--count", "0"])
+        .args(["--every", "1", "--idle-timeout-s", "4", "--timeout-s", "60"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("python subscriber starts")
+}
+
+/// Sends `signal` (`-TERM`, `-KILL`) to a child.
+fn signal(child: &Child, signal: &str) {
+    let sent = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(sent.success(), "kill {signal}");
+}
+
+/// Receives depth until `count` messages came (or the deadline), returning their sequences.
+fn receive_depth(depth: &mut fisheye_depth_client::DepthSubscriber, count: usize) -> Vec<u64> {
+    let started = Instant::now();
+    let mut sequences = Vec::new();
+    while sequences.len() < count && started.elapsed() < DEADLINE {
+        if let Some(message) = depth.recv(Duration::from_millis(100)).expect("receive") {
+            sequences.push(message.header().sequence);
+        }
+    }
+    sequences
 }
 
 fn spawn_echo(prefix: &str, stream: &str, extra: &[&str]) -> Child {
@@ -53,6 +109,26 @@ fn echoed_sequences(child: Child) -> Vec<u64> {
         .collect()
 }
 
+/// The sequence numbers of the `seq N ...` lines the Python example printed.
+fn python_sequences(child: Child) -> Vec<u64> {
+    let output = child.wait_with_output().expect("python output");
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "python subscriber failed: {text}");
+    assert!(
+        text.contains("lost=0 invalid=0"),
+        "python subscriber summary: {text}"
+    );
+    text.lines()
+        .filter_map(|line| {
+            line.strip_prefix("seq ")?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()
+        })
+        .collect()
+}
+
 fn assert_consecutive(who: &str, sequences: &[u64]) {
     assert!(!sequences.is_empty(), "{who} received nothing");
     for pair in sequences.windows(2) {
@@ -72,6 +148,7 @@ fn every_subscriber_receives_every_depth_in_order() {
         spawn_echo(&prefix, "depth", &["--idle-timeout-s", "4"]),
         spawn_echo(&prefix, "cloud", &["--idle-timeout-s", "4"]),
     ];
+    let python = spawn_python_subscriber(&prefix);
     let client = Client::new(&prefix).expect("client");
     let mut depth = client.depth("cam0").expect("depth subscriber");
     let mut daemon = spawn_daemon(&prefix, 45);
@@ -98,9 +175,183 @@ fn every_subscriber_receives_every_depth_in_order() {
     let cloud_lines = echoed_sequences(cloud_echo);
     assert_consecutive("echo depth", &depth_lines);
     assert_consecutive("echo cloud", &cloud_lines);
+    let python_lines = python_sequences(python);
+    assert_consecutive("python depth", &python_lines);
     // Everyone kept up, so everyone saw the same last message.
     assert_eq!(depth_lines.last(), sdk_sequences.last());
     assert_eq!(cloud_lines.last(), sdk_sequences.last());
+    assert_eq!(python_lines.last(), sdk_sequences.last());
+}
+
+#[test]
+fn capture_and_inference_run_as_separate_processes() {
+    let prefix = unique_prefix("daemon-split");
+    let client = Client::new(&prefix).expect("client");
+    let mut frames = client.frames("cam0").expect("frame subscriber");
+    let mut depth = client.depth("cam0").expect("depth subscriber");
+    let mut worker = binary()
+        .args(["infer-worker", "--prefix", &prefix])
+        .arg("--model")
+        .arg(tiny_model())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("infer-worker starts");
+    let mut capture = binary()
+        .args(["capture", "--prefix", &prefix])
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("capture starts");
+    let depth_sequences = receive_depth(&mut depth, 5);
+    assert_eq!(depth_sequences.len(), 5, "depth from the separate worker");
+    assert_consecutive("depth subscriber", &depth_sequences);
+    // Another reader of the raw frames (a SLAM, say) beside the worker.
+    let started = Instant::now();
+    let mut frame_sequences = Vec::new();
+    while frame_sequences.len() < 10 && started.elapsed() < DEADLINE {
+        if let Some(frame) = frames.recv(Duration::from_millis(100)).expect("frame") {
+            assert_eq!(frame.data().len(), 640 * 400);
+            frame_sequences.push(frame.header().sequence);
+        }
+    }
+    assert_eq!(frame_sequences.len(), 10, "frames beside the worker");
+    for child in [&capture, &worker] {
+        signal(child, "-TERM");
+    }
+    assert!(
+        worker.wait().expect("worker exits").success(),
+        "infer-worker after SIGTERM"
+    );
+    assert!(
+        capture.wait().expect("capture exits").success(),
+        "capture after SIGTERM"
+    );
+}
+
+#[test]
+fn a_second_daemon_on_the_same_cameras_fails_clearly() {
+    let prefix = unique_prefix("daemon-second");
+    let mut first = spawn_daemon(&prefix, 100_000);
+    let client = Client::new(&prefix).expect("client");
+    let mut depth = client.depth("cam0").expect("depth subscriber");
+    assert_eq!(
+        receive_depth(&mut depth, 1).len(),
+        1,
+        "the first daemon runs"
+    );
+    let second = binary()
+        .args(["run", "--prefix", &prefix, "--frames", "10"])
+        .arg("--model")
+        .arg(tiny_model())
+        .stderr(Stdio::piped())
+        .output()
+        .expect("second daemon runs");
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert!(!second.status.success(), "the second daemon must fail");
+    assert!(
+        stderr.contains("cam0") && stderr.contains("already published"),
+        "error: {stderr}"
+    );
+    // The first one is unharmed.
+    let more = receive_depth(&mut depth, 2);
+    assert_eq!(more.len(), 2, "the first daemon goes on");
+    signal(&first, "-TERM");
+    assert!(first.wait().expect("exit").success());
+}
+
+#[test]
+fn a_killed_subscriber_disturbs_neither_the_daemon_nor_the_others() {
+    let prefix = unique_prefix("daemon-sigkill");
+    let victim = spawn_echo(&prefix, "depth", &[]);
+    let survivor = spawn_echo(&prefix, "depth", &["--idle-timeout-s", "4"]);
+    let client = Client::new(&prefix).expect("client");
+    let mut depth = client.depth("cam0").expect("depth subscriber");
+    let mut daemon = spawn_daemon(&prefix, 60);
+    let mut sequences = receive_depth(&mut depth, 3);
+    let mut victim = victim;
+    victim.kill().expect("SIGKILL the victim");
+    victim.wait().expect("reaped");
+    let mut last_message = Instant::now();
+    while last_message.elapsed() < Duration::from_secs(4) {
+        if let Some(message) = depth.recv(Duration::from_millis(100)).expect("receive") {
+            sequences.push(message.header().sequence);
+            last_message = Instant::now();
+        }
+    }
+    assert!(daemon.wait().expect("daemon exits").success());
+    assert_consecutive("SDK subscriber", &sequences);
+    let survivor_lines = echoed_sequences(survivor);
+    assert_consecutive("surviving echo", &survivor_lines);
+    assert_eq!(survivor_lines.last(), sequences.last());
+}
+
+#[test]
+fn subscribers_survive_a_daemon_restart() {
+    let prefix = unique_prefix("daemon-restart");
+    let client = Client::new(&prefix).expect("client");
+    let mut depth = client.depth("cam0").expect("depth subscriber");
+    let mut calibration = client.calibration("cam0").expect("calibration subscriber");
+    let mut first = spawn_daemon(&prefix, 100_000);
+    assert_eq!(
+        receive_depth(&mut depth, 3).len(),
+        3,
+        "the first daemon runs"
+    );
+    // A crash: no clean-up by the daemon itself.
+    first.kill().expect("SIGKILL the daemon");
+    first.wait().expect("reaped");
+    let mut second = spawn_daemon(&prefix, 100_000);
+    let after_restart = receive_depth(&mut depth, 3);
+    assert_eq!(after_restart.len(), 3, "the subscriber resumed by itself");
+    // The new daemon's sequence numbers start again, and the subscriber says so.
+    assert!(after_restart[0] < 3, "{after_restart:?}");
+    assert!(depth.stats().publisher_changes >= 1, "{:?}", depth.stats());
+    let calibration_message = calibration
+        .recv(Duration::from_secs(10))
+        .expect("receive")
+        .expect("the restarted daemon's calibration");
+    assert_eq!(calibration_message.data().width, 640);
+    signal(&second, "-TERM");
+    assert!(second.wait().expect("exit").success());
+}
+
+#[test]
+fn a_recording_replays_through_the_daemon() {
+    let prefix = unique_prefix("daemon-record");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let recording = dir.path().join("cam0.mcap");
+    let recorder = binary()
+        .args([
+            "record",
+            "--prefix",
+            &prefix,
+            "--depth",
+            "--idle-timeout-s",
+            "4",
+        ])
+        .arg("--out")
+        .arg(&recording)
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("record starts");
+    // Let the recorder subscribe first.
+    std::thread::sleep(Duration::from_millis(500));
+    let mut daemon = spawn_daemon(&prefix, 20);
+    assert!(daemon.wait().expect("daemon exits").success());
+    let output = recorder.wait_with_output().expect("record exits");
+    assert!(output.status.success(), "record failed");
+    let options = fisheye_depth::capture::replay::ReplayOptions::default();
+    let mut replay =
+        fisheye_depth::capture::replay::open_replay(&recording, &options).expect("replay opens");
+    assert_eq!((replay.width(), replay.height()), (640, 400));
+    let mut pixels = vec![0u8; 640 * 400];
+    let mut frames = 0;
+    while let Ok(fisheye_depth::capture::Next::Frame(_)) = replay.next_frame(&mut pixels) {
+        frames += 1;
+    }
+    assert_eq!(
+        frames, 20,
+        "every frame recorded, the depth topic not taken for frames"
+    );
 }
 
 #[test]

@@ -497,8 +497,8 @@ impl<'a> ProtobufReader<'a> {
     }
 }
 
-/// Test and fuzz helpers that build payloads; public so integration tests can write MCAP
-/// files without a ROS or protobuf dependency.
+/// Payload encoders: `record` writes its MCAP messages with them, and integration tests and fuzz
+/// targets build payloads without a ROS or protobuf dependency.
 pub mod encode {
     /// Serializes a `sensor_msgs/msg/Image` as little-endian CDR.
     #[allow(clippy::too_many_arguments)]
@@ -513,7 +513,63 @@ pub mod encode {
         step: u32,
         data: &[u8],
     ) -> Vec<u8> {
-        let mut out = vec![0, 1, 0, 0];
+        let mut out = Vec::with_capacity(64 + data.len());
+        ros2_image_cdr_into(
+            &mut out,
+            timestamp_ns,
+            frame_id,
+            width,
+            height,
+            encoding,
+            big_endian,
+            step,
+            data,
+        );
+        out
+    }
+
+    /// [`ros2_image_cdr`] into a buffer that is cleared first (and reused between messages).
+    #[allow(clippy::too_many_arguments)]
+    pub fn ros2_image_cdr_into(
+        out: &mut Vec<u8>,
+        timestamp_ns: u64,
+        frame_id: &str,
+        width: u32,
+        height: u32,
+        encoding: &str,
+        big_endian: bool,
+        step: u32,
+        data: &[u8],
+    ) {
+        ros2_image_cdr_head_into(
+            out,
+            timestamp_ns,
+            frame_id,
+            (width, height),
+            encoding,
+            big_endian,
+            step,
+            data.len(),
+        );
+        out.extend_from_slice(data);
+    }
+
+    /// Everything of a `sensor_msgs/msg/Image` in CDR up to its pixel bytes, into a cleared
+    /// buffer: the caller appends exactly `data_len` bytes (e.g. f32 values as they are
+    /// converted, with no intermediate byte buffer).
+    #[allow(clippy::too_many_arguments)]
+    pub fn ros2_image_cdr_head_into(
+        out: &mut Vec<u8>,
+        timestamp_ns: u64,
+        frame_id: &str,
+        (width, height): (u32, u32),
+        encoding: &str,
+        big_endian: bool,
+        step: u32,
+        data_len: usize,
+    ) {
+        out.clear();
+        out.extend_from_slice(&[0, 1, 0, 0]);
         let push_u32 = |out: &mut Vec<u8>, value: u32| {
             while !(out.len() - 4).is_multiple_of(4) {
                 out.push(0);
@@ -525,17 +581,15 @@ pub mod encode {
             out.extend_from_slice(text.as_bytes());
             out.push(0);
         };
-        push_u32(&mut out, (timestamp_ns / 1_000_000_000) as u32);
-        push_u32(&mut out, (timestamp_ns % 1_000_000_000) as u32);
-        push_string(&mut out, frame_id);
-        push_u32(&mut out, height);
-        push_u32(&mut out, width);
-        push_string(&mut out, encoding);
+        push_u32(out, (timestamp_ns / 1_000_000_000) as u32);
+        push_u32(out, (timestamp_ns % 1_000_000_000) as u32);
+        push_string(out, frame_id);
+        push_u32(out, height);
+        push_u32(out, width);
+        push_string(out, encoding);
         out.push(u8::from(big_endian));
-        push_u32(&mut out, step);
-        push_u32(&mut out, data.len() as u32);
-        out.extend_from_slice(data);
-        out
+        push_u32(out, step);
+        push_u32(out, data_len as u32);
     }
 
     /// Serializes a `foxglove.RawImage` in protobuf (width, height and step as fixed32, as

@@ -56,12 +56,22 @@ impl McapMessageKind {
     }
 }
 
+/// Channel metadata key that `record` sets to `frame` or `depth`; depth channels are never
+/// picked as the frame topic when the file has several image topics.
+pub const STREAM_METADATA_KEY: &str = "fisheye-depth.stream";
+
 #[derive(Clone, Debug)]
 struct ChannelInfo {
     id: u16,
     topic: String,
     message_encoding: String,
     schema_name: String,
+    /// A depth map recorded beside the frames (32FC1), not a camera image.
+    is_depth: bool,
+}
+
+fn is_depth_channel(metadata: &std::collections::BTreeMap<String, String>) -> bool {
+    metadata.get(STREAM_METADATA_KEY).map(String::as_str) == Some("depth")
 }
 
 /// Replays the image messages of one MCAP topic in file order.
@@ -154,6 +164,7 @@ fn channels_from_summary(file: &mut File) -> Option<Vec<ChannelInfo>> {
                 .as_ref()
                 .map(|schema| schema.name.clone())
                 .unwrap_or_default(),
+            is_depth: is_depth_channel(&channel.metadata),
         })
         .collect();
     channels.sort_by_key(|channel| channel.id);
@@ -181,6 +192,7 @@ fn channels_from_scan(path: &Path) -> Result<Vec<ChannelInfo>, ReplayError> {
                         channels.push((
                             ChannelInfo {
                                 id: channel.id,
+                                is_depth: is_depth_channel(&channel.metadata),
                                 topic: channel.topic,
                                 message_encoding: channel.message_encoding,
                                 schema_name: String::new(),
@@ -232,7 +244,9 @@ impl McapSource {
             let mut image_topics: Vec<&str> = all_channels
                 .iter()
                 .filter(|channel| {
-                    McapMessageKind::of(&channel.message_encoding, &channel.schema_name).is_some()
+                    !channel.is_depth
+                        && McapMessageKind::of(&channel.message_encoding, &channel.schema_name)
+                            .is_some()
                 })
                 .map(|channel| channel.topic.as_str())
                 .collect();

@@ -25,7 +25,7 @@ pub use folder::ImageFolderSource;
 pub use image_message::{
     decode_foxglove_raw_image, decode_ros2_image, ImageMessage, ImageMessageError, PixelEncoding,
 };
-pub use mcap_source::{McapMessageKind, McapSource};
+pub use mcap_source::{McapMessageKind, McapSource, STREAM_METADATA_KEY};
 pub use raw::{raw_layout, RawLayout, RawY8Source};
 
 use crate::calibration::Rig;

@@ -80,6 +80,10 @@ def main() -> int:
     parser.add_argument("--camera", default="cam0")
     parser.add_argument("--count", type=int, default=100, help="messages to receive (0: forever)")
     parser.add_argument("--timeout-s", type=float, default=10.0, help="give up after this long")
+    parser.add_argument(
+        "--idle-timeout-s", type=float, default=0.0, help="stop after this long without a message (0: never)"
+    )
+    parser.add_argument("--every", type=int, default=50, help="print every n-th message")
     args = parser.parse_args()
 
     iox2.set_log_level_from_env_or(iox2.LogLevel.Warn)
@@ -90,8 +94,11 @@ def main() -> int:
     received = lost = invalid = 0
     last_sequence = None
     deadline = time.monotonic() + args.timeout_s
+    last_message = time.monotonic()
     connection = None
     while (args.count == 0 or received < args.count) and time.monotonic() < deadline:
+        if args.idle_timeout_s > 0 and time.monotonic() - last_message > args.idle_timeout_s:
+            break
         if connection is None:
             connection = open_depth(node, args.prefix, args.camera)
             if connection is None:
@@ -118,8 +125,9 @@ def main() -> int:
         if last_sequence is not None and header.sequence > last_sequence:
             lost += header.sequence - last_sequence - 1
         last_sequence = header.sequence
+        last_message = time.monotonic()
         received += 1
-        if received == 1 or received % 50 == 0:
+        if received == 1 or received % max(args.every, 1) == 0:
             print(
                 f"seq {header.sequence} {header.width}x{header.height} "
                 f"median {float(np.nanmedian(depth)):.3f} inference {header.inference_ns / 1e6:.2f} ms"
@@ -128,7 +136,9 @@ def main() -> int:
         sample.delete()
 
     print(f"RESULT received={received} lost={lost} invalid={invalid}")
-    return 0 if args.count == 0 or received >= args.count else 1
+    if args.count == 0:
+        return 0 if received > 0 else 1
+    return 0 if received >= args.count else 1
 
 
 if __name__ == "__main__":

@@ -1,0 +1,226 @@
+//! The per-frame path allocates nothing in steady state: capture -> frame service -> receive, and
+//! receive -> depth and cloud written into loaned samples -> send -> receive. Its own test binary,
+//! because it installs a counting global allocator.
+//!
+//! Counts are per thread, so the test harness's other threads do not disturb them; the publisher
+//! and the subscribers run on the test's thread, stepped one frame at a time.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use fisheye_depth::allocations::{thread_counts, AllocationCounts, CountingAllocator};
+use fisheye_depth::camera::RayTable;
+use fisheye_depth::capture::synthetic::SyntheticSource;
+use fisheye_depth::config::Config;
+use fisheye_depth::infer::{DepthEstimator, DepthRunner, InferError, InputChannels, TractRunner};
+use fisheye_depth::pipeline::{
+    calibration_message, CaptureLoop, CaptureStep, InferenceWorker, Pacing, WorkerReport,
+    WorkerStep,
+};
+use fisheye_depth::publish::{CameraStreamSpec, StreamNode, StreamSettings};
+use fisheye_depth::synth::{Condition, SynthSettings};
+use fisheye_depth_client::wire::DepthKind;
+use fisheye_depth_client::Client;
+
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
+
+// iceoryx2 grows an internal list once, around the 25th loan; steady state starts after it.
+const WARM_UP_FRAMES: usize = 30;
+const MEASURED_FRAMES: usize = 30;
+const WAIT: Duration = Duration::from_secs(10);
+/// iceoryx2 0.10 allocates one small shared-state handle (an `Arc` of about 100 bytes,
+/// `ChunkMutSharedState::new`) per loaned sample; the sample's memory itself is the shared
+/// segment. Nothing else on the path may allocate.
+const ICEORYX2_ALLOCATIONS_PER_LOAN: u64 = 1;
+
+fn unique_prefix(test: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    format!("fisheye-depth-test-{test}-{}-{nanos}", std::process::id())
+}
+
+fn capture_loop(node: &StreamNode, spec: &CameraStreamSpec) -> CaptureLoop {
+    let config = Config::synthetic_default();
+    let camera = &config.cameras[0];
+    let publishers = node.capture_publishers(spec).expect("capture services");
+    let settings = SynthSettings {
+        seed: 1,
+        room: 1,
+        condition: Condition::Normal,
+        supersample: false,
+    };
+    CaptureLoop {
+        camera: camera.name.clone(),
+        source: Box::new(SyntheticSource::new(&camera.model, settings, None)),
+        frames: publishers.frame,
+        calibration: publishers.calibration,
+        calibration_message: calibration_message(camera),
+        pacing: Pacing::Max,
+        repeat: false,
+        max_frames: None,
+    }
+}
+
+fn spec() -> CameraStreamSpec {
+    CameraStreamSpec {
+        camera: "cam0".into(),
+        width: 640,
+        height: 400,
+        depth_kind: DepthKind::Z,
+        cloud_stride: 1,
+    }
+}
+
+#[test]
+fn capture_publish_receive_makes_no_frame_sized_allocation() {
+    let prefix = unique_prefix("alloc-frames");
+    let node = StreamNode::new(StreamSettings::with_prefix(&prefix)).expect("node");
+    let spec = spec();
+    let mut capture = capture_loop(&node, &spec);
+    let client = Client::new(&prefix).expect("client");
+    let mut frames = client.frames("cam0").expect("frame subscriber");
+    let mut state = capture.start();
+    let mut received = Vec::with_capacity(WARM_UP_FRAMES + MEASURED_FRAMES);
+    let mut measured = AllocationCounts::default();
+    for index in 0..WARM_UP_FRAMES + MEASURED_FRAMES {
+        let before = thread_counts();
+        assert_eq!(capture.step(&mut state), CaptureStep::Sent);
+        let message = frames.recv(WAIT).expect("receive").expect("a frame");
+        received.push(message.header().sequence);
+        assert_eq!(message.data().len(), 640 * 400);
+        drop(message);
+        if index >= WARM_UP_FRAMES {
+            let spent = thread_counts().since(before);
+            measured.allocations += spent.allocations;
+            measured.large_allocations += spent.large_allocations;
+        }
+    }
+    assert_eq!(
+        received,
+        (0..(WARM_UP_FRAMES + MEASURED_FRAMES) as u64).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        measured.large_allocations, 0,
+        "frame-sized allocations on the capture path"
+    );
+    assert!(
+        measured.allocations <= ICEORYX2_ALLOCATIONS_PER_LOAN * MEASURED_FRAMES as u64,
+        "{} allocations on the capture path over {MEASURED_FRAMES} frames",
+        measured.allocations
+    );
+}
+
+/// The real tract runner, with the allocations inside the runtime counted apart: tract allocates
+/// its intermediate tensors per run, which is the runtime's business; everything around it is ours.
+struct RuntimeAllocations {
+    inner: TractRunner,
+    inside_run: Arc<Mutex<AllocationCounts>>,
+}
+
+impl DepthRunner for RuntimeAllocations {
+    fn backend(&self) -> &'static str {
+        self.inner.backend()
+    }
+    fn model_id(&self) -> &str {
+        self.inner.model_id()
+    }
+    fn channels(&self) -> InputChannels {
+        self.inner.channels()
+    }
+    fn input_mut(&mut self) -> &mut [f32] {
+        self.inner.input_mut()
+    }
+    fn run(&mut self) -> Result<&[f32], InferError> {
+        let before = thread_counts();
+        let result = self.inner.run();
+        let spent = thread_counts().since(before);
+        if let Ok(mut total) = self.inside_run.lock() {
+            total.allocations += spent.allocations;
+            total.large_allocations += spent.large_allocations;
+        }
+        result
+    }
+    fn last_output(&self) -> &[f32] {
+        self.inner.last_output()
+    }
+}
+
+#[test]
+fn depth_and_cloud_path_makes_no_frame_sized_allocation_outside_the_runtime() {
+    let prefix = unique_prefix("alloc-depth");
+    let node = Arc::new(StreamNode::new(StreamSettings::with_prefix(&prefix)).expect("node"));
+    let spec = spec();
+    let mut capture = capture_loop(&node, &spec);
+    let config = Config::synthetic_default();
+    let camera = &config.cameras[0];
+    let rays = RayTable::new(&camera.model);
+    let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/models/tiny-student.onnx");
+    let mut settings = config.model.clone();
+    settings.path = model.clone();
+    settings.threads = 1;
+    let inside_runtime = Arc::new(Mutex::new(AllocationCounts::default()));
+    let runner = TractRunner::load(&model, 640, 384, None, 1).expect("tiny model");
+    let estimator = DepthEstimator::with_runner(
+        &camera.model,
+        &rays,
+        &settings,
+        Box::new(RuntimeAllocations {
+            inner: runner,
+            inside_run: Arc::clone(&inside_runtime),
+        }),
+    )
+    .expect("estimator");
+    let publishers = node.depth_publishers(&spec).expect("depth services");
+    let mut worker = InferenceWorker {
+        camera: "cam0".into(),
+        node: Arc::clone(&node),
+        estimator,
+        rays,
+        depth: publishers.depth,
+        cloud: publishers.cloud,
+        cloud_stride: 1,
+        max_frames: None,
+    };
+    let mut frames = worker.subscribe().expect("frame subscriber");
+    let client = Client::new(&prefix).expect("client");
+    let mut depth = client.depth("cam0").expect("depth subscriber");
+    let mut cloud = client.cloud("cam0").expect("cloud subscriber");
+    let mut state = capture.start();
+    let mut report = WorkerReport::default();
+    let mut measured = AllocationCounts::default();
+    for index in 0..WARM_UP_FRAMES + MEASURED_FRAMES {
+        assert_eq!(capture.step(&mut state), CaptureStep::Sent);
+        let before = thread_counts();
+        let runtime_before = *inside_runtime.lock().expect("counts");
+        assert_eq!(
+            worker.step(&mut frames, WAIT, &mut report),
+            WorkerStep::Processed
+        );
+        let depth_message = depth.recv(WAIT).expect("receive").expect("depth");
+        let cloud_message = cloud.recv(WAIT).expect("receive").expect("cloud");
+        assert_eq!(depth_message.header().frame_sequence, index as u64);
+        assert_eq!(cloud_message.header().frame_sequence, index as u64);
+        drop((depth_message, cloud_message));
+        if index >= WARM_UP_FRAMES {
+            let runtime = inside_runtime.lock().expect("counts").since(runtime_before);
+            let spent = thread_counts().since(before);
+            measured.allocations += spent.allocations - runtime.allocations;
+            measured.large_allocations += spent.large_allocations - runtime.large_allocations;
+        }
+    }
+    assert_eq!(report.frames_out, (WARM_UP_FRAMES + MEASURED_FRAMES) as u64);
+    assert_eq!(
+        measured.large_allocations, 0,
+        "frame-sized allocations outside the runtime"
+    );
+    // Depth and cloud: two loans per frame.
+    assert!(
+        measured.allocations <= 2 * ICEORYX2_ALLOCATIONS_PER_LOAN * MEASURED_FRAMES as u64,
+        "{} allocations outside the runtime over {MEASURED_FRAMES} frames (preprocess, \
+         postprocess, cloud, publish, receive)",
+        measured.allocations
+    );
+}
