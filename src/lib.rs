@@ -7,6 +7,7 @@ pub mod camera;
 pub mod capture;
 pub mod cloud;
 pub mod config;
+pub mod eval;
 pub mod infer;
 pub mod npy;
 pub mod output;

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 mod calib;
 mod cloud;
 mod echo;
+mod eval;
 mod infer;
 mod run;
 mod source;
@@ -52,6 +53,9 @@ pub enum Command {
     Run(run::RunArgs),
     /// Print a line per message of one stream (frame, depth, cloud, calibration) of a camera.
     Echo(echo::EchoArgs),
+    /// Score predicted depth (an `infer` output) against a `synth` dataset: Monodepth2's
+    /// median-scaled metrics, surface flatness and the wall-floor angle, per condition.
+    Eval(eval::EvalArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -100,5 +104,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Cloud(args) => cloud::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Echo(args) => echo::run(&args),
+        Command::Eval(args) => eval::run(&args),
     }
 }

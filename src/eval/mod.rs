@@ -1,0 +1,360 @@
+//! Evaluation of predicted depth against ground truth: Monodepth2's median-scaled metrics
+//! ([`metrics`]), the planar geometry of labelled surfaces ([`geometry`]), and the pairing of an
+//! `infer` output folder with a `synth` dataset by timestamp ([`dataset`]).
+//!
+//! Pairing: every ground-truth frame is looked up in the prediction folder; frames without a
+//! prediction are counted (`unpaired_ground_truth`) and left out, a prediction without ground
+//! truth or a size mismatch is an error. Images with no evaluable pixel are counted
+//! (`skipped_images`).
+
+pub mod dataset;
+pub mod geometry;
+pub mod metrics;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::calibration::CalibrationError;
+use crate::camera::RayTable;
+use crate::npy::{self, NpyError};
+use dataset::GroundTruthCamera;
+pub use geometry::ImageGeometry;
+pub use metrics::DepthMetrics;
+
+/// Why an evaluation could not run. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EvalError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Npy(#[from] NpyError),
+    #[error("{0}")]
+    Calibration(Box<CalibrationError>),
+    #[error("{path}: missing; expected {expected}")]
+    MissingFolder {
+        path: PathBuf,
+        expected: &'static str,
+    },
+    #[error("{path}: file name is not {expected}")]
+    BadFileName {
+        path: PathBuf,
+        expected: &'static str,
+    },
+    #[error("{path}: field `{field}`: expected {expected}, found {found}")]
+    Field {
+        path: PathBuf,
+        field: &'static str,
+        expected: &'static str,
+        found: String,
+    },
+    #[error("{path}: expected {expected}, found {found}")]
+    Labels {
+        path: PathBuf,
+        expected: &'static str,
+        found: String,
+    },
+    #[error(
+        "{path}: size (height, width) {found:?}, expected {expected:?} like {reference}"
+    )]
+    SizeMismatch {
+        path: PathBuf,
+        expected: (usize, usize),
+        found: (usize, usize),
+        reference: PathBuf,
+    },
+    #[error(
+        "{prediction}: no ground truth for timestamp {timestamp_ns} (expected {expected})"
+    )]
+    MissingGroundTruth {
+        prediction: PathBuf,
+        timestamp_ns: u64,
+        expected: PathBuf,
+    },
+    #[error("{prediction} and {ground_truth}: no frame to evaluate ({reason})")]
+    NothingToEvaluate {
+        prediction: PathBuf,
+        ground_truth: PathBuf,
+        reason: &'static str,
+    },
+    #[error("setting `{field}`: expected {expected}, found {found}")]
+    BadSetting {
+        field: &'static str,
+        expected: &'static str,
+        found: String,
+    },
+}
+
+/// How to evaluate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EvalSettings {
+    /// Ground truth beyond this is not evaluated, and scaled predictions are clamped to it.
+    pub max_depth_m: f64,
+    /// A labelled surface enters the geometry scores with at least this many evaluated pixels.
+    pub min_surface_pixels: usize,
+    /// The camera folder of the ground-truth dataset (`mav0/<camera>`).
+    pub camera: String,
+}
+
+impl Default for EvalSettings {
+    fn default() -> Self {
+        Self {
+            max_depth_m: 20.0,
+            min_surface_pixels: 500,
+            camera: "cam0".to_owned(),
+        }
+    }
+}
+
+/// One prediction folder and the ground-truth dataset it is scored against.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SequencePair {
+    /// An `infer` output folder (its `depth/`) or a folder of `<timestamp_ns>.npy`.
+    pub prediction: PathBuf,
+    /// A `synth` dataset root (holding `mav0/` and `dataset.toml`).
+    pub ground_truth: PathBuf,
+}
+
+/// The scores of one image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageResult {
+    pub depth: DepthMetrics,
+    pub scale_ratio: f64,
+    pub valid_pixels: usize,
+    /// `None` when the frame has no labels.
+    pub geometry: Option<ImageGeometry>,
+}
+
+/// Scores of a set of images: metrics averaged over images.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EvalSummary {
+    #[serde(flatten)]
+    pub depth: DepthMetrics,
+    pub images: usize,
+    /// Median over images of the median-scaling ratio.
+    pub scale_ratio_median: f64,
+    /// Standard deviation over images of ratio / `scale_ratio_median` (as Monodepth2 prints).
+    pub scale_ratio_std: f64,
+    /// Mean over images of the per-image mean surface flatness; `None` without surfaces.
+    pub flatness_rel: Option<f64>,
+    pub flatness_images: usize,
+    /// Mean over images of the per-image mean wall-floor angle error; `None` without walls.
+    pub wall_floor_angle_error_deg: Option<f64>,
+    pub wall_floor_angle_images: usize,
+}
+
+/// The whole evaluation, as `eval --json` writes it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EvalReport {
+    #[serde(flatten)]
+    pub overall: EvalSummary,
+    pub max_depth: f64,
+    pub min_surface_pixels: usize,
+    /// Per condition (`dataset.toml`'s `condition`), for datasets that name one.
+    pub conditions: BTreeMap<String, EvalSummary>,
+    /// Paired frames with no evaluable pixel (or a prediction with a non-positive median).
+    pub skipped_images: usize,
+    /// Ground-truth frames without a prediction.
+    pub unpaired_ground_truth: usize,
+}
+
+/// Accumulates image results into an [`EvalSummary`].
+#[derive(Clone, Debug, Default)]
+pub struct SummaryBuilder {
+    depth: metrics::MetricsMean,
+    ratios: Vec<f64>,
+    flatness: Vec<f64>,
+    angle_errors: Vec<f64>,
+}
+
+impl SummaryBuilder {
+    pub fn add(&mut self, image: &ImageResult) {
+        self.depth.add(&image.depth);
+        self.ratios.push(image.scale_ratio);
+        if let Some(geometry) = &image.geometry {
+            self.flatness.extend(geometry.flatness_rel);
+            self.angle_errors
+                .extend(geometry.wall_floor_angle_error_deg);
+        }
+    }
+
+    /// `None` before the first image.
+    pub fn finish(&self) -> Option<EvalSummary> {
+        let depth = self.depth.mean()?;
+        let (scale_ratio_median, scale_ratio_std) = metrics::ratio_statistics(&self.ratios)?;
+        let mean = |values: &[f64]| {
+            (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
+        };
+        Some(EvalSummary {
+            depth,
+            images: self.depth.count(),
+            scale_ratio_median,
+            scale_ratio_std,
+            flatness_rel: mean(&self.flatness),
+            flatness_images: self.flatness.len(),
+            wall_floor_angle_error_deg: mean(&self.angle_errors),
+            wall_floor_angle_images: self.angle_errors.len(),
+        })
+    }
+}
+
+/// Scores one image (all slices row-major at the ray table's size). `None` when no pixel can be
+/// evaluated.
+pub fn evaluate_image(
+    prediction_m: &[f32],
+    ground_truth_m: &[f32],
+    labels: Option<&[u16]>,
+    rays: &RayTable,
+    settings: &EvalSettings,
+) -> Option<ImageResult> {
+    let scaled = metrics::scale_prediction(prediction_m, ground_truth_m, settings.max_depth_m)?;
+    let depth = metrics::compute_errors(&scaled.depth_m, ground_truth_m)?;
+    let geometry = labels.map(|labels| {
+        geometry::image_geometry(
+            &scaled.depth_m,
+            ground_truth_m,
+            labels,
+            rays,
+            settings.min_surface_pixels,
+        )
+    });
+    Some(ImageResult {
+        depth,
+        scale_ratio: scaled.scale_ratio,
+        valid_pixels: scaled.valid_pixels,
+        geometry,
+    })
+}
+
+/// Evaluates every pair and aggregates overall and per condition.
+pub fn evaluate(pairs: &[SequencePair], settings: &EvalSettings) -> Result<EvalReport, EvalError> {
+    if !(settings.max_depth_m.is_finite() && settings.max_depth_m > metrics::MIN_DEPTH_M) {
+        return Err(EvalError::BadSetting {
+            field: "max-depth",
+            expected: "a finite depth in metres above 0.001",
+            found: settings.max_depth_m.to_string(),
+        });
+    }
+    let mut overall = SummaryBuilder::default();
+    let mut conditions: BTreeMap<String, SummaryBuilder> = BTreeMap::new();
+    let mut skipped_images = 0;
+    let mut unpaired_ground_truth = 0;
+    for pair in pairs {
+        let counts = evaluate_sequence(pair, settings, |condition, image| {
+            overall.add(image);
+            if let Some(condition) = condition {
+                conditions
+                    .entry(condition.name().to_owned())
+                    .or_default()
+                    .add(image);
+            }
+        })?;
+        skipped_images += counts.skipped_images;
+        unpaired_ground_truth += counts.unpaired_ground_truth;
+    }
+    let Some(overall) = overall.finish() else {
+        let (prediction, ground_truth) = pairs
+            .first()
+            .map(|pair| (pair.prediction.clone(), pair.ground_truth.clone()))
+            .unwrap_or_default();
+        return Err(EvalError::NothingToEvaluate {
+            prediction,
+            ground_truth,
+            reason: "no paired frame has a pixel with 0 < ground truth <= max-depth",
+        });
+    };
+    Ok(EvalReport {
+        overall,
+        max_depth: settings.max_depth_m,
+        min_surface_pixels: settings.min_surface_pixels,
+        conditions: conditions
+            .into_iter()
+            .filter_map(|(name, builder)| builder.finish().map(|summary| (name, summary)))
+            .collect(),
+        skipped_images,
+        unpaired_ground_truth,
+    })
+}
+
+/// What a sequence contributed besides its images.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SequenceCounts {
+    pub skipped_images: usize,
+    pub unpaired_ground_truth: usize,
+}
+
+/// Evaluates one pair, handing each image's result (with the dataset's condition) to `sink`.
+pub fn evaluate_sequence(
+    pair: &SequencePair,
+    settings: &EvalSettings,
+    mut sink: impl FnMut(Option<crate::synth::Condition>, &ImageResult),
+) -> Result<SequenceCounts, EvalError> {
+    let truth = GroundTruthCamera::open(&pair.ground_truth, &settings.camera)?;
+    let prediction_dir = dataset::prediction_depth_folder(&pair.prediction);
+    let predictions = dataset::list_depth_maps(&prediction_dir)?;
+    if let Some((&timestamp_ns, path)) = predictions
+        .iter()
+        .find(|(timestamp_ns, _)| !truth.depth_maps.contains_key(timestamp_ns))
+    {
+        return Err(EvalError::MissingGroundTruth {
+            prediction: path.clone(),
+            timestamp_ns,
+            expected: truth.dir.join("depth").join(format!("{timestamp_ns}.npy")),
+        });
+    }
+    if predictions.is_empty() {
+        return Err(EvalError::NothingToEvaluate {
+            prediction: prediction_dir,
+            ground_truth: pair.ground_truth.clone(),
+            reason: "the prediction folder holds no <timestamp_ns>.npy",
+        });
+    }
+    let size = (truth.rays.height() as usize, truth.rays.width() as usize);
+    let sensor = truth.dir.join("sensor.yaml");
+    let mut counts = SequenceCounts::default();
+    for (&timestamp_ns, truth_path) in &truth.depth_maps {
+        let Some(prediction_path) = predictions.get(&timestamp_ns) else {
+            counts.unpaired_ground_truth += 1;
+            continue;
+        };
+        let ground_truth = read_depth(truth_path, size, &sensor)?;
+        let prediction = read_depth(prediction_path, size, truth_path)?;
+        let labels_path = truth.labels_path(timestamp_ns);
+        let labels = if labels_path.is_file() {
+            Some(dataset::read_labels(&labels_path, size.1, size.0, truth_path)?)
+        } else {
+            None
+        };
+        match evaluate_image(
+            &prediction,
+            &ground_truth,
+            labels.as_deref(),
+            &truth.rays,
+            settings,
+        ) {
+            Some(image) => sink(truth.condition, &image),
+            None => counts.skipped_images += 1,
+        }
+    }
+    Ok(counts)
+}
+
+/// Reads a `[height, width]` depth map and checks its size against `reference`'s.
+fn read_depth(path: &Path, size: (usize, usize), reference: &Path) -> Result<Vec<f32>, EvalError> {
+    let array = npy::read_f32_hw(path)?;
+    let found = (array.height, array.width);
+    if found != size {
+        return Err(EvalError::SizeMismatch {
+            path: path.to_owned(),
+            expected: size,
+            found,
+            reference: reference.to_owned(),
+        });
+    }
+    Ok(array.data)
+}
