@@ -106,12 +106,14 @@ pub fn read_condition(path: &Path) -> Result<Option<Condition>, EvalError> {
             })
         }
     };
-    let table: toml::Table = text.parse().map_err(|error: toml::de::Error| EvalError::Field {
-        path: path.to_owned(),
-        field: "(file)",
-        expected: "TOML",
-        found: error.message().to_owned(),
-    })?;
+    let table: toml::Table = text
+        .parse()
+        .map_err(|error: toml::de::Error| EvalError::Field {
+            path: path.to_owned(),
+            field: "(file)",
+            expected: "TOML",
+            found: error.message().to_owned(),
+        })?;
     let Some(value) = table.get("condition") else {
         return Ok(None);
     };

@@ -55,11 +55,9 @@ pub fn symmetric_eigen(matrix: [[f64; 3]; 3]) -> ([f64; 3], [DVec3; 3]) {
                 row[p] = c * kp - s * kq;
                 row[q] = s * kp + c * kq;
             }
-            for k in 0..3 {
-                let (pk, qk) = (a[p][k], a[q][k]);
-                a[p][k] = c * pk - s * qk;
-                a[q][k] = s * pk + c * qk;
-            }
+            let (row_p, row_q) = (a[p], a[q]);
+            a[p] = std::array::from_fn(|k| c * row_p[k] - s * row_q[k]);
+            a[q] = std::array::from_fn(|k| s * row_p[k] + c * row_q[k]);
             for row in &mut v {
                 let (kp, kq) = (row[p], row[q]);
                 row[p] = c * kp - s * kq;
@@ -98,7 +96,8 @@ pub fn fit_plane(points: &[DVec3]) -> Option<PlaneFit> {
     }
     let (values, vectors) = symmetric_eigen(covariance);
     // A line (or a point) has a second eigenvalue of zero: no unique plane.
-    if !(values[1] > f64::EPSILON * values[2]) || !vectors[0].is_finite() {
+    let spans_plane = values[1] > f64::EPSILON * values[2];
+    if !spans_plane || !vectors[0].is_finite() {
         return None;
     }
     let normal = vectors[0];
@@ -224,7 +223,10 @@ mod tests {
     #[test]
     fn points_on_a_tilted_plane_fit_exactly() {
         let normal = DVec3::new(0.2, -0.5, 1.0).normalize();
-        let (u, v) = (normal.any_orthonormal_pair().0, normal.any_orthonormal_pair().1);
+        let (u, v) = (
+            normal.any_orthonormal_pair().0,
+            normal.any_orthonormal_pair().1,
+        );
         let points: Vec<DVec3> = (0..50)
             .map(|i| {
                 let (a, b) = (f64::from(i % 7) - 3.0, f64::from(i / 7) * 0.5);

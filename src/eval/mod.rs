@@ -59,18 +59,14 @@ pub enum EvalError {
         expected: &'static str,
         found: String,
     },
-    #[error(
-        "{path}: size (height, width) {found:?}, expected {expected:?} like {reference}"
-    )]
+    #[error("{path}: size (height, width) {found:?}, expected {expected:?} like {reference}")]
     SizeMismatch {
         path: PathBuf,
         expected: (usize, usize),
         found: (usize, usize),
         reference: PathBuf,
     },
-    #[error(
-        "{prediction}: no ground truth for timestamp {timestamp_ns} (expected {expected})"
-    )]
+    #[error("{prediction}: no ground truth for timestamp {timestamp_ns} (expected {expected})")]
     MissingGroundTruth {
         prediction: PathBuf,
         timestamp_ns: u64,
@@ -326,7 +322,12 @@ pub fn evaluate_sequence(
         let prediction = read_depth(prediction_path, size, truth_path)?;
         let labels_path = truth.labels_path(timestamp_ns);
         let labels = if labels_path.is_file() {
-            Some(dataset::read_labels(&labels_path, size.1, size.0, truth_path)?)
+            Some(dataset::read_labels(
+                &labels_path,
+                size.1,
+                size.0,
+                truth_path,
+            )?)
         } else {
             None
         };

@@ -5,6 +5,7 @@ mod camera_golden;
 mod camera_roundtrip;
 mod common;
 mod daemon;
+mod eval;
 mod model_contract;
 mod model_golden;
 mod replay;
