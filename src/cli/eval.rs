@@ -79,7 +79,7 @@ fn table(report: &EvalReport) -> String {
         "a2",
         "a3",
         "flatness",
-        "wall-floor°"
+        "wall_floor_deg"
     );
     let mut row = |name: &str, summary: &EvalSummary| {
         let d = &summary.depth;
