@@ -206,6 +206,39 @@ fn a_bent_wall_scores_its_hand_computed_flatness() {
 }
 
 #[test]
+fn a_tilted_floor_scores_its_tilt_against_the_wall_ahead_only() {
+    // The golden corner with the predicted floor tilted by `tilt_deg` about the x axis: its
+    // plane n . P = 1 with n = (0, cos t, sin t), so a floor pixel's z-depth is
+    // 1 / (cos t ry + sin t). The wall ahead (normal z) now meets it at 90 - t degrees, the left
+    // wall (normal x) still at 90: the image's error is the mean of t and 0.
+    let (gt, labels, rays) = golden_corner();
+    let tilt_deg: f64 = 4.0;
+    let (sin, cos) = tilt_deg.to_radians().sin_cos();
+    let predicted: Vec<f64> = gt
+        .iter()
+        .zip(&labels)
+        .zip(rays.z_plane_rays())
+        .map(|((&depth, &label), ray)| {
+            if label == geometry::FLOOR_LABEL {
+                1.0 / (cos * f64::from(ray[1]) + sin)
+            } else {
+                f64::from(depth)
+            }
+        })
+        .collect();
+    let scores = geometry::image_geometry(&predicted, &gt, &labels, &rays, 6);
+    assert_eq!(scores.walls, 2);
+    let error = scores.wall_floor_angle_error_deg.expect("walls and floor");
+    assert!(
+        (error - tilt_deg / 2.0).abs() < ANGLE_TOLERANCE_DEG,
+        "angle error {error}, expected {}",
+        tilt_deg / 2.0
+    );
+    // A tilted plane is still flat.
+    assert!(scores.flatness_rel.expect("surfaces") < 1e-6);
+}
+
+#[test]
 fn a_prediction_without_ground_truth_or_of_another_size_is_refused() {
     let dir = tempfile::tempdir().expect("temp dir");
     let gt_root = repo_path("tests/golden/eval/gt-normal");
