@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 mod calib;
 mod cloud;
 mod echo;
+mod eval;
 mod infer;
 mod record;
 mod run;
@@ -62,6 +63,9 @@ pub enum Command {
     /// Record the frames (and optionally depth) of running cameras into an MCAP file that
     /// `--source FILE.mcap` replays.
     Record(record::RecordArgs),
+    /// Score predicted depth (an `infer` output) against a `synth` dataset: Monodepth2's
+    /// median-scaled metrics, surface flatness and the wall-floor angle, per condition.
+    Eval(eval::EvalArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -113,5 +117,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::InferWorker(args) => run::infer_worker(&args),
         Command::Echo(args) => echo::run(&args),
         Command::Record(args) => record::run(&args),
+        Command::Eval(args) => eval::run(&args),
     }
 }
