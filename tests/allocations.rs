@@ -5,14 +5,14 @@
 //! Counts are per thread, so the test harness's other threads do not disturb them; the publisher
 //! and the subscribers run on the test's thread, stepped one frame at a time.
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 
 use fisheye_depth::allocations::{thread_counts, AllocationCounts, CountingAllocator};
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::synthetic::SyntheticSource;
 use fisheye_depth::config::Config;
-use fisheye_depth::infer::{DepthEstimator, DepthRunner, InferError, InputChannels, TractRunner};
+use fisheye_depth::infer::{AllocationCountedRunner, DepthEstimator, TractRunner};
 use fisheye_depth::pipeline::{
     calibration_message, CaptureLoop, CaptureStep, InferenceWorker, Pacing, WorkerReport,
     WorkerStep,
@@ -112,41 +112,6 @@ fn capture_publish_receive_makes_no_frame_sized_allocation() {
     );
 }
 
-/// The real tract runner, with the allocations inside the runtime counted apart: tract allocates
-/// its intermediate tensors per run, which is the runtime's business; everything around it is ours.
-struct RuntimeAllocations {
-    inner: TractRunner,
-    inside_run: Arc<Mutex<AllocationCounts>>,
-}
-
-impl DepthRunner for RuntimeAllocations {
-    fn backend(&self) -> &'static str {
-        self.inner.backend()
-    }
-    fn model_id(&self) -> &str {
-        self.inner.model_id()
-    }
-    fn channels(&self) -> InputChannels {
-        self.inner.channels()
-    }
-    fn input_mut(&mut self) -> &mut [f32] {
-        self.inner.input_mut()
-    }
-    fn run(&mut self) -> Result<&[f32], InferError> {
-        let before = thread_counts();
-        let result = self.inner.run();
-        let spent = thread_counts().since(before);
-        if let Ok(mut total) = self.inside_run.lock() {
-            total.allocations += spent.allocations;
-            total.large_allocations += spent.large_allocations;
-        }
-        result
-    }
-    fn last_output(&self) -> &[f32] {
-        self.inner.last_output()
-    }
-}
-
 #[test]
 fn depth_and_cloud_path_makes_no_frame_sized_allocation_outside_the_runtime() {
     let prefix = unique_prefix("alloc-depth");
@@ -161,18 +126,11 @@ fn depth_and_cloud_path_makes_no_frame_sized_allocation_outside_the_runtime() {
     let mut settings = config.model.clone();
     settings.path = model.clone();
     settings.threads = 1;
-    let inside_runtime = Arc::new(Mutex::new(AllocationCounts::default()));
+    // tract allocates its intermediate tensors on every run: counted apart.
     let runner = TractRunner::load(&model, 640, 384, None, 1).expect("tiny model");
-    let estimator = DepthEstimator::with_runner(
-        &camera.model,
-        &rays,
-        &settings,
-        Box::new(RuntimeAllocations {
-            inner: runner,
-            inside_run: Arc::clone(&inside_runtime),
-        }),
-    )
-    .expect("estimator");
+    let (runner, inside_runtime) = AllocationCountedRunner::new(Box::new(runner));
+    let estimator = DepthEstimator::with_runner(&camera.model, &rays, &settings, Box::new(runner))
+        .expect("estimator");
     let publishers = node.depth_publishers(&spec).expect("depth services");
     let mut worker = InferenceWorker {
         camera: "cam0".into(),
@@ -194,7 +152,7 @@ fn depth_and_cloud_path_makes_no_frame_sized_allocation_outside_the_runtime() {
     for index in 0..WARM_UP_FRAMES + MEASURED_FRAMES {
         assert_eq!(capture.step(&mut state), CaptureStep::Sent);
         let before = thread_counts();
-        let runtime_before = *inside_runtime.lock().expect("counts");
+        let runtime_before = inside_runtime.counts();
         assert_eq!(
             worker.step(&mut frames, WAIT, &mut report),
             WorkerStep::Processed
@@ -205,7 +163,7 @@ fn depth_and_cloud_path_makes_no_frame_sized_allocation_outside_the_runtime() {
         assert_eq!(cloud_message.header().frame_sequence, index as u64);
         drop((depth_message, cloud_message));
         if index >= WARM_UP_FRAMES {
-            let runtime = inside_runtime.lock().expect("counts").since(runtime_before);
+            let runtime = inside_runtime.counts().since(runtime_before);
             let spent = thread_counts().since(before);
             measured.allocations += spent.allocations - runtime.allocations;
             measured.large_allocations += spent.large_allocations - runtime.large_allocations;

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
+mod bench;
 mod calib;
 mod cloud;
 mod echo;
@@ -60,6 +61,9 @@ pub enum Command {
     InferWorker(run::InferWorkerArgs),
     /// Print a line per message of one stream (frame, depth, cloud, calibration) of a camera.
     Echo(echo::EchoArgs),
+    /// Benchmark the whole pipeline on a replay or the synthetic camera: fps, per-stage
+    /// p50/p95/p99, CPU time, peak RSS, shared memory and allocations per frame.
+    Bench(bench::BenchArgs),
     /// Record the frames (and optionally depth) of running cameras into an MCAP file that
     /// `--source FILE.mcap` replays.
     Record(record::RecordArgs),
@@ -117,6 +121,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::InferWorker(args) => run::infer_worker(&args),
         Command::Echo(args) => echo::run(&args),
         Command::Record(args) => record::run(&args),
+        Command::Bench(args) => bench::run(&args),
         Command::Eval(args) => eval::run(&args),
     }
 }

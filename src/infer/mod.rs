@@ -3,6 +3,7 @@
 //! (disparity to depth at sensor resolution). Only this module names tract or ort.
 
 pub mod contract;
+mod counted_runner;
 mod postprocess;
 mod preprocess;
 mod resample;
@@ -12,6 +13,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 pub use contract::{AcceptedModel, InputChannels, ModelSignature, TensorSignature};
+pub use counted_runner::{AllocationCountedRunner, RuntimeAllocations};
 pub use fisheye_depth_wire::DepthKind;
 pub use postprocess::{PostprocessStats, Postprocessor};
 pub use preprocess::Preprocessor;
@@ -175,6 +177,20 @@ pub struct StageTimings {
 }
 
 /// Frame in, depth out: pre-processing, the runner and post-processing of one camera.
+/// Loads the model of `settings` on its backend.
+pub fn load_runner(settings: &ModelSettings) -> Result<Box<dyn DepthRunner>, ModelError> {
+    match settings.backend {
+        Backend::Tract => Ok(Box::new(TractRunner::load(
+            &settings.path,
+            settings.network_width,
+            settings.network_height,
+            settings.channels,
+            settings.threads,
+        )?)),
+        Backend::Ort => Err(ModelError::BackendMissing { backend: "ort" }),
+    }
+}
+
 pub struct DepthEstimator {
     preprocessor: Preprocessor,
     runner: Box<dyn DepthRunner>,
@@ -189,17 +205,7 @@ impl DepthEstimator {
         rays: &RayTable,
         settings: &ModelSettings,
     ) -> Result<Self, ModelError> {
-        let runner: Box<dyn DepthRunner> = match settings.backend {
-            Backend::Tract => Box::new(TractRunner::load(
-                &settings.path,
-                settings.network_width,
-                settings.network_height,
-                settings.channels,
-                settings.threads,
-            )?),
-            Backend::Ort => return Err(ModelError::BackendMissing { backend: "ort" }),
-        };
-        Self::with_runner(camera, rays, settings, runner)
+        Self::with_runner(camera, rays, settings, load_runner(settings)?)
     }
 
     /// Wraps an already loaded runner.

@@ -75,10 +75,12 @@ pub fn calibration_message(camera: &RigCamera) -> Calibration {
 }
 
 /// What a capture loop did, returned when it ends.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default)]
 pub struct CaptureReport {
     pub frames: u64,
     pub source_errors: u64,
+    /// How long the source took to write each frame into its sample (the most recent ones).
+    pub source: LatencyWindow,
 }
 
 /// Runs one camera's capture loop until `stop`, the end of the source, or `max_frames`.
@@ -162,8 +164,12 @@ impl CaptureLoop {
                 return CaptureStep::Failed;
             }
         };
+        let source_started = Instant::now();
         let meta = match self.source.next_frame(loan.payload_mut()) {
-            Ok(Next::Frame(meta)) => meta,
+            Ok(Next::Frame(meta)) => {
+                state.report.source.push(source_started.elapsed());
+                meta
+            }
             Ok(Next::EndOfStream) => {
                 if self.repeat && self.source.rewind().is_ok() {
                     state.first_timestamp_ns = None;

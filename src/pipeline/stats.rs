@@ -41,6 +41,11 @@ impl LatencyWindow {
         self.filled
     }
 
+    /// The samples in the window, in no particular order.
+    pub fn samples_ns(&self) -> &[u64] {
+        &self.samples_ns[..self.filled]
+    }
+
     pub fn is_empty(&self) -> bool {
         self.filled == 0
     }

@@ -1,5 +1,6 @@
 //! Integration tests: one binary, helpers in `common`.
 
+mod bench;
 mod calibration;
 mod camera_golden;
 mod camera_roundtrip;

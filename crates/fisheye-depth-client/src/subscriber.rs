@@ -24,8 +24,11 @@ const RECONNECT_INTERVAL: Duration = Duration::from_millis(50);
 /// Longest single sleep on the listener: a bound on how late a missed wake-up (or a publisher
 /// that went away) is noticed.
 const WAIT_SLICE: Duration = Duration::from_millis(100);
-/// How often an idle subscriber removes dead nodes, so a crashed publisher is seen as gone.
+/// How often a stalled subscriber removes dead nodes, so a crashed publisher is seen as gone.
 const DEAD_NODE_CHECK_INTERVAL: Duration = Duration::from_millis(500);
+/// A stream is stalled (and its publisher worth checking on) after this long without a message;
+/// a stream that delivers is alive, and listing nodes costs thousands of allocations.
+const STALL_BEFORE_DEAD_NODE_CHECK: Duration = Duration::from_secs(2);
 
 /// Counters of one subscriber since it was created.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -87,6 +90,7 @@ pub struct Subscriber<K: StreamKind> {
     connection: Option<Connection<K>>,
     last_connect_attempt: Option<Instant>,
     last_dead_node_check: Instant,
+    last_message: Option<Instant>,
     last_sequence: Option<u64>,
     last_origin: Option<u128>,
     ever_connected: bool,
@@ -106,6 +110,7 @@ impl<K: StreamKind> Subscriber<K> {
             connection: None,
             last_connect_attempt: None,
             last_dead_node_check: Instant::now(),
+            last_message: None,
             last_sequence: None,
             last_origin: None,
             ever_connected: false,
@@ -235,6 +240,7 @@ impl<K: StreamKind> Subscriber<K> {
 
     fn count(&mut self, sample: &Sample<Ipc, K::Payload, K::Header>) {
         self.stats.received += 1;
+        self.last_message = Some(Instant::now());
         let origin = sample.origin().value();
         if self.last_origin.is_some_and(|last| last != origin) {
             self.stats.publisher_changes += 1;
@@ -255,7 +261,10 @@ impl<K: StreamKind> Subscriber<K> {
     /// only its subscribers keep alive; letting go of it lets a restarted service create it anew
     /// (possibly with other sizes).
     fn drop_connection_if_publisher_gone(&mut self) {
-        if self.last_dead_node_check.elapsed() >= DEAD_NODE_CHECK_INTERVAL {
+        let stalled = self
+            .last_message
+            .is_none_or(|at| at.elapsed() >= STALL_BEFORE_DEAD_NODE_CHECK);
+        if stalled && self.last_dead_node_check.elapsed() >= DEAD_NODE_CHECK_INTERVAL {
             self.last_dead_node_check = Instant::now();
             // Removes a crashed publisher's port, so it stops counting as connected.
             let _ = self.node.try_cleanup_dead_nodes();

@@ -1,0 +1,561 @@
+//! `bench`: the real pipeline on a replay or the synthetic camera (source -> frame service ->
+//! runner -> depth and cloud services -> subscribers in the same process), after a warm-up, with
+//! per-stage percentiles, CPU time, peak RSS, the shared memory reserved and the heap
+//! allocations per frame.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Barrier};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use clap::{Args, ValueEnum};
+use fisheye_depth::allocations::{self, thread_counts, AllocationCounts};
+use fisheye_depth::camera::RayTable;
+use fisheye_depth::infer::{load_runner, AllocationCountedRunner, DepthEstimator};
+use fisheye_depth::pipeline::{
+    calibration_message, monotonic_ns, CaptureLoop, CaptureReport, CaptureStep, InferenceWorker,
+    Pacing, WorkerReport, WorkerStep,
+};
+use fisheye_depth::publish::{CameraStreamSpec, SharedMemoryBudget, StreamNode};
+use fisheye_depth_client::Client;
+use serde_json::json;
+
+use super::infer::{load_config, warn_if_untrained, BackendArg};
+use super::source;
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Config file (default: the built-in synthetic camera and the default student).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// `synthetic`, `synthetic:<condition>` or a recording (looped when it ends).
+    #[arg(long, default_value = "synthetic")]
+    pub source: String,
+    /// Depth maps measured per camera, after the warm-up.
+    #[arg(long, default_value_t = 30)]
+    pub frames: u64,
+    /// Depth maps per camera before measuring starts.
+    #[arg(long, default_value_t = 3)]
+    pub warmup: u64,
+    /// Model file (overrides the config's `model.path`).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendArg>,
+    /// Subscribers of each camera's depth and cloud streams.
+    #[arg(long, default_value_t = 1)]
+    pub subscribers: usize,
+    /// How the source is paced: `max` (as fast as it gives frames) or `realtime` (its
+    /// timestamps, e.g. 30 fps).
+    #[arg(long, value_enum, default_value_t = PacingArg::Max)]
+    pub pacing: PacingArg,
+    /// Point cloud decimation stride (overrides the config's `streams.cloud-stride`).
+    #[arg(long)]
+    pub cloud_stride: Option<u32>,
+    /// Also write the results as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Seed of the synthetic source.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PacingArg {
+    Max,
+    Realtime,
+}
+
+/// The stages of the report, in pipeline order.
+const STAGES: [&str; 8] = [
+    "source",
+    "handoff",
+    "preprocess",
+    "inference",
+    "postprocess",
+    "cloud",
+    "publish",
+    "end_to_end",
+];
+
+/// How long a subscriber waits per receive before checking whether the run is over.
+const RECEIVE_WAIT: Duration = Duration::from_millis(100);
+
+/// What one camera's threads return.
+struct CameraRun {
+    worker: WorkerReport,
+    source_ns: Vec<u64>,
+    end_to_end_ns: Vec<u64>,
+    delivered: u64,
+    subscriber_lost: u64,
+}
+
+/// Percentiles of one stage in milliseconds.
+#[derive(Clone, Copy, Debug)]
+struct Percentiles {
+    p50_ms: f64,
+    p95_ms: f64,
+    p99_ms: f64,
+    samples: usize,
+}
+
+fn percentiles(mut samples_ns: Vec<u64>) -> Option<Percentiles> {
+    if samples_ns.is_empty() {
+        return None;
+    }
+    samples_ns.sort_unstable();
+    let at = |q: f64| {
+        let index = ((samples_ns.len() - 1) as f64 * q).round() as usize;
+        samples_ns[index] as f64 / 1e6
+    };
+    Some(Percentiles {
+        p50_ms: at(0.50),
+        p95_ms: at(0.95),
+        p99_ms: at(0.99),
+        samples: samples_ns.len(),
+    })
+}
+
+/// The process's CPU time (all threads), from CLOCK_PROCESS_CPUTIME_ID.
+fn process_cpu_ns() -> u64 {
+    let now = rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime);
+    now.tv_sec as u64 * 1_000_000_000 + now.tv_nsec as u64
+}
+
+/// Peak resident set size (VmHWM of /proc/self/status), `None` where there is no procfs.
+fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|line| line.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+// One straight sequence: set up every camera, run, then report.
+#[allow(clippy::too_many_lines)]
+pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
+    if args.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    if args.subscribers == 0 {
+        bail!("--subscribers must be at least 1 (the end-to-end stage is measured there)");
+    }
+    let mut config = load_config(args.config.as_deref(), args.model.as_deref(), args.backend)?;
+    if let Some(stride) = args.cloud_stride {
+        if stride == 0 {
+            bail!("--cloud-stride must be at least 1");
+        }
+        config.cloud_stride = stride;
+    }
+    warn_if_untrained(&config.model);
+    if !allocations::is_counting() {
+        tracing::warn!("the counting allocator is not installed: allocation counts read 0");
+    }
+    let mut settings = config.streams.clone();
+    settings.service_prefix = format!("fisheye-depth-bench-{}", std::process::id());
+    settings.node_name = format!("fisheye-depth-bench-{}", std::process::id());
+    settings.max_subscribers = settings.max_subscribers.max(args.subscribers + 1);
+    let node =
+        Arc::new(StreamNode::new(settings.clone()).context("cannot start the iceoryx2 node")?);
+
+    let cameras = config.cameras.len();
+    let stop = Arc::new(AtomicBool::new(false));
+    // Set when warm-up is over: the threads count their own allocations from then on.
+    let measuring = Arc::new(AtomicBool::new(false));
+    let processed = Arc::new(AtomicU64::new(0));
+    // Every worker and the main thread meet when warm-up is over.
+    let warmed_up = Arc::new(Barrier::new(cameras + 1));
+    let mut shared_memory_bytes = 0usize;
+    let mut capture_threads = Vec::new();
+    let mut worker_threads = Vec::new();
+    let mut subscriber_threads = Vec::new();
+    let mut model_id = String::new();
+    let mut backend = "";
+    for (index, camera) in config.cameras.iter().enumerate() {
+        let spec = CameraStreamSpec {
+            camera: camera.name.clone(),
+            width: camera.model.width(),
+            height: camera.model.height(),
+            depth_kind: config.model.depth_kind,
+            cloud_stride: config.cloud_stride,
+        };
+        shared_memory_bytes += SharedMemoryBudget::new(&settings, &spec).total_bytes();
+        let capture_publishers = node.capture_publishers(&spec)?;
+        let depth_publishers = node.depth_publishers(&spec)?;
+        let rays = RayTable::new(&camera.model);
+        let (runner, counts) =
+            AllocationCountedRunner::new(load_runner(&config.model).with_context(|| {
+                format!("camera `{}`: cannot load the depth model", camera.name)
+            })?);
+        model_id = runner_id(&runner);
+        backend = fisheye_depth::infer::DepthRunner::backend(&runner);
+        let estimator =
+            DepthEstimator::with_runner(&camera.model, &rays, &config.model, Box::new(runner))
+                .with_context(|| format!("camera `{}`", camera.name))?;
+        let mut worker = InferenceWorker {
+            camera: camera.name.clone(),
+            node: Arc::clone(&node),
+            estimator,
+            rays,
+            depth: depth_publishers.depth,
+            cloud: depth_publishers.cloud,
+            cloud_stride: config.cloud_stride,
+            max_frames: None,
+        };
+        let capture = CaptureLoop {
+            camera: camera.name.clone(),
+            source: source::open(&args.source, &camera.model, None, args.seed + index as u64)?,
+            frames: capture_publishers.frame,
+            calibration: capture_publishers.calibration,
+            calibration_message: calibration_message(camera),
+            pacing: match args.pacing {
+                PacingArg::Max => Pacing::Max,
+                PacingArg::Realtime => Pacing::Realtime,
+            },
+            repeat: true,
+            max_frames: None,
+        };
+        // Subscribers first, so that they see every depth map.
+        for subscriber in 0..args.subscribers {
+            let (prefix, name, stop) = (
+                settings.service_prefix.clone(),
+                camera.name.clone(),
+                Arc::clone(&stop),
+            );
+            let capacity = (args.warmup + args.frames) as usize + 16;
+            let warmup = args.warmup;
+            subscriber_threads.push((
+                index,
+                std::thread::Builder::new()
+                    .name(format!("bench-sub{subscriber}-{name}"))
+                    .spawn(move || subscribe(&prefix, &name, &stop, capacity, warmup))?,
+            ));
+        }
+        let mut frames = worker.subscribe()?;
+        let (stop_capture, measuring_capture, name) = (
+            Arc::clone(&stop),
+            Arc::clone(&measuring),
+            camera.name.clone(),
+        );
+        capture_threads.push(
+            std::thread::Builder::new()
+                .name(format!("bench-capture-{name}"))
+                .spawn(move || run_capture(capture, &stop_capture, &measuring_capture))?,
+        );
+        let (processed, warmed_up) = (Arc::clone(&processed), Arc::clone(&warmed_up));
+        let (warmup, measured) = (args.warmup, args.frames);
+        worker_threads.push(
+            std::thread::Builder::new()
+                .name(format!("bench-infer-{name}"))
+                .spawn(move || -> (WorkerReport, AllocationCounts) {
+                    let mut report = WorkerReport::default();
+                    let mut done = 0;
+                    while done < warmup {
+                        if worker.step(&mut frames, RECEIVE_WAIT, &mut report)
+                            == WorkerStep::Processed
+                        {
+                            done += 1;
+                        }
+                    }
+                    report = WorkerReport::default();
+                    warmed_up.wait();
+                    let (start, runtime_start) = (thread_counts(), counts.counts());
+                    while report.frames_out < measured {
+                        if worker.step(&mut frames, RECEIVE_WAIT, &mut report)
+                            == WorkerStep::Processed
+                        {
+                            processed.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                    // The runner's allocations on this thread are the runtime's, not ours.
+                    let ours = minus(
+                        thread_counts().since(start),
+                        counts.counts().since(runtime_start),
+                    );
+                    report.skipped = frames.stats().skipped + frames.stats().lost;
+                    (report, ours)
+                })?,
+        );
+    }
+
+    warmed_up.wait();
+    measuring.store(true, Ordering::Relaxed);
+    let started = Instant::now();
+    let cpu_start = process_cpu_ns();
+    let allocations_start = allocations::process_counts();
+    let total = args.frames * cameras as u64;
+    let progress = indicatif::ProgressBar::new(total);
+    while processed.load(Ordering::Relaxed) < total {
+        progress.set_position(processed.load(Ordering::Relaxed));
+        std::thread::sleep(Duration::from_millis(100));
+        if worker_threads
+            .iter()
+            .all(std::thread::JoinHandle::is_finished)
+        {
+            break;
+        }
+    }
+    let mut worker_reports = Vec::new();
+    // Allocations of our own threads (capture, worker outside the runtime, subscribers).
+    let mut ours = AllocationCounts::default();
+    for thread in worker_threads {
+        let (report, allocations) = thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("an inference worker panicked"))?;
+        ours = plus(ours, allocations);
+        worker_reports.push(report);
+    }
+    let elapsed = started.elapsed();
+    let cpu_ns = process_cpu_ns() - cpu_start;
+    let allocations_spent = allocations::process_counts().since(allocations_start);
+    progress.finish_and_clear();
+    // Let the subscribers take the last messages, then stop everything.
+    std::thread::sleep(Duration::from_millis(200));
+    stop.store(true, Ordering::Relaxed);
+    let mut runs: Vec<CameraRun> = worker_reports
+        .into_iter()
+        .map(|worker| CameraRun {
+            worker,
+            source_ns: Vec::new(),
+            end_to_end_ns: Vec::new(),
+            delivered: 0,
+            subscriber_lost: 0,
+        })
+        .collect();
+    let mut captured_frames = 0;
+    for (run, thread) in runs.iter_mut().zip(capture_threads) {
+        let (report, measured_frames, allocations) = thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("a capture thread panicked"))?;
+        run.source_ns = report.source.samples_ns().to_vec();
+        captured_frames += measured_frames;
+        ours = plus(ours, allocations);
+    }
+    for (index, thread) in subscriber_threads {
+        let received = thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("a subscriber panicked"))??;
+        ours = plus(ours, received.allocations);
+        let run = &mut runs[index];
+        run.subscriber_lost += received.lost;
+        for (sequence, end_to_end_ns) in received.samples {
+            if sequence >= args.warmup {
+                run.end_to_end_ns.push(end_to_end_ns);
+                run.delivered += 1;
+            }
+        }
+    }
+
+    let frames_total: u64 = runs.iter().map(|r| r.worker.frames_out).sum();
+    let mut stages = serde_json::Map::new();
+    let mut table = Vec::new();
+    for stage in STAGES {
+        let samples: Vec<u64> = runs
+            .iter_mut()
+            .flat_map(|run| stage_samples(run, stage))
+            .collect();
+        if let Some(p) = percentiles(samples) {
+            stages.insert(
+                stage.to_owned(),
+                json!({"p50_ms": p.p50_ms, "p95_ms": p.p95_ms, "p99_ms": p.p99_ms, "samples": p.samples}),
+            );
+            table.push((stage, p));
+        }
+    }
+    let per_frame = |count: u64| count as f64 / frames_total.max(1) as f64;
+    let fps = frames_total as f64 / elapsed.as_secs_f64() / cameras as f64;
+    let expected_deliveries = frames_total * args.subscribers as u64;
+    let delivered: u64 = runs.iter().map(|r| r.delivered).sum();
+    let report = json!({
+        "frames": frames_total,
+        "cameras": cameras,
+        "subscribers": args.subscribers,
+        "warmup_frames": args.warmup,
+        "source": args.source,
+        "pacing": match args.pacing { PacingArg::Max => "max", PacingArg::Realtime => "realtime" },
+        "backend": backend,
+        "model": model_id,
+        "threads": config.model.threads,
+        "elapsed_s": elapsed.as_secs_f64(),
+        "fps": fps,
+        "cpu_ms_per_frame": cpu_ns as f64 / 1e6 / frames_total.max(1) as f64,
+        "peak_rss_bytes": peak_rss_bytes(),
+        "shared_memory_bytes": shared_memory_bytes,
+        "allocs_per_frame": per_frame(allocations_spent.allocations),
+        "allocs_per_frame_outside_runtime": per_frame(ours.allocations),
+        "large_allocs_per_frame_outside_runtime": per_frame(ours.large_allocations),
+        "frames_captured": captured_frames,
+        "frames_skipped": runs.iter().map(|r| r.worker.skipped).sum::<u64>(),
+        "deliveries_expected": expected_deliveries,
+        "deliveries_received": delivered,
+        "subscriber_lost": runs.iter().map(|r| r.subscriber_lost).sum::<u64>(),
+        "stages": stages,
+    });
+    print_table(&report, &table);
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&report).context("cannot serialise the report")?;
+        std::fs::write(path, text + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn plus(a: AllocationCounts, b: AllocationCounts) -> AllocationCounts {
+    AllocationCounts {
+        allocations: a.allocations + b.allocations,
+        large_allocations: a.large_allocations + b.large_allocations,
+        bytes: a.bytes + b.bytes,
+    }
+}
+
+fn minus(a: AllocationCounts, b: AllocationCounts) -> AllocationCounts {
+    AllocationCounts {
+        allocations: a.allocations.saturating_sub(b.allocations),
+        large_allocations: a.large_allocations.saturating_sub(b.large_allocations),
+        bytes: a.bytes.saturating_sub(b.bytes),
+    }
+}
+
+/// The capture loop, stepped here so that its thread's allocations are counted from the end of
+/// warm-up; returns its report, the frames captured while measuring and their allocations.
+fn run_capture(
+    mut capture: CaptureLoop,
+    stop: &AtomicBool,
+    measuring: &AtomicBool,
+) -> (CaptureReport, u64, AllocationCounts) {
+    let mut state = capture.start();
+    let mut measured_from: Option<(AllocationCounts, u64)> = None;
+    while !stop.load(Ordering::Relaxed) {
+        if measured_from.is_none() && measuring.load(Ordering::Relaxed) {
+            measured_from = Some((thread_counts(), state.report.frames));
+        }
+        match capture.step(&mut state) {
+            CaptureStep::Sent | CaptureStep::Rewound => {}
+            CaptureStep::Failed => std::thread::sleep(RECEIVE_WAIT),
+            CaptureStep::Ended => break,
+        }
+    }
+    let (allocations, frames) = measured_from
+        .map_or((AllocationCounts::default(), 0), |(start, frames)| {
+            (thread_counts().since(start), state.report.frames - frames)
+        });
+    (state.report, frames, allocations)
+}
+
+fn runner_id(runner: &AllocationCountedRunner) -> String {
+    fisheye_depth::infer::DepthRunner::model_id(runner).to_owned()
+}
+
+fn stage_samples(run: &mut CameraRun, stage: &str) -> Vec<u64> {
+    let stages = &run.worker.stages;
+    let window = match stage {
+        "source" => return run.source_ns.clone(),
+        "end_to_end" => return run.end_to_end_ns.clone(),
+        "handoff" => &stages.handoff,
+        "preprocess" => &stages.preprocess,
+        "inference" => &stages.inference,
+        "postprocess" => &stages.postprocess,
+        "cloud" => &stages.cloud,
+        "publish" => &stages.publish,
+        _ => return Vec::new(),
+    };
+    window.samples_ns().to_vec()
+}
+
+fn print_table(report: &serde_json::Value, table: &[(&str, Percentiles)]) {
+    println!(
+        "{} x {} depth maps ({} camera(s), {} subscriber(s)) on {} ({}), {:.2} fps per camera",
+        report["frames"],
+        report["model"].as_str().unwrap_or("?"),
+        report["cameras"],
+        report["subscribers"],
+        report["backend"].as_str().unwrap_or("?"),
+        report["source"].as_str().unwrap_or("?"),
+        report["fps"].as_f64().unwrap_or(0.0),
+    );
+    println!(
+        "{:<12} {:>10} {:>10} {:>10}",
+        "stage", "p50 ms", "p95 ms", "p99 ms"
+    );
+    for (stage, p) in table {
+        println!(
+            "{stage:<12} {:>10.3} {:>10.3} {:>10.3}",
+            p.p50_ms, p.p95_ms, p.p99_ms
+        );
+    }
+    let mib = |value: &serde_json::Value| {
+        value.as_f64().map_or_else(
+            || "?".to_owned(),
+            |b| format!("{:.1} MiB", b / f64::from(1u32 << 20)),
+        )
+    };
+    println!(
+        "cpu {:.1} ms/frame, peak RSS {}, shared memory {}, allocations/frame {:.1} ({:.2} outside the runtime, {:.2} frame-sized)",
+        report["cpu_ms_per_frame"].as_f64().unwrap_or(0.0),
+        mib(&report["peak_rss_bytes"]),
+        mib(&report["shared_memory_bytes"]),
+        report["allocs_per_frame"].as_f64().unwrap_or(0.0),
+        report["allocs_per_frame_outside_runtime"].as_f64().unwrap_or(0.0),
+        report["large_allocs_per_frame_outside_runtime"].as_f64().unwrap_or(0.0),
+    );
+    println!(
+        "frames skipped by the worker (latest wins) {}, deliveries {}/{}",
+        report["frames_skipped"], report["deliveries_received"], report["deliveries_expected"]
+    );
+}
+
+/// What a subscriber thread received: (depth sequence, capture -> receive ns) per depth map,
+/// and its allocations from the last warm-up depth map on.
+struct Received {
+    samples: Vec<(u64, u64)>,
+    lost: u64,
+    allocations: AllocationCounts,
+}
+
+fn subscribe(
+    prefix: &str,
+    camera: &str,
+    stop: &AtomicBool,
+    capacity: usize,
+    warmup: u64,
+) -> anyhow::Result<Received> {
+    let client = Client::new(prefix)?;
+    let mut depth = client.depth(camera)?;
+    let mut cloud = client.cloud(camera)?;
+    let mut samples = Vec::with_capacity(capacity);
+    // Counted from the last warm-up depth map to the last depth map received, so the end of the
+    // run (services going away, reconnection attempts) is not counted as per-frame work.
+    let mut measured_from = None;
+    let mut measured_to = None;
+    while !stop.load(Ordering::Relaxed) {
+        let Some(message) = depth.recv(RECEIVE_WAIT)? else {
+            continue;
+        };
+        let received_ns = monotonic_ns();
+        let header = *message.header();
+        drop(message);
+        if header.sequence + 1 >= warmup {
+            measured_from.get_or_insert_with(thread_counts);
+        }
+        if samples.len() < samples.capacity() {
+            samples.push((
+                header.sequence,
+                received_ns.saturating_sub(header.capture_timestamp_monotonic_ns),
+            ));
+        }
+        // The cloud of the same frame follows at once; take it so its queue never overflows.
+        while cloud.try_recv()?.is_some() {}
+        if measured_from.is_some() {
+            measured_to = Some(thread_counts());
+        }
+    }
+    Ok(Received {
+        samples,
+        lost: depth.stats().lost,
+        allocations: match (measured_from, measured_to) {
+            (Some(from), Some(to)) => to.since(from),
+            _ => AllocationCounts::default(),
+        },
+    })
+}
