@@ -7,6 +7,7 @@ mod camera_roundtrip;
 mod common;
 mod daemon;
 mod eval;
+mod faults;
 mod model_contract;
 mod model_golden;
 mod replay;

@@ -117,9 +117,16 @@ impl<R: Read + Seek + Send> FrameSource for RawY8Source<R> {
         check_buffer(pixels, self.width, self.height)?;
         let index = self.next_index;
         if index < self.layout.whole_frames {
-            self.reader
-                .read_exact(pixels)
-                .map_err(|source| ReplayError::io(&self.path, source))?;
+            if let Err(source) = self.reader.read_exact(pixels) {
+                if source.kind() == std::io::ErrorKind::UnexpectedEof {
+                    // The file shrank while being read (a recording cut short): it ends here,
+                    // and a rewind measures it again.
+                    self.layout.whole_frames = index;
+                    self.layout.trailing_bytes = 0;
+                    self.next_index = index + 1;
+                }
+                return Err(ReplayError::io(&self.path, source).into());
+            }
             self.next_index += 1;
             return Ok(Next::Frame(FrameMeta {
                 sequence: index,
@@ -148,9 +155,15 @@ impl<R: Read + Seek + Send> FrameSource for RawY8Source<R> {
     }
 
     fn rewind(&mut self) -> Result<(), SourceError> {
-        self.reader
-            .seek(SeekFrom::Start(0))
+        // Measured again: the file may have changed since it was opened.
+        let stream_bytes = self
+            .reader
+            .seek(SeekFrom::End(0))
+            .and_then(|end| self.reader.seek(SeekFrom::Start(0)).map(|_| end))
             .map_err(|source| ReplayError::io(&self.path, source))?;
+        if let Some(layout) = raw_layout(stream_bytes, self.width, self.height) {
+            self.layout = layout;
+        }
         self.next_index = 0;
         Ok(())
     }
@@ -192,5 +205,34 @@ mod tests {
             source.next_frame(&mut frame).unwrap(),
             Next::Frame(_)
         ));
+    }
+
+    #[test]
+    fn a_file_cut_short_while_read_ends_and_is_measured_again_on_rewind() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cut.raw");
+        std::fs::write(&path, [7_u8; 6 * 4]).unwrap();
+        let options = ReplayOptions {
+            frame_size: Some((3, 2)),
+            ..ReplayOptions::default()
+        };
+        let mut source = RawY8Source::open(&path, &options).unwrap();
+        let mut frame = [0_u8; 6];
+        assert!(matches!(source.next_frame(&mut frame).unwrap(), Next::Frame(_)));
+        // Cut to one and a half frames while open.
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(&path)
+            .unwrap()
+            .set_len(9)
+            .unwrap();
+        let error = source.next_frame(&mut frame).unwrap_err();
+        assert!(error.to_string().contains("cut.raw"), "{error}");
+        assert_eq!(source.next_frame(&mut frame).unwrap(), Next::EndOfStream);
+        source.rewind().unwrap();
+        assert!(matches!(source.next_frame(&mut frame).unwrap(), Next::Frame(_)));
+        // The half frame left is reported once, then the stream ends.
+        assert!(source.next_frame(&mut frame).is_err());
+        assert_eq!(source.next_frame(&mut frame).unwrap(), Next::EndOfStream);
     }
 }

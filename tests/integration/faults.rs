@@ -1,0 +1,314 @@
+//! The daemon under faults, with real processes: a slow subscriber, a source that fails mid-run,
+//! a shared-memory budget that does not fit, a corrupt model, SIGTERM under load; and what it
+//! exposes (shared-memory permissions, no network sockets).
+
+use std::io::Read;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fisheye_depth_client::Client;
+
+use crate::common::{repo_path, unique_prefix};
+
+/// Only a bound on how long a broken test hangs, never an assertion on speed.
+const DEADLINE: Duration = Duration::from_secs(60);
+const FRAME_BYTES: usize = 640 * 400;
+
+fn daemon(prefix: &str) -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"));
+    command
+        .env("RUST_LOG", "warn")
+        .args(["run", "--prefix", prefix])
+        .arg("--model")
+        .arg(repo_path("tests/fixtures/models/tiny-student.onnx"));
+    command
+}
+
+fn terminate(child: &Child) {
+    let sent = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(sent.success());
+}
+
+/// Waits for the first depth map of `camera`.
+fn wait_for_depth(depth: &mut fisheye_depth_client::DepthSubscriber) {
+    let started = Instant::now();
+    while depth
+        .recv(Duration::from_millis(100))
+        .expect("receive")
+        .is_none()
+    {
+        assert!(started.elapsed() < DEADLINE, "the daemon never published");
+    }
+}
+
+fn stderr_of(mut child: Child) -> (std::process::ExitStatus, String) {
+    let mut text = String::new();
+    if let Some(mut stderr) = child.stderr.take() {
+        let _ = stderr.read_to_string(&mut text);
+    }
+    (child.wait().expect("exit"), text)
+}
+
+#[test]
+fn a_slow_subscriber_sees_counted_drops_and_the_fast_one_everything() {
+    let prefix = unique_prefix("fault-slow");
+    let client = Client::new(&prefix).expect("client");
+    let mut fast = client.depth("cam0").expect("fast subscriber");
+    let slow_prefix = prefix.clone();
+    let slow = std::thread::spawn(move || {
+        let client = Client::new(&slow_prefix).expect("client");
+        let mut slow = client.depth("cam0").expect("slow subscriber");
+        let mut sequences = Vec::new();
+        let mut last_message = Instant::now();
+        while last_message.elapsed() < Duration::from_secs(4) {
+            if let Some(message) = slow.recv(Duration::from_millis(100)).expect("receive") {
+                sequences.push(message.header().sequence);
+                drop(message);
+                last_message = Instant::now();
+                // Much slower than the daemon.
+                std::thread::sleep(Duration::from_millis(400));
+            }
+        }
+        (sequences, slow.stats())
+    });
+    let mut child = daemon(&prefix)
+        .args(["--frames", "90", "--max-rate"])
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("daemon");
+    let mut fast_sequences = Vec::new();
+    let mut last_message = Instant::now();
+    while last_message.elapsed() < Duration::from_secs(4) {
+        if let Some(message) = fast.recv(Duration::from_millis(100)).expect("receive") {
+            fast_sequences.push(message.header().sequence);
+            last_message = Instant::now();
+        }
+    }
+    assert!(child.wait().expect("daemon exits").success());
+    let (slow_sequences, slow_stats) = slow.join().expect("slow thread");
+    for pair in fast_sequences.windows(2) {
+        assert_eq!(pair[1], pair[0] + 1, "the fast subscriber lost nothing");
+    }
+    assert!(fast_sequences.len() >= 10, "{fast_sequences:?}");
+    // Never stale data presented as fresh: strictly increasing, and every gap counted.
+    for pair in slow_sequences.windows(2) {
+        assert!(pair[1] > pair[0], "out of order: {slow_sequences:?}");
+    }
+    let gaps: u64 = slow_sequences.windows(2).map(|p| p[1] - p[0] - 1).sum();
+    assert!(
+        gaps > 0,
+        "the slow subscriber should have lost some: {slow_sequences:?}"
+    );
+    assert_eq!(slow_stats.lost, gaps, "{slow_stats:?}");
+}
+
+#[test]
+fn a_recording_truncated_mid_run_is_reported_and_the_daemon_goes_on() {
+    let prefix = unique_prefix("fault-truncated");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let recording = dir.path().join("cam0.raw");
+    let frames: Vec<u8> = (0..30 * FRAME_BYTES)
+        .map(|i| (i / 640 % 256) as u8)
+        .collect();
+    std::fs::write(&recording, &frames).expect("raw recording");
+    let client = Client::new(&prefix).expect("client");
+    let mut depth = client.depth("cam0").expect("depth subscriber");
+    let child = daemon(&prefix)
+        .arg("--source")
+        .arg(&recording)
+        .args(["--loop"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("daemon");
+    wait_for_depth(&mut depth);
+    // The recording is cut to two and a half frames while the daemon reads it.
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&recording)
+        .expect("open");
+    file.set_len((FRAME_BYTES * 5 / 2) as u64)
+        .expect("truncate");
+    drop(file);
+    // It keeps publishing from what is left, looping.
+    let mut received = 0;
+    let started = Instant::now();
+    while received < 10 && started.elapsed() < DEADLINE {
+        if depth
+            .recv(Duration::from_millis(100))
+            .expect("receive")
+            .is_some()
+        {
+            received += 1;
+        }
+    }
+    assert_eq!(received, 10, "the daemon stayed up and went on");
+    terminate(&child);
+    let (status, stderr) = stderr_of(child);
+    assert!(status.success(), "{status}: {stderr}");
+    assert!(
+        stderr.contains("source failed") && stderr.contains("cam0.raw"),
+        "the failure is reported, naming the file: {stderr}"
+    );
+}
+
+#[test]
+fn a_budget_larger_than_shared_memory_is_refused_at_start_naming_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = dir.path().join("huge.toml");
+    // A 4000x3000 camera whose clouds alone would take 64 x (16 + 16) + 18 samples of 144 MB.
+    std::fs::write(
+        &config,
+        "[[camera]]\nname = \"cam0\"\nwidth = 4000\nheight = 3000\nfx-px = 1000.0\nfy-px = 1000.0\n\
+         cx-px = 2000.0\ncy-px = 1500.0\ndistortion = [0.0, 0.0, 0.0, 0.0]\n\n\
+         [streams]\nmax-subscribers = 64\nsubscriber-buffer-size = 16\n\
+         subscriber-max-borrowed-samples = 16\nhistory-size = 16\n",
+    )
+    .expect("config");
+    let prefix = unique_prefix("fault-budget");
+    let output = daemon(&prefix)
+        .arg("--config")
+        .arg(&config)
+        .args(["--frames", "1"])
+        .output()
+        .expect("daemon runs");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success());
+    assert!(
+        stderr.contains("shared memory") && stderr.contains("/dev/shm") && stderr.contains("bytes"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_corrupt_model_is_a_clear_error_at_start() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let model = dir.path().join("corrupt.onnx");
+    let mut bytes =
+        std::fs::read(repo_path("tests/fixtures/models/tiny-student.onnx")).expect("tiny model");
+    bytes.truncate(bytes.len() / 2);
+    std::fs::write(&model, &bytes).expect("corrupt model");
+    let prefix = unique_prefix("fault-model");
+    let output = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"))
+        .args(["run", "--prefix", &prefix, "--frames", "1"])
+        .arg("--model")
+        .arg(&model)
+        .output()
+        .expect("daemon runs");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success());
+    assert!(
+        stderr.contains("corrupt.onnx") && stderr.contains("cannot load the depth model"),
+        "{stderr}"
+    );
+}
+
+/// The services whose names start with `prefix`, as iceoryx2 lists them.
+fn services_with_prefix(prefix: &str) -> Vec<String> {
+    let mut names = Vec::new();
+    let config = iceoryx2::config::Config::default();
+    let _ =
+        <iceoryx2::service::ipc::Service as iceoryx2::service::Service>::list(&config, |service| {
+            let name = service.static_details.name().to_string();
+            if name.starts_with(prefix) {
+                names.push(name);
+            }
+            iceoryx2::prelude::CallbackProgression::Continue
+        });
+    names
+}
+
+#[test]
+fn sigterm_under_load_exits_cleanly_and_leaves_no_service_behind() {
+    let prefix = unique_prefix("fault-sigterm");
+    let child = daemon(&prefix)
+        .args(["--max-rate"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("daemon");
+    {
+        let client = Client::new(&prefix).expect("client");
+        let mut subscribers: Vec<_> = (0..4)
+            .map(|_| client.depth("cam0").expect("subscriber"))
+            .collect();
+        for subscriber in &mut subscribers {
+            wait_for_depth(subscriber);
+        }
+        assert!(
+            !services_with_prefix(&prefix).is_empty(),
+            "services while running"
+        );
+        // Subscribers leave before the daemon, so nothing keeps the services alive.
+    }
+    let signalled = Instant::now();
+    terminate(&child);
+    let (status, stderr) = stderr_of(child);
+    let exit_time = signalled.elapsed();
+    assert!(status.success(), "{status}: {stderr}");
+    // A bound on hanging, not a speed figure (the closing note has the measured time).
+    assert!(
+        exit_time < Duration::from_secs(20),
+        "exit took {exit_time:?}"
+    );
+    let left = services_with_prefix(&prefix);
+    assert!(left.is_empty(), "services left behind: {left:?}");
+}
+
+#[test]
+fn shared_memory_is_owner_only_and_no_network_socket_is_open() {
+    use std::os::unix::fs::PermissionsExt;
+    let prefix = unique_prefix("fault-security");
+    let before: std::collections::HashSet<_> = std::fs::read_dir("/dev/shm")
+        .expect("/dev/shm")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    let mut child = daemon(&prefix)
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("daemon");
+    let client = Client::new(&prefix).expect("client");
+    let mut depth = client.depth("cam0").expect("subscriber");
+    wait_for_depth(&mut depth);
+    let created: Vec<_> = std::fs::read_dir("/dev/shm")
+        .expect("/dev/shm")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|path| !before.contains(path))
+        .collect();
+    assert!(!created.is_empty(), "the daemon's segments are in /dev/shm");
+    for path in &created {
+        let Ok(metadata) = std::fs::metadata(path) else {
+            continue; // another test's segment, already gone
+        };
+        let mode = metadata.permissions().mode() & 0o777;
+        assert_eq!(mode & 0o077, 0, "{} is mode {mode:o}", path.display());
+    }
+    // Every socket the daemon holds is a local one: none appears in the TCP/UDP tables.
+    let pid = child.id();
+    let socket_inodes: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .expect("fd list")
+        .filter_map(|e| std::fs::read_link(e.ok()?.path()).ok())
+        .filter_map(|target| {
+            let target = target.to_string_lossy().into_owned();
+            Some(
+                target
+                    .strip_prefix("socket:[")?
+                    .strip_suffix(']')?
+                    .to_owned(),
+            )
+        })
+        .collect();
+    for table in ["tcp", "tcp6", "udp", "udp6"] {
+        let text = std::fs::read_to_string(format!("/proc/{pid}/net/{table}")).unwrap_or_default();
+        for line in text.lines().skip(1) {
+            let inode = line.split_whitespace().nth(9).unwrap_or_default();
+            assert!(
+                !socket_inodes.iter().any(|s| s == inode),
+                "the daemon holds a {table} socket: {line}"
+            );
+        }
+    }
+    child.kill().expect("kill");
+    child.wait().expect("reaped");
+}
