@@ -7,9 +7,9 @@ cd "$(dirname "$0")/.."
 cache="${FISHEYE_DEPTH_CACHE:-$HOME/.cache/fisheye-depth}"
 mkdir -p "$cache"
 
-# System packages the build needs (none yet beyond a C compiler; the V4L2 source will add
-# libclang-dev for its bindings).
-apt_packages=()
+# System packages the build needs beyond a C compiler: libclang for the V4L2 bindings (bindgen
+# in the v4l crate's build script).
+apt_packages=(libclang-dev)
 need_apt=()
 for package in "${apt_packages[@]}"; do
     dpkg-query -W -f='${Status}' "$package" 2>/dev/null | grep -q "install ok installed" || need_apt+=("$package")

@@ -5,6 +5,7 @@
 pub mod pacing;
 pub mod replay;
 pub mod synthetic;
+pub mod v4l2;
 
 use std::path::PathBuf;
 
@@ -41,6 +42,11 @@ pub trait FrameSource: Send {
     fn rewind(&mut self) -> Result<(), SourceError> {
         Err(SourceError::CannotRewind)
     }
+    /// Whether frames come from a live device at its own rate, stamped with CLOCK_MONOTONIC at
+    /// capture: the capture loop then neither paces them nor stamps them again.
+    fn is_live(&self) -> bool {
+        false
+    }
 }
 
 /// Why a source could not deliver a frame. Variants name the file and what was expected.
@@ -63,6 +69,22 @@ pub enum SourceError {
     CannotRewind,
     #[error(transparent)]
     Replay(Box<replay::ReplayError>),
+    #[error(transparent)]
+    V4l2(Box<v4l2::V4l2Error>),
+}
+
+impl SourceError {
+    /// The source is waiting for its device to come back (it logged the loss and paces its own
+    /// tries): the caller asks again without a warning or a wait of its own.
+    pub fn is_reconnecting(&self) -> bool {
+        matches!(self, Self::V4l2(error) if matches!(**error, v4l2::V4l2Error::Disconnected { .. }))
+    }
+}
+
+impl From<v4l2::V4l2Error> for SourceError {
+    fn from(error: v4l2::V4l2Error) -> Self {
+        Self::V4l2(Box::new(error))
+    }
 }
 
 impl From<replay::ReplayError> for SourceError {

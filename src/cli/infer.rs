@@ -19,9 +19,10 @@ pub struct InferArgs {
     /// Config file (default: the built-in synthetic camera and the default student).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// `synthetic`, `synthetic:<condition>` or a recording path.
-    #[arg(long, default_value = "synthetic")]
-    pub source: String,
+    /// `synthetic`, `synthetic:<condition>`, a V4L2 device (`/dev/video2`) or a recording path
+    /// (default: the camera's `[camera.source]` device, else `synthetic`).
+    #[arg(long)]
+    pub source: Option<String>,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
@@ -126,12 +127,31 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
     warn_if_untrained(&config.model);
     let mut estimator = DepthEstimator::new(&camera.model, &rays, &config.model)
         .context("cannot load the depth model")?;
-    let mut source = source::open(&args.source, &camera.model, args.frames, args.seed)?;
+    let index = config
+        .cameras
+        .iter()
+        .position(|c| c.name == camera.name)
+        .unwrap_or(0);
+    let configured = config.sources.get(index).and_then(Option::as_ref);
+    let (spec, mut source) = match (&args.source, configured) {
+        (Some(spec), _) => (
+            spec.clone(),
+            source::open(spec, &camera.model, configured, args.frames, args.seed)?,
+        ),
+        (None, Some(settings)) => (
+            settings.device.to_string(),
+            source::open_device(settings, &camera.model, args.frames)?,
+        ),
+        (None, None) => (
+            "synthetic".to_owned(),
+            source::open("synthetic", &camera.model, None, args.frames, args.seed)?,
+        ),
+    };
     let (width, height) = (camera.model.width(), camera.model.height());
     if (source.width(), source.height()) != (width, height) {
         bail!(
             "source `{}` gives {}x{} frames but camera `{}` is {width}x{height}",
-            args.source,
+            spec,
             source.width(),
             source.height(),
             camera.name
@@ -152,9 +172,12 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
         if args.frames.is_some_and(|n| written >= n) {
             break;
         }
-        let meta = match source.next_frame(&mut frame)? {
-            Next::Frame(meta) => meta,
-            Next::EndOfStream => break,
+        let meta = match source.next_frame(&mut frame) {
+            Ok(Next::Frame(meta)) => meta,
+            Ok(Next::EndOfStream) => break,
+            // A lost device: the source logs it and paces its reconnection tries.
+            Err(error) if error.is_reconnecting() => continue,
+            Err(error) => return Err(error.into()),
         };
         let (timings, stats) = estimator.estimate(&frame, &mut depth)?;
         if stats.non_finite_outputs > 0 {

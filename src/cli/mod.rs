@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 mod calib;
 mod cloud;
+mod devices;
 mod echo;
 mod infer;
 mod run;
@@ -52,6 +53,8 @@ pub enum Command {
     Run(run::RunArgs),
     /// Print a line per message of one stream (frame, depth, cloud, calibration) of a camera.
     Echo(echo::EchoArgs),
+    /// List the V4L2 devices (path, card, bus, formats, sizes, rates).
+    Devices,
 }
 
 #[derive(Debug, Subcommand)]
@@ -100,5 +103,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Cloud(args) => cloud::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Echo(args) => echo::run(&args),
+        Command::Devices => Ok(devices::run()),
     }
 }

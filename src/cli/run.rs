@@ -22,8 +22,9 @@ pub struct RunArgs {
     /// Config file (default: the built-in synthetic camera and the default student).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Source of a single-camera config: `synthetic`, `synthetic:<condition>` or a recording.
-    /// Every camera of the config uses the synthetic camera when absent.
+    /// Source of a single-camera config: `synthetic`, `synthetic:<condition>`, a V4L2 device
+    /// (`/dev/video2`) or a recording; it replaces the camera's `[camera.source]`. When absent,
+    /// each camera reads its `[camera.source]` device, or the synthetic camera without one.
     #[arg(long)]
     pub source: Option<String>,
     /// Model file (overrides the config's `model.path`).
@@ -90,11 +91,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         let rays = RayTable::new(&camera.model);
         let estimator = DepthEstimator::new(&camera.model, &rays, &config.model)
             .with_context(|| format!("camera `{}`: cannot load the depth model", camera.name))?;
-        let source_spec = args
-            .source
-            .clone()
-            .unwrap_or_else(|| "synthetic".to_owned());
-        let source = source::open(&source_spec, &camera.model, None, args.seed + index as u64)?;
+        let configured = config.sources.get(index).and_then(Option::as_ref);
+        let seed = args.seed + index as u64;
+        let source = match (&args.source, configured) {
+            (Some(spec), _) => source::open(spec, &camera.model, configured, None, seed)?,
+            (None, Some(settings)) => source::open_device(settings, &camera.model, None)
+                .with_context(|| format!("camera `{}`", camera.name))?,
+            (None, None) => source::open("synthetic", &camera.model, None, None, seed)?,
+        };
         let capture = CaptureLoop {
             camera: camera.name.clone(),
             source,

@@ -1,22 +1,37 @@
 //! The `--source` strings every command that reads frames understands.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use fisheye_depth::camera::KannalaBrandt;
 use fisheye_depth::capture::replay::{open_replay, ReplayOptions};
 use fisheye_depth::capture::synthetic::SyntheticSource;
+use fisheye_depth::capture::v4l2::{is_device_path, DeviceSelector, V4l2Settings, V4l2Source};
 use fisheye_depth::capture::FrameSource;
 use fisheye_depth::synth::{Condition, SynthSettings};
 
-/// Opens `spec`: `synthetic` (optionally `synthetic:<condition>`, e.g. `synthetic:low-light`)
-/// or a recording path. `frames` limits an endless source.
+/// Opens `spec`: `synthetic` (optionally `synthetic:<condition>`, e.g. `synthetic:low-light`),
+/// a V4L2 device (`/dev/video2`, `/dev/v4l/by-id/...`) or a recording path. A device is read
+/// with `configured` (the camera's `[camera.source]`, its device replaced by `spec`) or the
+/// defaults. `frames` limits an endless source.
 pub fn open(
     spec: &str,
     camera: &KannalaBrandt,
+    configured: Option<&V4l2Settings>,
     frames: Option<u64>,
     seed: u64,
 ) -> anyhow::Result<Box<dyn FrameSource>> {
+    if is_device_path(spec) {
+        let device = DeviceSelector::Path(PathBuf::from(spec));
+        let settings = match configured {
+            Some(settings) => V4l2Settings {
+                device,
+                ..settings.clone()
+            },
+            None => V4l2Settings::new(device),
+        };
+        return open_device(&settings, camera, frames);
+    }
     if let Some(rest) = spec.strip_prefix("synthetic") {
         let condition = match rest.strip_prefix(':') {
             None if rest.is_empty() => Condition::Normal,
@@ -42,4 +57,15 @@ pub fn open(
     let source = open_replay(Path::new(spec), &options)
         .with_context(|| format!("cannot open the recording `{spec}`"))?;
     Ok(source)
+}
+
+/// Opens a V4L2 camera at the calibration size of `camera`.
+pub fn open_device(
+    settings: &V4l2Settings,
+    camera: &KannalaBrandt,
+    frames: Option<u64>,
+) -> anyhow::Result<Box<dyn FrameSource>> {
+    let source = V4l2Source::open(settings.clone(), camera.width(), camera.height(), frames)
+        .with_context(|| format!("cannot capture from the V4L2 device {}", settings.device))?;
+    Ok(Box::new(source))
 }

@@ -8,6 +8,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibration::{self, CalibrationError, RigCamera};
 use crate::camera::{KannalaBrandt, KannalaBrandtParams};
+use crate::capture::v4l2::{
+    DeviceSelector, FormatChoice, PixelFormat, V4l2Settings, BUFFER_COUNT_RANGE,
+    DEFAULT_BUFFER_COUNT,
+};
 use crate::infer::{Backend, DepthKind, FrameFit, InputChannels, ModelSettings};
 
 /// A quaternion whose norm is this far from 1 is refused rather than silently normalised.
@@ -102,6 +106,53 @@ pub struct RawCamera {
     pub distortion: Option<[f64; 4]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub body_from_camera: Option<RawPose>,
+    /// The V4L2 device this camera is read from by `run` (and `infer` without `--source`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source: Option<RawSource>,
+}
+
+/// A `[camera.source]` section: the camera's V4L2 device (exactly one of `device`, `card`,
+/// `bus-info`) and how to read it. The frame size is the camera's calibration size.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct RawSource {
+    /// A device node: `/dev/video2`, or a stable `/dev/v4l/by-id/...` link.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub device: Option<PathBuf>,
+    /// The card name `fisheye-depth devices` shows.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub card: Option<String>,
+    /// The bus `fisheye-depth devices` shows (e.g. `usb-0000:00:14.0-2`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bus_info: Option<String>,
+    /// `auto` (GREY, then Y10, Y12, Y16, YUYV) or one of those (`Y8` = GREY).
+    pub pixel_format: String,
+    /// The driver's rate when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame_rate_hz: Option<f64>,
+    /// Memory-mapped driver buffers.
+    pub buffers: u32,
+    /// Manual exposure (the device's exposure_absolute control); absent: left as the device has it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exposure_us: Option<f32>,
+    /// Gain in the driver's units (gain or analogue_gain control); absent: left alone.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gain: Option<f32>,
+}
+
+impl Default for RawSource {
+    fn default() -> Self {
+        Self {
+            device: None,
+            card: None,
+            bus_info: None,
+            pixel_format: "auto".to_owned(),
+            frame_rate_hz: None,
+            buffers: DEFAULT_BUFFER_COUNT,
+            exposure_us: None,
+            gain: None,
+        }
+    }
 }
 
 /// A rigid transform: rotation as a unit quaternion (w, x, y, z, EuRoC's order), then translation.
@@ -150,6 +201,9 @@ pub struct Config {
     /// Where it was read from, `None` for the defaults.
     pub path: Option<PathBuf>,
     pub cameras: Vec<RigCamera>,
+    /// The V4L2 device of each camera, in the order of `cameras`; `None` where the config names
+    /// none.
+    pub sources: Vec<Option<V4l2Settings>>,
     pub model: ModelSettings,
 }
 
@@ -227,8 +281,16 @@ impl Config {
             });
         }
         let mut cameras = Vec::with_capacity(raw.cameras.len());
+        let mut sources = Vec::with_capacity(raw.cameras.len());
         for (index, camera) in raw.cameras.iter().enumerate() {
             let validated = validate_camera(camera, index, &shown, base_dir)?;
+            sources.push(
+                camera
+                    .source
+                    .as_ref()
+                    .map(|source| validate_source(source, index, &shown, base_dir))
+                    .transpose()?,
+            );
             if cameras.iter().any(|c: &RigCamera| c.name == validated.name) {
                 return Err(ConfigError::BadField {
                     path: shown,
@@ -243,6 +305,7 @@ impl Config {
         Ok(Self {
             path: path.map(Path::to_owned),
             cameras,
+            sources,
             model,
         })
     }
@@ -471,6 +534,84 @@ fn validate_model(
     })
 }
 
+fn validate_source(
+    raw: &RawSource,
+    index: usize,
+    path: &Path,
+    base_dir: &Path,
+) -> Result<V4l2Settings, ConfigError> {
+    let field = format!("camera[{index}].source");
+    let bad = |name: &str, expected: &'static str, found: String| ConfigError::BadField {
+        path: path.to_owned(),
+        field: format!("{field}.{name}"),
+        expected,
+        found,
+    };
+    let device = match (&raw.device, &raw.card, &raw.bus_info) {
+        (Some(device), None, None) => DeviceSelector::Path(base_dir.join(device)),
+        (None, Some(card), None) => DeviceSelector::Card(card.clone()),
+        (None, None, Some(bus)) => DeviceSelector::BusInfo(bus.clone()),
+        (None, None, None) => {
+            return Err(ConfigError::MissingField {
+                path: path.to_owned(),
+                field: format!("{field}.device"),
+                expected: "one of `device` (/dev/videoN), `card` or `bus-info`",
+            })
+        }
+        _ => {
+            return Err(ConfigError::BadField {
+                path: path.to_owned(),
+                field,
+                expected: "only one of `device`, `card` and `bus-info`",
+                found: "more than one".to_owned(),
+            })
+        }
+    };
+    let pixel_format = match raw.pixel_format.as_str() {
+        "auto" => FormatChoice::Auto,
+        name => FormatChoice::Only(PixelFormat::from_name(name).ok_or_else(|| {
+            bad(
+                "pixel-format",
+                "`auto`, `GREY` (`Y8`), `Y10`, `Y12`, `Y16` or `YUYV`",
+                format!("{name:?}"),
+            )
+        })?),
+    };
+    if let Some(rate) = raw.frame_rate_hz {
+        if !(rate.is_finite() && rate > 0.0 && rate <= 1000.0) {
+            return Err(bad(
+                "frame-rate-hz",
+                "a rate in 0..=1000 Hz",
+                rate.to_string(),
+            ));
+        }
+    }
+    if !BUFFER_COUNT_RANGE.contains(&raw.buffers) {
+        return Err(bad("buffers", "2..=32", raw.buffers.to_string()));
+    }
+    if let Some(exposure) = raw.exposure_us {
+        if !(exposure.is_finite() && exposure > 0.0) {
+            return Err(bad(
+                "exposure-us",
+                "a positive number of microseconds",
+                exposure.to_string(),
+            ));
+        }
+    }
+    if let Some(gain) = raw.gain {
+        if !(gain.is_finite() && gain >= 0.0) {
+            return Err(bad("gain", "a non-negative number", gain.to_string()));
+        }
+    }
+    let mut settings = V4l2Settings::new(device);
+    settings.pixel_format = pixel_format;
+    settings.frame_rate_hz = raw.frame_rate_hz;
+    settings.buffer_count = raw.buffers;
+    settings.exposure_us = raw.exposure_us;
+    settings.gain = raw.gain;
+    Ok(settings)
+}
+
 fn validate_pose(pose: &RawPose, field: &str, path: &Path) -> Result<DAffine3, ConfigError> {
     let bad = |name: &str, expected: &'static str, found: String| ConfigError::BadField {
         path: path.to_owned(),
@@ -543,6 +684,40 @@ mod tests {
             .expect_err("must fail")
             .to_string();
         assert!(message.contains("rotation-wxyz"), "{message}");
+    }
+
+    #[test]
+    fn camera_source_section_validates_into_device_settings() {
+        let text = "[[camera]]\nname = \"cam0\"\nwidth = 640\nheight = 400\nfx-px = 280.0\n\
+                    fy-px = 280.0\ncx-px = 320.0\ncy-px = 200.0\ndistortion = [0.0, 0.0, 0.0, 0.0]\n\
+                    [camera.source]\ncard = \"Fisheye Left\"\npixel-format = \"Y10\"\n\
+                    frame-rate-hz = 30.0\nbuffers = 6\nexposure-us = 4000.0\n";
+        let config = Config::parse(text, Path::new("x.toml")).expect("valid");
+        let source = config.sources[0].as_ref().expect("a source");
+        assert_eq!(
+            source.device,
+            DeviceSelector::Card("Fisheye Left".to_owned())
+        );
+        assert_eq!(source.pixel_format, FormatChoice::Only(PixelFormat::Y10));
+        assert_eq!(source.buffer_count, 6);
+        assert_eq!(source.exposure_us, Some(4000.0));
+        assert_eq!(Config::synthetic_default().sources, vec![None]);
+
+        let both = text.replace("card = ", "device = \"/dev/video2\"\ncard = ");
+        let message = Config::parse(&both, Path::new("x.toml"))
+            .expect_err("two selectors")
+            .to_string();
+        assert!(message.contains("camera[0].source"), "{message}");
+        let bad_format = text.replace("\"Y10\"", "\"MJPG\"");
+        let message = Config::parse(&bad_format, Path::new("x.toml"))
+            .expect_err("bad format")
+            .to_string();
+        assert!(
+            message.contains("pixel-format") && message.contains("MJPG"),
+            "{message}"
+        );
+        let unknown = text.replace("buffers = 6", "bufers = 6");
+        assert!(Config::parse(&unknown, Path::new("x.toml")).is_err());
     }
 
     #[test]

@@ -126,6 +126,8 @@ impl CaptureLoop {
                     tracing::info!(camera = %self.camera, frames = report.frames, "source ended");
                     break;
                 }
+                // A lost device: the source logged it and paces its reconnection tries.
+                Err(error) if error.is_reconnecting() => continue,
                 Err(error) => {
                     report.source_errors += 1;
                     tracing::warn!(camera = %self.camera, %error, "source failed; retrying");
@@ -133,7 +135,8 @@ impl CaptureLoop {
                     continue;
                 }
             };
-            if self.pacing == Pacing::Realtime {
+            let live = self.source.is_live();
+            if self.pacing == Pacing::Realtime && !live {
                 let first = *first_timestamp_ns.get_or_insert(meta.timestamp_ns);
                 let due = Duration::from_nanos(meta.timestamp_ns.saturating_sub(first));
                 if let Some(wait) = due.checked_sub(started.elapsed()) {
@@ -141,7 +144,12 @@ impl CaptureLoop {
                 }
             }
             *loan.header_mut() = FrameHeader {
-                capture_timestamp_monotonic_ns: monotonic_ns(),
+                // A live device stamps the frame at capture (same clock); others are stamped now.
+                capture_timestamp_monotonic_ns: if live {
+                    meta.timestamp_ns
+                } else {
+                    monotonic_ns()
+                },
                 capture_timestamp_realtime_ns: realtime_ns(),
                 exposure_us: meta.exposure_us.map_or(0, |e| e.round() as u32),
                 gain: meta.gain.unwrap_or(f32::NAN),
