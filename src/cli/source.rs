@@ -66,6 +66,6 @@ pub fn open_device(
     frames: Option<u64>,
 ) -> anyhow::Result<Box<dyn FrameSource>> {
     let source = V4l2Source::open(settings.clone(), camera.width(), camera.height(), frames)
-        .with_context(|| format!("cannot capture from the V4L2 device {}", settings.device))?;
+        .context("cannot start V4L2 capture")?;
     Ok(Box::new(source))
 }

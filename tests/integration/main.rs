@@ -10,3 +10,4 @@ mod model_golden;
 mod replay;
 mod stream;
 mod synth;
+mod v4l2;

@@ -14,6 +14,7 @@ const ENXIO: i32 = 6;
 const EACCES: i32 = 13;
 const EBUSY: i32 = 16;
 const ENODEV: i32 = 19;
+const ENOTTY: i32 = 25;
 const ESHUTDOWN: i32 = 108;
 
 #[derive(Debug, thiserror::Error)]
@@ -30,6 +31,8 @@ pub enum V4l2Error {
     PermissionDenied { path: PathBuf },
     #[error("{path}: device busy: another process is capturing from it (EBUSY)")]
     Busy { path: PathBuf },
+    #[error("{path}: not a V4L2 device (VIDIOC_QUERYCAP refused)")]
+    NotV4l2 { path: PathBuf },
     #[error("{path} ({card}): not a video capture device with streaming I/O")]
     NotCapture { path: PathBuf, card: String },
     #[error("{path} ({card}): pixel format {wanted} not offered; the device offers {offered}")]
@@ -101,6 +104,7 @@ impl V4l2Error {
             },
             Some(EACCES | EPERM) => Self::PermissionDenied { path },
             Some(EBUSY) => Self::Busy { path },
+            Some(ENOTTY) if operation == "VIDIOC_QUERYCAP" => Self::NotV4l2 { path },
             _ => Self::Io {
                 path,
                 operation,

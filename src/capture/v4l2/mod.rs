@@ -35,6 +35,9 @@ const CONTROL_REFRESH_FRAMES: u32 = 30;
 /// The longest a `next_frame` call sleeps while the device is away, so the caller's stop flag
 /// is seen promptly.
 const RECONNECT_POLL: Duration = Duration::from_millis(200);
+/// A device that times out this many frames in a row is reopened: a stalled driver (a USB
+/// hiccup, a firmware reset) often says nothing else.
+const TIMEOUTS_BEFORE_REOPEN: u32 = 3;
 
 /// A live V4L2 camera.
 pub struct V4l2Source {
@@ -53,6 +56,7 @@ pub struct V4l2Source {
     last_driver_sequence: Option<u32>,
     last_timestamp_ns: Option<u64>,
     frames_since_refresh: u32,
+    timeouts_in_a_row: u32,
     delivered: u64,
     max_frames: Option<u64>,
 }
@@ -83,6 +87,7 @@ impl V4l2Source {
             last_driver_sequence: None,
             last_timestamp_ns: None,
             frames_since_refresh: 0,
+            timeouts_in_a_row: 0,
             delivered: 0,
             max_frames,
         })
@@ -183,8 +188,18 @@ impl FrameSource for V4l2Source {
                 self.lose(&error);
                 return Err(self.disconnected().into());
             }
+            Err(error @ V4l2Error::Timeout { .. }) => {
+                self.timeouts_in_a_row += 1;
+                if self.timeouts_in_a_row >= TIMEOUTS_BEFORE_REOPEN {
+                    self.timeouts_in_a_row = 0;
+                    self.lose(&error);
+                    return Err(self.disconnected().into());
+                }
+                return Err(error.into());
+            }
             Err(error) => return Err(error.into()),
         };
+        self.timeouts_in_a_row = 0;
         self.frames_since_refresh += 1;
         if self.frames_since_refresh >= CONTROL_REFRESH_FRAMES {
             self.frames_since_refresh = 0;
