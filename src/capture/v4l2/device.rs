@@ -275,7 +275,39 @@ pub(super) struct Opened {
     frame_timeout: Duration,
 }
 
+/// What the source needs of an open device: [`Opened`] here, a scripted fake in the tests of the
+/// reconnection logic.
+pub(super) trait Camera: Send {
+    /// Waits for the next frame and writes it, converted, into `pixels`.
+    fn capture(&mut self, pixels: &mut [u8]) -> Result<Captured, V4l2Error>;
+    /// Reads exposure and gain back from the device.
+    fn refresh_controls(&mut self);
+    /// The frame interval the driver runs at, when it says.
+    fn interval_ns(&self) -> Option<u64>;
+    fn exposure_us(&self) -> Option<f32>;
+    fn gain(&self) -> Option<f32>;
+}
+
+impl Camera for Opened {
+    fn capture(&mut self, pixels: &mut [u8]) -> Result<Captured, V4l2Error> {
+        Opened::capture(self, pixels)
+    }
+    fn refresh_controls(&mut self) {
+        Opened::refresh_controls(self);
+    }
+    fn interval_ns(&self) -> Option<u64> {
+        self.interval_ns
+    }
+    fn exposure_us(&self) -> Option<f32> {
+        self.exposure_us
+    }
+    fn gain(&self) -> Option<f32> {
+        self.gain_value
+    }
+}
+
 /// What the driver said about one captured frame.
+#[derive(Clone, Copy, Debug)]
 pub(super) struct Captured {
     /// CLOCK_MONOTONIC time of the frame when the driver stamps with that clock.
     pub timestamp_ns: Option<u64>,

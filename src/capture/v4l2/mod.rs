@@ -27,7 +27,18 @@ pub use settings::{
 };
 
 use super::{FrameMeta, FrameSource, Next, SourceError};
-use device::Opened;
+use device::{Camera, Opened};
+
+/// Opens the device a settings value names; the tests substitute a scripted one.
+type Opener = Box<dyn FnMut(&V4l2Settings, u32, u32) -> Result<Box<dyn Camera>, V4l2Error> + Send>;
+
+fn open_device(
+    settings: &V4l2Settings,
+    width: u32,
+    height: u32,
+) -> Result<Box<dyn Camera>, V4l2Error> {
+    Ok(Box::new(Opened::open(settings, width, height)?))
+}
 
 /// Exposure and gain are read back from the device every this many frames (automatic exposure
 /// changes them; reading them every frame would cost ioctls and allocations in the v4l crate).
@@ -44,7 +55,8 @@ pub struct V4l2Source {
     settings: V4l2Settings,
     width: u32,
     height: u32,
-    opened: Option<Opened>,
+    opener: Opener,
+    opened: Option<Box<dyn Camera>>,
     backoff: Backoff,
     next_try: Instant,
     lost_at: Option<Instant>,
@@ -71,8 +83,19 @@ impl V4l2Source {
         height: u32,
         max_frames: Option<u64>,
     ) -> Result<Self, V4l2Error> {
-        let opened = Opened::open(&settings, width, height)?;
+        Self::with_opener(settings, width, height, max_frames, Box::new(open_device))
+    }
+
+    fn with_opener(
+        settings: V4l2Settings,
+        width: u32,
+        height: u32,
+        max_frames: Option<u64>,
+        mut opener: Opener,
+    ) -> Result<Self, V4l2Error> {
+        let opened = opener(&settings, width, height)?;
         Ok(Self {
+            opener,
             backoff: Backoff::new(settings.reconnect_initial, settings.reconnect_max),
             settings,
             width,
@@ -133,7 +156,7 @@ impl V4l2Source {
                 return Err(self.disconnected());
             }
         }
-        match Opened::open(&self.settings, self.width, self.height) {
+        match (self.opener)(&self.settings, self.width, self.height) {
             Ok(opened) => {
                 self.opened = Some(opened);
                 self.reconnects += 1;
@@ -206,7 +229,7 @@ impl FrameSource for V4l2Source {
             opened.refresh_controls();
         }
         let (interval_ns, exposure_us, gain) =
-            (opened.interval_ns, opened.exposure_us, opened.gain_value);
+            (opened.interval_ns(), opened.exposure_us(), opened.gain());
         let timestamp_ns = captured.timestamp_ns.unwrap_or_else(monotonic_now_ns);
         let step = match (self.resumed_after, self.last_timestamp_ns, interval_ns) {
             (Some(_), Some(previous_ns), Some(interval_ns)) => {
@@ -249,4 +272,198 @@ impl FrameSource for V4l2Source {
 fn monotonic_now_ns() -> u64 {
     let now = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
     now.tv_sec as u64 * 1_000_000_000 + now.tv_nsec as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::VecDeque;
+    use std::path::PathBuf;
+    use std::sync::{Arc, Mutex};
+
+    use super::device::Captured;
+    use super::*;
+
+    const INTERVAL_NS: u64 = 33_333_333;
+
+    /// What the scripted device does at each `capture`.
+    #[derive(Clone, Copy, Debug)]
+    enum Step {
+        Frame {
+            driver_sequence: u32,
+            timestamp_ns: u64,
+        },
+        Timeout,
+        Lost,
+    }
+
+    /// A device whose frames, timeouts and losses follow a script; `failing_opens` of the next
+    /// open tries fail before one succeeds, and `opens` counts them all.
+    #[derive(Default)]
+    struct Script {
+        steps: VecDeque<Step>,
+        failing_opens: u32,
+        opens: u32,
+    }
+
+    struct ScriptedCamera(Arc<Mutex<Script>>);
+
+    fn path() -> PathBuf {
+        PathBuf::from("/dev/video7")
+    }
+
+    impl Camera for ScriptedCamera {
+        fn capture(&mut self, pixels: &mut [u8]) -> Result<Captured, V4l2Error> {
+            let step = self.0.lock().expect("script").steps.pop_front();
+            match step {
+                Some(Step::Frame {
+                    driver_sequence,
+                    timestamp_ns,
+                }) => {
+                    pixels.fill(driver_sequence as u8);
+                    Ok(Captured {
+                        timestamp_ns: Some(timestamp_ns),
+                        driver_sequence,
+                    })
+                }
+                Some(Step::Timeout) => Err(V4l2Error::Timeout {
+                    path: path(),
+                    timeout_ms: 1,
+                }),
+                Some(Step::Lost) | None => Err(V4l2Error::from_io(
+                    path(),
+                    "VIDIOC_DQBUF",
+                    std::io::Error::from_raw_os_error(19),
+                )),
+            }
+        }
+        fn refresh_controls(&mut self) {}
+        fn interval_ns(&self) -> Option<u64> {
+            Some(INTERVAL_NS)
+        }
+        fn exposure_us(&self) -> Option<f32> {
+            Some(4000.0)
+        }
+        fn gain(&self) -> Option<f32> {
+            None
+        }
+    }
+
+    fn scripted_source(script: &Arc<Mutex<Script>>, max_frames: Option<u64>) -> V4l2Source {
+        let mut settings = V4l2Settings::new(DeviceSelector::Path(path()));
+        // Millisecond back-off keeps the test's real sleeps short.
+        settings.reconnect_initial = Duration::from_millis(1);
+        settings.reconnect_max = Duration::from_millis(2);
+        let shared = Arc::clone(script);
+        let opener: Opener = Box::new(move |_, _, _| {
+            let mut script = shared.lock().expect("script");
+            script.opens += 1;
+            if script.failing_opens > 0 {
+                script.failing_opens -= 1;
+                return Err(V4l2Error::NotFound {
+                    device: "/dev/video7".to_owned(),
+                });
+            }
+            Ok(Box::new(ScriptedCamera(Arc::clone(&shared))) as Box<dyn Camera>)
+        });
+        V4l2Source::with_opener(settings, 4, 2, max_frames, opener).expect("opens")
+    }
+
+    fn frame(driver_sequence: u32, index: u64) -> Step {
+        Step::Frame {
+            driver_sequence,
+            timestamp_ns: 1_000_000_000 + index * INTERVAL_NS,
+        }
+    }
+
+    /// Asks until a frame comes, counting the reconnecting answers (bounded, never timed).
+    fn next(source: &mut V4l2Source, pixels: &mut [u8]) -> (FrameMeta, u32) {
+        for waits in 0..1000 {
+            match source.next_frame(pixels) {
+                Ok(Next::Frame(meta)) => return (meta, waits),
+                Err(error) if error.is_reconnecting() => {}
+                other => panic!("unexpected {other:?}"),
+            }
+        }
+        panic!("no frame after 1000 tries");
+    }
+
+    #[test]
+    fn a_lost_device_is_reopened_and_the_gap_counted() {
+        let script = Arc::new(Mutex::new(Script::default()));
+        script.lock().expect("script").steps = VecDeque::from([
+            frame(10, 0),
+            frame(11, 1),
+            // The driver dropped frame 12.
+            frame(13, 3),
+            Step::Lost,
+        ]);
+        let mut source = scripted_source(&script, None);
+        let mut pixels = vec![0; 8];
+        let sequences: Vec<u64> = (0..3)
+            .map(|_| next(&mut source, &mut pixels).0.sequence)
+            .collect();
+        assert_eq!(sequences, [0, 1, 3]);
+        assert_eq!(pixels, [13; 8]);
+        assert_eq!(source.frames_missed(), 1);
+
+        // Lost: the next call says so; two tries fail, the third opens a new stream whose
+        // driver counter restarted and whose first frame comes 10 intervals after the last.
+        {
+            let mut script = script.lock().expect("script");
+            script.failing_opens = 2;
+        }
+        let lost = source.next_frame(&mut pixels).expect_err("lost");
+        assert!(lost.is_reconnecting(), "{lost}");
+        script
+            .lock()
+            .expect("script")
+            .steps
+            .extend([frame(0, 13), frame(1, 14)]);
+        let (meta, _) = next(&mut source, &mut pixels);
+        assert_eq!(meta.sequence, 13);
+        assert_eq!(meta.timestamp_ns, 1_000_000_000 + 13 * INTERVAL_NS);
+        assert_eq!(meta.exposure_us, Some(4000.0));
+        assert_eq!(next(&mut source, &mut pixels).0.sequence, 14);
+        assert_eq!(source.reconnects(), 1);
+        assert_eq!(source.frames_missed(), 1 + 9);
+        // First open, two failures, the successful reopen.
+        assert_eq!(script.lock().expect("script").opens, 4);
+    }
+
+    #[test]
+    fn repeated_timeouts_reopen_a_stalled_device() {
+        let script = Arc::new(Mutex::new(Script::default()));
+        script.lock().expect("script").steps =
+            VecDeque::from([frame(0, 0), Step::Timeout, Step::Timeout, Step::Timeout]);
+        let mut source = scripted_source(&script, None);
+        let mut pixels = vec![0; 8];
+        next(&mut source, &mut pixels);
+        for _ in 0..2 {
+            let error = source.next_frame(&mut pixels).expect_err("timeout");
+            assert!(!error.is_reconnecting(), "{error}");
+        }
+        let error = source.next_frame(&mut pixels).expect_err("reopening");
+        assert!(error.is_reconnecting(), "{error}");
+        script.lock().expect("script").steps.push_back(frame(0, 4));
+        assert_eq!(next(&mut source, &mut pixels).0.sequence, 4);
+        assert_eq!(source.reconnects(), 1);
+    }
+
+    #[test]
+    fn max_frames_ends_the_stream_and_buffers_are_checked() {
+        let script = Arc::new(Mutex::new(Script::default()));
+        script.lock().expect("script").steps = VecDeque::from([frame(0, 0), frame(1, 1)]);
+        let mut source = scripted_source(&script, Some(1));
+        let mut pixels = vec![0; 8];
+        assert!(matches!(
+            source.next_frame(&mut [0; 3]),
+            Err(SourceError::BufferSize { expected: 8, .. })
+        ));
+        next(&mut source, &mut pixels);
+        assert_eq!(
+            source.next_frame(&mut pixels).expect("end"),
+            Next::EndOfStream
+        );
+        assert!(source.is_live());
+    }
 }
