@@ -14,6 +14,7 @@ COPY configs /etc/fisheye-depth/configs
 COPY models /opt/fisheye-depth/models
 USER fisheye
 WORKDIR /opt/fisheye-depth
+# V4L2 cameras: pass them in with --device /dev/videoN (the user is in the `video` group).
 # iceoryx2 shared memory lives in /dev/shm and /tmp/iceoryx2: run with --ipc=host (and a shared
 # /tmp/iceoryx2) so that clients in other containers see the services.
 ENTRYPOINT ["fisheye-depth"]
