@@ -73,6 +73,15 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let node = Arc::new(StreamNode::new(settings).context("cannot start the iceoryx2 node")?);
     let mut threads = Vec::new();
     for (index, camera) in config.cameras.iter().enumerate() {
+        // The source first: a missing camera fails before shared memory and the model are set up.
+        let configured = config.sources.get(index).and_then(Option::as_ref);
+        let seed = args.seed + index as u64;
+        let source = match (&args.source, configured) {
+            (Some(spec), _) => source::open(spec, &camera.model, configured, None, seed)?,
+            (None, Some(settings)) => source::open_device(settings, &camera.model, None)
+                .with_context(|| format!("camera `{}`", camera.name))?,
+            (None, None) => source::open("synthetic", &camera.model, None, None, seed)?,
+        };
         let spec = CameraStreamSpec {
             camera: camera.name.clone(),
             width: camera.model.width(),
@@ -91,14 +100,6 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         let rays = RayTable::new(&camera.model);
         let estimator = DepthEstimator::new(&camera.model, &rays, &config.model)
             .with_context(|| format!("camera `{}`: cannot load the depth model", camera.name))?;
-        let configured = config.sources.get(index).and_then(Option::as_ref);
-        let seed = args.seed + index as u64;
-        let source = match (&args.source, configured) {
-            (Some(spec), _) => source::open(spec, &camera.model, configured, None, seed)?,
-            (None, Some(settings)) => source::open_device(settings, &camera.model, None)
-                .with_context(|| format!("camera `{}`", camera.name))?,
-            (None, None) => source::open("synthetic", &camera.model, None, None, seed)?,
-        };
         let capture = CaptureLoop {
             camera: camera.name.clone(),
             source,

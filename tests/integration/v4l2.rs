@@ -1,7 +1,10 @@
 //! The V4L2 source as far as a machine without a V4L2 device can take it: the `devices` listing,
 //! the errors of missing and non-V4L2 devices, and `[camera.source]` sections reaching the
-//! daemon. Frame capture itself is covered by the unit tests of the pure conversion code;
-//! these machines' kernel has no media support (no vivid, no v4l2loopback).
+//! daemon. Frame capture itself is covered by the unit tests of the pure conversion code and of
+//! the reconnection logic (a scripted device). The build machines cannot give a virtual device:
+//! their kernel (6.18, a Firecracker VM) is built without module loading (`# CONFIG_MODULES is
+//! not set`, no /lib/modules, no modprobe) and without media support (`# CONFIG_MEDIA_SUPPORT is
+//! not set`), so neither vivid nor v4l2loopback (DKMS) can be had, and CUSE is off too.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
