@@ -205,7 +205,13 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         };
         let capture = CaptureLoop {
             camera: camera.name.clone(),
-            source: source::open(&args.source, &camera.model, None, args.seed + index as u64)?,
+            source: source::open(
+                &args.source,
+                &camera.model,
+                config.sources.get(index).and_then(Option::as_ref),
+                None,
+                args.seed + index as u64,
+            )?,
             frames: capture_publishers.frame,
             calibration: capture_publishers.calibration,
             calibration_message: calibration_message(camera),
@@ -431,7 +437,7 @@ fn run_capture(
             measured_from = Some((thread_counts(), state.report.frames));
         }
         match capture.step(&mut state) {
-            CaptureStep::Sent | CaptureStep::Rewound => {}
+            CaptureStep::Sent | CaptureStep::Rewound | CaptureStep::Reconnecting => {}
             CaptureStep::Failed => std::thread::sleep(RECEIVE_WAIT),
             CaptureStep::Ended => break,
         }

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 mod bench;
 mod calib;
 mod cloud;
+mod devices;
 mod echo;
 mod eval;
 mod infer;
@@ -70,6 +71,8 @@ pub enum Command {
     /// Score predicted depth (an `infer` output) against a `synth` dataset: Monodepth2's
     /// median-scaled metrics, surface flatness and the wall-floor angle, per condition.
     Eval(eval::EvalArgs),
+    /// List the V4L2 devices (path, card, bus, formats, sizes, rates).
+    Devices,
 }
 
 #[derive(Debug, Subcommand)]
@@ -123,5 +126,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Record(args) => record::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Devices => Ok(devices::run()),
     }
 }

@@ -12,6 +12,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::camera::RayTable;
+use fisheye_depth::capture::v4l2::V4l2Settings;
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{calibration_message, CaptureLoop, InferenceWorker, Pacing};
@@ -34,8 +35,9 @@ pub struct ServiceArgs {
 /// Where frames come from and how fast.
 #[derive(Debug, Args)]
 pub struct SourceArgs {
-    /// Source of a single-camera config: `synthetic`, `synthetic:<condition>` or a recording.
-    /// Every camera of the config uses the synthetic camera when absent.
+    /// Source of a single-camera config: `synthetic`, `synthetic:<condition>`, a V4L2 device
+    /// (`/dev/video2`) or a recording; it replaces the camera's `[camera.source]`. When absent,
+    /// each camera reads its `[camera.source]` device, or the synthetic camera without one.
     #[arg(long)]
     pub source: Option<String>,
     /// Stop each camera after this many frames (default: run until SIGINT / SIGTERM).
@@ -108,6 +110,8 @@ pub fn infer_worker(args: &InferWorkerArgs) -> anyhow::Result<ExitCode> {
 
 /// The threads of one daemon process: capture threads when `source` is given, inference workers
 /// when `model` is (with a limit on their outputs).
+// One straight sequence: config, signals, node, then per camera its threads.
+#[allow(clippy::too_many_lines)]
 fn serve(
     service: &ServiceArgs,
     source: Option<&SourceArgs>,
@@ -162,7 +166,8 @@ fn serve(
         // Without a capture thread here, the worker must not wait for one to finish.
         let capture_done = Arc::new(AtomicBool::new(false));
         if let Some(source_args) = source {
-            let capture = capture_loop(&node, &spec, camera, source_args, index)?;
+            let configured = config.sources.get(index).and_then(Option::as_ref);
+            let capture = capture_loop(&node, &spec, camera, configured, source_args, index)?;
             let (stop, done, name) = (
                 Arc::clone(&stop),
                 Arc::clone(&capture_done),
@@ -221,14 +226,21 @@ fn capture_loop(
     node: &StreamNode,
     spec: &CameraStreamSpec,
     camera: &RigCamera,
+    configured: Option<&V4l2Settings>,
     args: &SourceArgs,
     index: usize,
 ) -> anyhow::Result<CaptureLoop> {
+    // The source first: a missing camera fails before shared memory is set up.
+    let seed = args.seed + index as u64;
+    let source = match (&args.source, configured) {
+        (Some(spec), _) => source::open(spec, &camera.model, configured, None, seed)?,
+        (None, Some(settings)) => source::open_device(settings, &camera.model, None)
+            .with_context(|| format!("camera `{}`", camera.name))?,
+        (None, None) => source::open("synthetic", &camera.model, None, None, seed)?,
+    };
     let publishers = node
         .capture_publishers(spec)
         .with_context(|| format!("camera `{}`", camera.name))?;
-    let source_spec = args.source.as_deref().unwrap_or("synthetic");
-    let source = source::open(source_spec, &camera.model, None, args.seed + index as u64)?;
     Ok(CaptureLoop {
         camera: camera.name.clone(),
         source,

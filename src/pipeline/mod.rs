@@ -105,6 +105,8 @@ pub enum CaptureStep {
     Failed,
     /// The source ended and was started again (`repeat`).
     Rewound,
+    /// A live device is being reconnected; the source paces the tries itself.
+    Reconnecting,
     /// The source has no more frames.
     Ended,
 }
@@ -133,6 +135,7 @@ impl CaptureLoop {
                 // A source that ends again right after a rewind has no frames at all.
                 CaptureStep::Rewound if rewound_without_frame => break,
                 CaptureStep::Rewound => rewound_without_frame = true,
+                CaptureStep::Reconnecting => {}
                 CaptureStep::Ended => break,
             }
         }
@@ -179,13 +182,16 @@ impl CaptureLoop {
                 tracing::info!(camera = %self.camera, frames = state.report.frames, "source ended");
                 return CaptureStep::Ended;
             }
+            // A lost device: the source logged it and paces its reconnection tries.
+            Err(error) if error.is_reconnecting() => return CaptureStep::Reconnecting,
             Err(error) => {
                 state.report.source_errors += 1;
                 tracing::warn!(camera = %self.camera, %error, "source failed; retrying");
                 return CaptureStep::Failed;
             }
         };
-        if self.pacing == Pacing::Realtime {
+        let live = self.source.is_live();
+        if self.pacing == Pacing::Realtime && !live {
             let first = *state.first_timestamp_ns.get_or_insert(meta.timestamp_ns);
             let due = Duration::from_nanos(meta.timestamp_ns.saturating_sub(first));
             if let Some(wait) = due.checked_sub(state.started.elapsed()) {
@@ -193,7 +199,12 @@ impl CaptureLoop {
             }
         }
         *loan.header_mut() = FrameHeader {
-            capture_timestamp_monotonic_ns: monotonic_ns(),
+            // A live device stamps the frame at capture (same clock); others are stamped now.
+            capture_timestamp_monotonic_ns: if live {
+                meta.timestamp_ns
+            } else {
+                monotonic_ns()
+            },
             capture_timestamp_realtime_ns: realtime_ns(),
             exposure_us: meta.exposure_us.map_or(0, |e| e.round() as u32),
             gain: meta.gain.unwrap_or(f32::NAN),

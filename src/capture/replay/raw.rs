@@ -218,7 +218,10 @@ mod tests {
         };
         let mut source = RawY8Source::open(&path, &options).unwrap();
         let mut frame = [0_u8; 6];
-        assert!(matches!(source.next_frame(&mut frame).unwrap(), Next::Frame(_)));
+        assert!(matches!(
+            source.next_frame(&mut frame).unwrap(),
+            Next::Frame(_)
+        ));
         // Cut to one and a half frames while open.
         std::fs::OpenOptions::new()
             .write(true)
@@ -230,7 +233,10 @@ mod tests {
         assert!(error.to_string().contains("cut.raw"), "{error}");
         assert_eq!(source.next_frame(&mut frame).unwrap(), Next::EndOfStream);
         source.rewind().unwrap();
-        assert!(matches!(source.next_frame(&mut frame).unwrap(), Next::Frame(_)));
+        assert!(matches!(
+            source.next_frame(&mut frame).unwrap(),
+            Next::Frame(_)
+        ));
         // The half frame left is reported once, then the stream ends.
         assert!(source.next_frame(&mut frame).is_err());
         assert_eq!(source.next_frame(&mut frame).unwrap(), Next::EndOfStream);
