@@ -2,6 +2,8 @@
 """Median onnxruntime (CPU) latency of an ONNX depth model, for comparison with the service.
 
   python models/bench_onnxruntime.py models/student-r18-untrained.onnx --threads 1 2 --runs 10
+
+--input X.npy feeds a given input (float32, the model's input shape) instead of a random one.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--runs", type=int, default=10)
     parser.add_argument("--warmup", type=int, default=3)
+    parser.add_argument("--input", help="float32 .npy of the model's input shape")
     args = parser.parse_args(argv)
 
     for threads in args.threads:
@@ -30,7 +33,10 @@ def main(argv: list[str]) -> int:
         session = ort.InferenceSession(args.model, options, providers=["CPUExecutionProvider"])
         graph_input = session.get_inputs()[0]
         shape = [int(d) for d in graph_input.shape]
-        frame = np.random.default_rng(0).random(shape, dtype=np.float32)
+        if args.input:
+            frame = np.load(args.input).astype(np.float32).reshape(shape)
+        else:
+            frame = np.random.default_rng(0).random(shape, dtype=np.float32)
         feed = {graph_input.name: frame}
         for _ in range(args.warmup):
             session.run(None, feed)

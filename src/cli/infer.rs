@@ -28,9 +28,8 @@ pub struct InferArgs {
     /// Model file (overrides the config's `model.path`).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Runtime (overrides the config's `model.backend`).
-    #[arg(long, value_enum)]
-    pub backend: Option<BackendArg>,
+    #[command(flatten)]
+    pub runtime: BackendFlag,
     /// What to write, comma-separated: depth (.npy), depth-mm (16-bit PNG), png (turbo),
     /// side-by-side (image | depth PNG), cloud (.ply).
     #[arg(long, value_delimiter = ',', default_value = "depth,png,cloud")]
@@ -50,6 +49,16 @@ pub struct InferArgs {
     /// Seed of the synthetic source.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+}
+
+/// `--backend tract|ort`: flattened (`#[command(flatten)]`) into every command that runs the
+/// model.
+#[derive(Debug, Clone, Copy, Default, Args)]
+pub struct BackendFlag {
+    /// Runtime: `tract` (built in) or `ort` (ONNX Runtime, in a binary built with
+    /// `--features ort`). Overrides the config's `model.backend`.
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendArg>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -110,7 +119,11 @@ pub fn warn_if_untrained(settings: &ModelSettings) {
 // One straight sequence: set up, then the per-frame loop and its outputs.
 #[allow(clippy::too_many_lines)]
 pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
-    let config = load_config(args.config.as_deref(), args.model.as_deref(), args.backend)?;
+    let config = load_config(
+        args.config.as_deref(),
+        args.model.as_deref(),
+        args.runtime.backend,
+    )?;
     let camera = match &args.camera {
         Some(name) => config
             .cameras

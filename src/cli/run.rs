@@ -14,7 +14,7 @@ use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{calibration_message, CaptureLoop, InferenceWorker, Pacing};
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode, StreamSettings};
 
-use super::infer::{load_config, warn_if_untrained, BackendArg};
+use super::infer::{load_config, warn_if_untrained, BackendFlag};
 use super::source;
 
 #[derive(Debug, Args)]
@@ -29,8 +29,8 @@ pub struct RunArgs {
     /// Model file (overrides the config's `model.path`).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    #[arg(long, value_enum)]
-    pub backend: Option<BackendArg>,
+    #[command(flatten)]
+    pub runtime: BackendFlag,
     /// Stop each camera after this many frames (default: run until SIGINT / SIGTERM).
     #[arg(long)]
     pub frames: Option<u64>,
@@ -54,7 +54,11 @@ pub struct RunArgs {
 // One straight sequence: signals, node, then per camera its services and two threads.
 #[allow(clippy::too_many_lines)]
 pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
-    let config = load_config(args.config.as_deref(), args.model.as_deref(), args.backend)?;
+    let config = load_config(
+        args.config.as_deref(),
+        args.model.as_deref(),
+        args.runtime.backend,
+    )?;
     if args.source.is_some() && config.cameras.len() > 1 {
         bail!(
             "--source names one source but the config has {} cameras; give each camera its source in the config",

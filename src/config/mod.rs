@@ -8,7 +8,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibration::{self, CalibrationError, RigCamera};
 use crate::camera::{KannalaBrandt, KannalaBrandtParams};
-use crate::infer::{Backend, DepthKind, FrameFit, InputChannels, ModelSettings};
+use crate::infer::{
+    Backend, DepthKind, FrameFit, InputChannels, ModelSettings, OrtOptimization, OrtSettings,
+};
 
 /// A quaternion whose norm is this far from 1 is refused rather than silently normalised.
 const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
@@ -52,8 +54,17 @@ pub struct RawModel {
     pub max_depth_m: f32,
     /// What the model's depth measures: `z` (along the optical axis) or `range` (along the ray).
     pub depth_kind: String,
-    /// Threads of the runtime's matrix products.
+    /// Threads of the runtime: tract's matrix products, ONNX Runtime's intra-op pool.
     pub threads: usize,
+    /// The ONNX Runtime library (`libonnxruntime.so.*`) for `backend = "ort"`; default:
+    /// ORT_DYLIB_PATH, then the onnxruntime wheel of the project's venv.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ort_library: Option<PathBuf>,
+    /// ONNX Runtime's graph optimisation: `disable`, `basic`, `extended` or `all`.
+    pub ort_optimization: String,
+    /// Where ONNX Runtime writes the optimised graph at load (optional).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ort_save_optimized: Option<PathBuf>,
 }
 
 impl Default for RawModel {
@@ -69,6 +80,9 @@ impl Default for RawModel {
             max_depth_m: 100.0,
             depth_kind: "z".to_owned(),
             threads: 2,
+            ort_library: None,
+            ort_optimization: "all".to_owned(),
+            ort_save_optimized: None,
         }
     }
 }
@@ -457,6 +471,19 @@ fn validate_model(
     if raw.threads == 0 || raw.threads > 256 {
         return Err(bad("threads", "1..=256", raw.threads.to_string()));
     }
+    let optimization = match raw.ort_optimization.as_str() {
+        "disable" => OrtOptimization::Disable,
+        "basic" => OrtOptimization::Basic,
+        "extended" => OrtOptimization::Extended,
+        "all" => OrtOptimization::All,
+        other => {
+            return Err(bad(
+                "ort-optimization",
+                "`disable`, `basic`, `extended` or `all`",
+                format!("{other:?}"),
+            ))
+        }
+    };
     Ok(ModelSettings {
         path: base_dir.join(&raw.path),
         backend,
@@ -468,6 +495,11 @@ fn validate_model(
         max_depth_m: max,
         depth_kind,
         threads: raw.threads,
+        ort: OrtSettings {
+            library: raw.ort_library.as_ref().map(|p| base_dir.join(p)),
+            optimization,
+            save_optimized: raw.ort_save_optimized.as_ref().map(|p| base_dir.join(p)),
+        },
     })
 }
 
@@ -554,6 +586,39 @@ mod tests {
             .to_string();
         assert!(
             message.contains("cam0") && message.contains("fx"),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn ort_fields_parse_and_resolve_from_the_config_folder() {
+        let text = "[model]\nbackend = \"ort\"\nort-library = \"lib/libonnxruntime.so.1.31.1\"\n\
+                    ort-optimization = \"basic\"\nort-save-optimized = \"out/opt.onnx\"\nthreads = 1\n";
+        let config = Config::parse(text, Path::new("conf/x.toml")).expect("parses");
+        assert_eq!(config.model.backend, Backend::Ort);
+        assert_eq!(config.model.threads, 1);
+        assert_eq!(
+            config.model.ort,
+            OrtSettings {
+                library: Some(PathBuf::from("conf/lib/libonnxruntime.so.1.31.1")),
+                optimization: OrtOptimization::Basic,
+                save_optimized: Some(PathBuf::from("conf/out/opt.onnx")),
+            }
+        );
+        assert_eq!(
+            Config::synthetic_default().model.ort,
+            OrtSettings::default()
+        );
+    }
+
+    #[test]
+    fn unknown_ort_optimization_is_refused() {
+        let text = "[model]\nort-optimization = \"max\"\n";
+        let message = Config::parse(text, Path::new("x.toml"))
+            .expect_err("must fail")
+            .to_string();
+        assert!(
+            message.contains("model.ort-optimization") && message.contains("extended"),
             "{message}"
         );
     }

@@ -3,6 +3,8 @@
 //! (disparity to depth at sensor resolution). Only this module names tract or ort.
 
 pub mod contract;
+#[cfg(feature = "ort")]
+mod ort_runner;
 mod postprocess;
 mod preprocess;
 mod resample;
@@ -13,6 +15,8 @@ use std::time::{Duration, Instant};
 
 pub use contract::{AcceptedModel, InputChannels, ModelSignature, TensorSignature};
 pub use fisheye_depth_wire::DepthKind;
+#[cfg(feature = "ort")]
+pub use ort_runner::{resolve_ort_library, OrtRunner};
 pub use postprocess::{PostprocessStats, Postprocessor};
 pub use preprocess::Preprocessor;
 pub use tract_runner::TractRunner;
@@ -64,6 +68,26 @@ impl Backend {
     }
 }
 
+/// How much ONNX Runtime rewrites the graph at load (its GraphOptimizationLevel).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum OrtOptimization {
+    Disable,
+    Basic,
+    Extended,
+    #[default]
+    All,
+}
+
+/// The ONNX Runtime backend's settings (used only with `Backend::Ort`).
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct OrtSettings {
+    /// The `libonnxruntime` shared library; `None`: `ORT_DYLIB_PATH`, then the project's venv.
+    pub library: Option<PathBuf>,
+    pub optimization: OrtOptimization,
+    /// Where ONNX Runtime writes the optimised graph at load (for inspection), if anywhere.
+    pub save_optimized: Option<PathBuf>,
+}
+
 /// D = 1 / (scale * s + offset), bounding depth to [min, max] for s in [0, 1]
 /// (Monodepth2's `disp_to_depth`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -95,7 +119,9 @@ pub struct ModelSettings {
     pub min_depth_m: f32,
     pub max_depth_m: f32,
     pub depth_kind: DepthKind,
+    /// Threads of the runtime (tract's matrix products; ONNX Runtime's intra-op pool).
     pub threads: usize,
+    pub ort: OrtSettings,
 }
 
 /// Why a model cannot be used. Every variant names the file.
@@ -115,9 +141,10 @@ pub enum ModelError {
         found: String,
         expected: String,
     },
-    #[error("{path}: tract cannot {stage} the model: {message}")]
+    #[error("{path}: {backend} cannot {stage} the model: {message}")]
     Runtime {
         path: PathBuf,
+        backend: &'static str,
         stage: &'static str,
         message: String,
     },
@@ -140,6 +167,25 @@ pub enum ModelError {
         "backend `{backend}` is not built into this binary (rebuild with `--features {backend}`)"
     )]
     BackendMissing { backend: &'static str },
+    #[error(
+        "no ONNX Runtime library at {}: install it with ./scripts/setup.sh (the onnxruntime wheel \
+         of the project's venv), or name one with `model.ort-library` or ORT_DYLIB_PATH",
+        join_paths(.tried)
+    )]
+    OrtLibraryMissing {
+        /// Every path (or venv pattern) looked at, in order.
+        tried: Vec<PathBuf>,
+    },
+    #[error("{path}: cannot use this ONNX Runtime library: {message}")]
+    OrtLibrary { path: PathBuf, message: String },
+}
+
+fn join_paths(paths: &[PathBuf]) -> String {
+    paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Why one frame could not be processed; the next frame may still work.
@@ -197,6 +243,16 @@ impl DepthEstimator {
                 settings.channels,
                 settings.threads,
             )?),
+            #[cfg(feature = "ort")]
+            Backend::Ort => Box::new(OrtRunner::load(
+                &settings.path,
+                settings.network_width,
+                settings.network_height,
+                settings.channels,
+                settings.threads,
+                &settings.ort,
+            )?),
+            #[cfg(not(feature = "ort"))]
             Backend::Ort => return Err(ModelError::BackendMissing { backend: "ort" }),
         };
         Self::with_runner(camera, rays, settings, runner)

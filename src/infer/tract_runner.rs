@@ -48,6 +48,7 @@ impl TractRunner {
         let tract_error = |stage: &'static str| {
             move |error: TractError| ModelError::Runtime {
                 path: path.to_owned(),
+                backend: "tract",
                 stage,
                 message: format!("{error:#}"),
             }

@@ -7,6 +7,7 @@ mod common;
 mod daemon;
 mod model_contract;
 mod model_golden;
+mod ort_backend;
 mod replay;
 mod stream;
 mod synth;

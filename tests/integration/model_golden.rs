@@ -1,9 +1,10 @@
-//! tract against ONNX Runtime: the golden outputs in tests/golden/models were computed by
-//! Python onnxruntime (tests/golden/make_model_golden.py) on the same inputs.
+//! tract (and, with the `ort` feature, the ONNX Runtime backend) against Python onnxruntime: the
+//! golden outputs in tests/golden/models were computed by tests/golden/make_model_golden.py on
+//! the same inputs.
 
 use std::path::{Path, PathBuf};
 
-use fisheye_depth::infer::{DepthRunner, TractRunner};
+use fisheye_depth::infer::{DepthRunner, ModelError, TractRunner};
 
 /// Largest |tract - onnxruntime| over a tensor, relative to the largest |onnxruntime| value.
 const RELATIVE_TOLERANCE: f32 = 1e-4;
@@ -24,8 +25,27 @@ fn read_npy(path: &Path) -> Vec<f32> {
     data
 }
 
+type Loader = fn(&Path) -> Result<Box<dyn DepthRunner>, ModelError>;
+
+fn tract(model: &Path) -> Result<Box<dyn DepthRunner>, ModelError> {
+    Ok(Box::new(TractRunner::load(model, 640, 384, None, 2)?))
+}
+
+#[cfg(feature = "ort")]
+fn ort(model: &Path) -> Result<Box<dyn DepthRunner>, ModelError> {
+    let settings = fisheye_depth::infer::OrtSettings::default();
+    Ok(Box::new(fisheye_depth::infer::OrtRunner::load(
+        model, 640, 384, None, 2, &settings,
+    )?))
+}
+
 /// Runs one golden case through tract and returns the relative L-infinity error.
 fn relative_error(case_name: &str) -> f32 {
+    relative_error_of(case_name, tract)
+}
+
+/// Runs one golden case through a runner and returns the relative L-infinity error.
+fn relative_error_of(case_name: &str, load: Loader) -> f32 {
     let golden = golden();
     let case = golden["cases"]
         .as_array()
@@ -47,7 +67,7 @@ fn relative_error(case_name: &str) -> f32 {
             .join("tests/golden/models")
             .join(case["output_file"].as_str().expect("output file")),
     );
-    let mut runner = TractRunner::load(&model, 640, 384, None, 2).expect("model loads");
+    let mut runner = load(&model).unwrap_or_else(|error| panic!("{error}"));
     let input = runner.input_mut();
     // The goldens store one channel; a three-channel model gets it replicated (exactly).
     for plane in input.chunks_exact_mut(gray.len()) {
@@ -79,4 +99,20 @@ fn tiny_one_channel_student_matches_onnxruntime() {
 fn full_student_matches_onnxruntime() {
     let error = relative_error("student-r18-untrained-random");
     assert!(error <= RELATIVE_TOLERANCE, "relative error {error}");
+}
+
+#[cfg(feature = "ort")]
+#[test]
+fn ort_backend_matches_python_onnxruntime_on_every_golden() {
+    for case in [
+        "tiny-student-random",
+        "tiny-student-1ch-gradient",
+        "student-r18-untrained-random",
+    ] {
+        let error = relative_error_of(case, ort);
+        assert!(
+            error <= RELATIVE_TOLERANCE,
+            "{case}: relative error {error}"
+        );
+    }
 }
