@@ -199,7 +199,7 @@ impl OrtRunner {
         let mut output = Tensor::<f32>::new(session.allocator(), [1, 1, height, width])
             .map_err(|e| allocate(e.to_string()))?;
         output
-            .try_extract_tensor_mut()
+            .try_extract_tensor_mut::<f32>()
             .map_err(|e| allocate(e.to_string()))?
             .1
             .fill(0.0);
