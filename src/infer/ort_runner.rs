@@ -176,8 +176,10 @@ impl OrtRunner {
         let mut builder = Session::builder(&environment)
             .map_err(|e| configure(e.to_string()))?
             .with_optimization_level(level(settings.optimization))
-            .and_then(|b| b.with_intra_threads(threads))
-            .and_then(|b| b.with_inter_threads(1))
+            .map_err(|e| configure(e.to_string()))?
+            .with_intra_threads(threads)
+            .map_err(|e| configure(e.to_string()))?
+            .with_inter_threads(1)
             .map_err(|e| configure(e.to_string()))?;
         if let Some(saved) = &settings.save_optimized {
             builder = builder
