@@ -288,7 +288,7 @@ mod tests {
         let venv = dir.path().join("cache");
         let error = find_library(Some(&missing), None, Some(&venv)).expect_err("missing");
         assert!(
-            matches!(&error, ModelError::OrtLibraryMissing { tried } if tried == &[missing.clone()]),
+            matches!(&error, ModelError::OrtLibraryMissing { tried } if tried.as_slice() == std::slice::from_ref(&missing)),
             "{error}"
         );
         let error = find_library(None, Some(&missing), Some(&venv)).expect_err("missing");

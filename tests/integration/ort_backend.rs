@@ -121,7 +121,7 @@ fn a_missing_library_is_named_with_the_command_that_installs_it() {
         .err()
         .expect("no library there");
     assert!(
-        matches!(&error, ModelError::OrtLibraryMissing { tried } if tried == &[library.clone()]),
+        matches!(&error, ModelError::OrtLibraryMissing { tried } if tried.as_slice() == std::slice::from_ref(&library)),
         "{error}"
     );
     let message = error.to_string();
