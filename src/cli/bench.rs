@@ -22,7 +22,7 @@ use fisheye_depth::publish::{CameraStreamSpec, SharedMemoryBudget, StreamNode};
 use fisheye_depth_client::Client;
 use serde_json::json;
 
-use super::infer::{load_config, warn_if_untrained, BackendArg};
+use super::infer::{load_config, warn_if_untrained, BackendFlag};
 use super::source;
 
 #[derive(Debug, Args)]
@@ -42,8 +42,8 @@ pub struct BenchArgs {
     /// Model file (overrides the config's `model.path`).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    #[arg(long, value_enum)]
-    pub backend: Option<BackendArg>,
+    #[command(flatten)]
+    pub runtime: BackendFlag,
     /// Subscribers of each camera's depth and cloud streams.
     #[arg(long, default_value_t = 1)]
     pub subscribers: usize,
@@ -141,7 +141,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     if args.subscribers == 0 {
         bail!("--subscribers must be at least 1 (the end-to-end stage is measured there)");
     }
-    let mut config = load_config(args.config.as_deref(), args.model.as_deref(), args.backend)?;
+    let mut config = load_config(
+        args.config.as_deref(),
+        args.model.as_deref(),
+        args.runtime.backend,
+    )?;
     if let Some(stride) = args.cloud_stride {
         if stride == 0 {
             bail!("--cloud-stride must be at least 1");

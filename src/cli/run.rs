@@ -18,7 +18,7 @@ use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{calibration_message, CaptureLoop, InferenceWorker, Pacing};
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode};
 
-use super::infer::{load_config, warn_if_untrained, BackendArg};
+use super::infer::{load_config, warn_if_untrained, BackendFlag};
 use super::source;
 
 /// What every process of the daemon shares.
@@ -60,8 +60,8 @@ pub struct ModelArgs {
     /// Model file (overrides the config's `model.path`).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    #[arg(long, value_enum)]
-    pub backend: Option<BackendArg>,
+    #[command(flatten)]
+    pub runtime: BackendFlag,
     /// Point cloud decimation stride (overrides the config's `streams.cloud-stride`).
     #[arg(long)]
     pub cloud_stride: Option<u32>,
@@ -121,7 +121,7 @@ fn serve(
     let mut config = load_config(
         service.config.as_deref(),
         model_args.and_then(|m| m.model.as_deref()),
-        model_args.and_then(|m| m.backend),
+        model_args.and_then(|m| m.runtime.backend),
     )?;
     if let Some(prefix) = &service.prefix {
         prefix.clone_into(&mut config.streams.service_prefix);

@@ -4,6 +4,8 @@
 
 pub mod contract;
 mod counted_runner;
+#[cfg(feature = "ort")]
+mod ort_runner;
 mod postprocess;
 mod preprocess;
 mod resample;
@@ -15,6 +17,8 @@ use std::time::{Duration, Instant};
 pub use contract::{AcceptedModel, InputChannels, ModelSignature, TensorSignature};
 pub use counted_runner::{AllocationCountedRunner, RuntimeAllocations};
 pub use fisheye_depth_wire::DepthKind;
+#[cfg(feature = "ort")]
+pub use ort_runner::{resolve_ort_library, OrtRunner};
 pub use postprocess::{PostprocessStats, Postprocessor};
 pub use preprocess::Preprocessor;
 pub use tract_runner::TractRunner;
@@ -66,6 +70,26 @@ impl Backend {
     }
 }
 
+/// How much ONNX Runtime rewrites the graph at load (its GraphOptimizationLevel).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum OrtOptimization {
+    Disable,
+    Basic,
+    Extended,
+    #[default]
+    All,
+}
+
+/// The ONNX Runtime backend's settings (used only with `Backend::Ort`).
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct OrtSettings {
+    /// The `libonnxruntime` shared library; `None`: `ORT_DYLIB_PATH`, then the project's venv.
+    pub library: Option<PathBuf>,
+    pub optimization: OrtOptimization,
+    /// Where ONNX Runtime writes the optimised graph at load (for inspection), if anywhere.
+    pub save_optimized: Option<PathBuf>,
+}
+
 /// D = 1 / (scale * s + offset), bounding depth to [min, max] for s in [0, 1]
 /// (Monodepth2's `disp_to_depth`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -97,7 +121,9 @@ pub struct ModelSettings {
     pub min_depth_m: f32,
     pub max_depth_m: f32,
     pub depth_kind: DepthKind,
+    /// Threads of the runtime (tract's matrix products; ONNX Runtime's intra-op pool).
     pub threads: usize,
+    pub ort: OrtSettings,
 }
 
 /// Why a model cannot be used. Every variant names the file.
@@ -117,9 +143,10 @@ pub enum ModelError {
         found: String,
         expected: String,
     },
-    #[error("{path}: tract cannot {stage} the model: {message}")]
+    #[error("{path}: {backend} cannot {stage} the model: {message}")]
     Runtime {
         path: PathBuf,
+        backend: &'static str,
         stage: &'static str,
         message: String,
     },
@@ -142,6 +169,25 @@ pub enum ModelError {
         "backend `{backend}` is not built into this binary (rebuild with `--features {backend}`)"
     )]
     BackendMissing { backend: &'static str },
+    #[error(
+        "no ONNX Runtime library at {}: install it with ./scripts/setup.sh (the onnxruntime wheel \
+         of the project's venv), or name one with `model.ort-library` or ORT_DYLIB_PATH",
+        join_paths(.tried)
+    )]
+    OrtLibraryMissing {
+        /// Every path (or venv pattern) looked at, in order.
+        tried: Vec<PathBuf>,
+    },
+    #[error("{path}: cannot use this ONNX Runtime library: {message}")]
+    OrtLibrary { path: PathBuf, message: String },
+}
+
+fn join_paths(paths: &[PathBuf]) -> String {
+    paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Why one frame could not be processed; the next frame may still work.
@@ -187,6 +233,16 @@ pub fn load_runner(settings: &ModelSettings) -> Result<Box<dyn DepthRunner>, Mod
             settings.channels,
             settings.threads,
         )?)),
+        #[cfg(feature = "ort")]
+        Backend::Ort => Ok(Box::new(OrtRunner::load(
+            &settings.path,
+            settings.network_width,
+            settings.network_height,
+            settings.channels,
+            settings.threads,
+            &settings.ort,
+        )?)),
+        #[cfg(not(feature = "ort"))]
         Backend::Ort => Err(ModelError::BackendMissing { backend: "ort" }),
     }
 }

@@ -10,6 +10,7 @@ mod eval;
 mod faults;
 mod model_contract;
 mod model_golden;
+mod ort_backend;
 mod replay;
 mod stream;
 mod synth;
