@@ -29,6 +29,11 @@ if ! cmp -s scripts/requirements.txt "$venv/requirements.installed"; then
     "$venv/bin/pip" install -q --disable-pip-version-check -r scripts/requirements.txt
     cp scripts/requirements.txt "$venv/requirements.installed"
 fi
+# Training (PyTorch, large: see training/requirements.txt), installed once into the same venv.
+if ! cmp -s training/requirements.txt "$venv/training-requirements.installed"; then
+    "$venv/bin/pip" install -q --disable-pip-version-check -r training/requirements.txt
+    cp training/requirements.txt "$venv/training-requirements.installed"
+fi
 
 # The default depth student (untrained, generated deterministically; see models/README.md).
 if [ ! -f models/student-r18-untrained.onnx ]; then

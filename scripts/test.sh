@@ -5,3 +5,5 @@ cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/fisheye-depth/target}"
 ./scripts/setup.sh
 cargo test --workspace --locked "$@"
+# The training package's tests (CPU, one thread).
+"${FISHEYE_DEPTH_CACHE:-$HOME/.cache/fisheye-depth}/venv/bin/python" -m pytest -q training/tests

@@ -1,0 +1,128 @@
+"""Export a trained student to ONNX with the runner's contract (models/README.md).
+
+  python -m fisheye_distill.export runs/full/student.pt --out models/student-r18-synthetic.onnx
+
+The graph is written with models/make_student.py's GraphBuilder, node for node the graph of the
+untrained student (same operators, opset, initialiser names, input `image` float32
+[1,3,384,640] in [0,1] with (x - 0.45) / 0.225 inside, output `disparity` = sigmoid at scale 0),
+with the trained weights and BatchNorm folded into the convolutions. This needs no ONNX exporter
+in torch, and the contract cannot drift from the one the tests and goldens already pin.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import importlib.util
+import pathlib
+import sys
+
+import numpy as np
+import onnx
+import torch
+
+from .networks import NUM_CH_DEC, NUM_CH_ENC, DepthStudent
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
+HEIGHT_PX = 384
+WIDTH_PX = 640
+
+
+def _make_student_module():
+    path = REPO_ROOT / "models" / "make_student.py"
+    spec = importlib.util.spec_from_file_location("make_student", path)
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(module)
+    return module
+
+
+def _folded(conv: torch.nn.Conv2d, bn: torch.nn.BatchNorm2d) -> tuple[np.ndarray, np.ndarray]:
+    weight = conv.weight.detach().double().numpy()
+    scale = (bn.weight.detach().double() / torch.sqrt(bn.running_var.double() + bn.eps)).numpy()
+    bias = bn.bias.detach().double().numpy() - bn.running_mean.double().numpy() * scale
+    return (weight * scale[:, None, None, None]).astype(np.float32), bias.astype(np.float32)
+
+
+def build_onnx(student: DepthStudent, doc: str, height_px: int = HEIGHT_PX,
+               width_px: int = WIDTH_PX) -> onnx.ModelProto:
+    ms = _make_student_module()
+    b = ms.GraphBuilder(np.random.default_rng(0))
+    b.shapes["image"] = (1, 3, height_px, width_px)
+    x = b.normalise("image")
+    net = student.encoder.encoder
+
+    def conv_bn(x: str, name: str, conv, bn, stride: int, pad: int) -> str:
+        w, bias = _folded(conv, bn)
+        return b.conv(x, name, w, bias, stride=stride, pad=pad)
+
+    features = [b.relu(conv_bn(x, "encoder.encoder.conv1", net.conv1, net.bn1, 2, 3))]
+    y = b.maxpool(features[0])
+    for layer_index, layer in enumerate((net.layer1, net.layer2, net.layer3, net.layer4), 1):
+        for block_index, block in enumerate(layer):
+            prefix = f"encoder.encoder.layer{layer_index}.{block_index}"
+            stride = block.conv1.stride[0]
+            branch = b.relu(conv_bn(y, f"{prefix}.conv1", block.conv1, block.bn1, stride, 1))
+            branch = conv_bn(branch, f"{prefix}.conv2", block.conv2, block.bn2, 1, 1)
+            if block.downsample is not None:
+                shortcut = conv_bn(y, f"{prefix}.downsample.0", block.downsample[0],
+                                   block.downsample[1], stride, 0)
+            else:
+                shortcut = y
+            y = b.relu(b.add(branch, shortcut))
+        features.append(y)
+    for feat, c in zip(features, NUM_CH_ENC):
+        assert b.shapes[feat][1] == c
+
+    convs = student.decoder.convs
+
+    def conv_block(x: str, key: str) -> str:
+        conv = convs[key].conv
+        y = b.conv(b.reflect_pad1(x), f"decoder.convs.{key}",
+                   conv.weight.detach().numpy(), conv.bias.detach().numpy())
+        return b.elu(y)
+
+    y = features[-1]
+    for i in range(4, -1, -1):
+        y = conv_block(y, f"upconv_{i}_0")
+        y = b.upsample2x(y)
+        if i > 0:
+            y = b.concat([y, features[i - 1]])
+        y = conv_block(y, f"upconv_{i}_1")
+    disp = convs["dispconv_0"].conv
+    logit = b.conv(b.reflect_pad1(y), "decoder.convs.dispconv_0",
+                   disp.weight.detach().numpy(), disp.bias.detach().numpy())
+    out = b.sigmoid(logit, out="disparity")
+    assert NUM_CH_DEC[0] == disp.weight.shape[1]
+    image = onnx.helper.make_tensor_value_info(
+        "image", onnx.TensorProto.FLOAT, [1, 3, height_px, width_px])
+    return ms.finish(b, "student_r18", [image], [ms.add_graph_output(b, out)], doc)
+
+
+def load_student(checkpoint: pathlib.Path) -> DepthStudent:
+    state = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    student = DepthStudent()
+    student.load_state_dict(state["depth"])
+    student.eval()
+    return student
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("checkpoint", type=pathlib.Path)
+    p.add_argument("--out", type=pathlib.Path, required=True)
+    p.add_argument("--doc", default="Monodepth2-style ResNet18 depth student trained with the "
+                   "FisheyeDistill losses. Input image float32 [1,3,384,640] in [0,1], "
+                   "normalised inside as (x-0.45)/0.225. Output disparity float32 "
+                   "[1,1,384,640], sigmoid s; depth = 1/(9.99*s + 0.01), z-depth.")
+    a = p.parse_args(argv)
+    model = build_onnx(load_student(a.checkpoint), a.doc)
+    data = model.SerializeToString(deterministic=True)
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_bytes(data)
+    print(f"wrote {a.out} ({len(data)} bytes, sha256 {hashlib.sha256(data).hexdigest()})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
