@@ -4,7 +4,7 @@ training side score runs without it, and writes predictions in `infer`'s layout 
 Rust command can score the same predictions).
 
   python -m fisheye_distill.evaluate --model student.onnx --data 'data/test/*' --json out.json
-  python -m fisheye_distill.evaluate --teacher --data 'data/test/*' --json teacher.json
+  python -m fisheye_distill.evaluate --teacher lstsq --data 'data/test/*' --json teacher.json
 
 The model runs at 640x384 through onnxruntime exactly as the service feeds it: the 8-bit frame
 resized to the network size (bilinear, half-pixel centres), gray replicated to 3 channels, and
@@ -148,6 +148,15 @@ def teacher_as_depth(teacher: np.ndarray, gt: np.ndarray, max_depth_m: float) ->
     return (1.0 / disparity).astype(np.float32)
 
 
+def teacher_pseudo_depth(teacher: np.ndarray) -> np.ndarray:
+    """The teacher without ground truth: the training side's positive pseudo-depth (min-max
+    normalised, disparity in [0.05, 1], inverted; losses.teacher_pseudo_depth), then only the
+    median scaling of the metrics, like the students."""
+    lo, hi = np.nanmin(teacher), np.nanmax(teacher)
+    disparity = 0.05 + 0.95 * (teacher - lo) / max(hi - lo, 1e-12)
+    return (1.0 / disparity).astype(np.float32)
+
+
 def evaluate(roots: list[pathlib.Path], predict, every: int, max_depth_m: float,
              pred_out: pathlib.Path | None = None) -> dict:
     per_condition: dict[str, dict[str, list]] = {}
@@ -196,7 +205,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--data", action="append", required=True)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--model", type=pathlib.Path, help="ONNX student")
-    src.add_argument("--teacher", action="store_true", help="score the teacher maps")
+    src.add_argument("--teacher", choices=["lstsq", "pseudo-depth"],
+                     help="score the teacher maps: scale and shift fitted to the ground truth "
+                     "in inverse depth (MiDaS's protocol), or the training pseudo-depth")
     p.add_argument("--every", type=int, default=6, help="every Nth frame")
     p.add_argument("--max-depth", type=float, default=20.0)
     p.add_argument("--threads", type=int, default=1)
@@ -206,7 +217,10 @@ def main(argv: list[str]) -> int:
     roots = sorted({pathlib.Path(x) for pattern in a.data for x in glob.glob(pattern)})
     if a.teacher:
         def predict(image, cam, stem, gt):
-            return teacher_as_depth(np.load(cam / "teacher" / f"{stem}.npy"), gt, a.max_depth)
+            teacher = np.load(cam / "teacher" / f"{stem}.npy")
+            if a.teacher == "lstsq":
+                return teacher_as_depth(teacher, gt, a.max_depth)
+            return teacher_pseudo_depth(teacher)
     else:
         student = OnnxStudent(a.model, a.threads)
 
