@@ -208,6 +208,8 @@ def main(argv: list[str]) -> int:
     src.add_argument("--teacher", choices=["lstsq", "pseudo-depth"],
                      help="score the teacher maps: scale and shift fitted to the ground truth "
                      "in inverse depth (MiDaS's protocol), or the training pseudo-depth")
+    src.add_argument("--constant", action="store_true",
+                     help="score a constant depth (the floor any depth map must beat)")
     p.add_argument("--every", type=int, default=6, help="every Nth frame")
     p.add_argument("--max-depth", type=float, default=20.0)
     p.add_argument("--threads", type=int, default=1)
@@ -215,7 +217,10 @@ def main(argv: list[str]) -> int:
     p.add_argument("--json", type=pathlib.Path)
     a = p.parse_args(argv)
     roots = sorted({pathlib.Path(x) for pattern in a.data for x in glob.glob(pattern)})
-    if a.teacher:
+    if a.constant:
+        def predict(image, cam, stem, gt):
+            return np.ones_like(gt)
+    elif a.teacher:
         def predict(image, cam, stem, gt):
             teacher = np.load(cam / "teacher" / f"{stem}.npy")
             if a.teacher == "lstsq":
