@@ -2,11 +2,13 @@
 //!
 //! See ARCHITECTURE.md for the data flow and the code map.
 
+pub mod allocations;
 pub mod calibration;
 pub mod camera;
 pub mod capture;
 pub mod cloud;
 pub mod config;
+pub mod eval;
 pub mod infer;
 pub mod npy;
 pub mod output;
