@@ -1,5 +1,6 @@
 # Multi-stage build of the fisheye-depth binary and a small runtime image.
-# Run ./scripts/setup.sh first: it generates models/student-r18-untrained.onnx, copied below.
+# models/ holds the default student (student-r18-synthetic.onnx, committed), copied below;
+# ./scripts/setup.sh also generates models/student-r18-untrained.onnx (timing, tests).
 FROM rust:1.89-bookworm AS build
 RUN apt-get update && apt-get install -y --no-install-recommends libclang-dev && rm -rf /var/lib/apt/lists/*
 WORKDIR /src

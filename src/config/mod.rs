@@ -99,7 +99,7 @@ pub struct RawModel {
 impl Default for RawModel {
     fn default() -> Self {
         Self {
-            path: PathBuf::from("models/student-r18-untrained.onnx"),
+            path: PathBuf::from("models/student-r18-synthetic.onnx"),
             backend: "tract".to_owned(),
             input_width: 640,
             input_height: 384,
