@@ -9,6 +9,7 @@ pub mod capture;
 pub mod cloud;
 pub mod config;
 pub mod eval;
+pub mod fuzzing;
 pub mod infer;
 pub mod npy;
 pub mod output;

@@ -1,22 +1,8 @@
 #![no_main]
 
-//! Any bytes as a calibration file (sensor.yaml, camchain, OpenCV, ROS, Basalt): detection and
-//! parsing return an error or a valid rig, never panic.
-
-use std::path::Path;
+//! Any text as a calibration file (YAML by content, JSON, project TOML).
+//! What it exercises is defined once, in `fisheye_depth::fuzzing::calibration_yaml`.
 
 use libfuzzer_sys::fuzz_target;
 
-fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else {
-        return;
-    };
-    let path = Path::new("fuzz/sensor.yaml");
-    if let Ok(format) = fisheye_depth::calibration::detect(path, text) {
-        if let Ok(rig) = fisheye_depth::calibration::parse(path, text, format) {
-            for camera in rig.cameras {
-                assert!(camera.model.theta_max() > 0.0);
-            }
-        }
-    }
-});
+fuzz_target!(|data: &[u8]| fisheye_depth::fuzzing::calibration_yaml(data));

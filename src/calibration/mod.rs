@@ -11,6 +11,7 @@ mod project;
 pub mod report;
 mod ros;
 
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use glam::DAffine3;
@@ -80,6 +81,8 @@ pub enum CalibrationError {
         path: PathBuf,
         error: std::io::Error,
     },
+    #[error("{path}: more than {max_bytes} bytes, expected a calibration file (a few KiB)")]
+    TooLarge { path: PathBuf, max_bytes: u64 },
     #[error("{path}: {format} syntax error: {message}")]
     Syntax {
         path: PathBuf,
@@ -186,11 +189,27 @@ pub fn parse(path: &Path, text: &str, format: CalibrationFormat) -> Result<Rig, 
     })
 }
 
+/// A calibration file longer than this is refused; real ones are a few KiB. A config names its
+/// calibration files, so without a cap a path such as `/dev/zero` would be read without end.
+pub const MAX_FILE_BYTES: u64 = 16 << 20;
+
 fn read_text(path: &Path) -> Result<String, CalibrationError> {
-    let text = std::fs::read_to_string(path).map_err(|error| CalibrationError::Io {
+    let io = |error| CalibrationError::Io {
         path: path.to_owned(),
         error,
-    })?;
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let mut text = String::new();
+    // One byte past the cap tells a file at the cap from a longer one.
+    file.take(MAX_FILE_BYTES + 1)
+        .read_to_string(&mut text)
+        .map_err(io)?;
+    if text.len() as u64 > MAX_FILE_BYTES {
+        return Err(CalibrationError::TooLarge {
+            path: path.to_owned(),
+            max_bytes: MAX_FILE_BYTES,
+        });
+    }
     let has_content = text.lines().any(|line| {
         let line = line.trim();
         !line.is_empty() && !line.starts_with('#')

@@ -6,6 +6,7 @@ mod camera_roundtrip;
 mod common;
 mod daemon;
 mod eval;
+mod fuzz_corpus;
 mod model_contract;
 mod model_golden;
 mod replay;
