@@ -479,3 +479,104 @@ fn generated_seeds_are_accepted_by_their_parsers() {
     );
     assert!(validate(&frame, 18).is_ok());
 }
+
+/// A mutation pass over the committed seeds without coverage guidance, for machines without
+/// nightly Rust: random byte edits, splices and boundary values, each run through its target.
+/// `FUZZ_MUTATIONS` inputs per target (default 2000); inputs that panic are written to
+/// `FUZZ_MUTATION_OUT` (default: the temporary folder); `FUZZ_TARGET` runs one target only.
+#[test]
+#[ignore = "a long mutation run; see fuzz/README.md"]
+fn mutated_seeds_do_not_panic() {
+    let per_target: usize = std::env::var("FUZZ_MUTATIONS")
+        .ok()
+        .and_then(|text| text.parse().ok())
+        .unwrap_or(2000);
+    let out = std::env::var_os("FUZZ_MUTATION_OUT").map_or_else(std::env::temp_dir, PathBuf::from);
+    std::panic::set_hook(Box::new(|_| {}));
+    let mut rng = crate::common::SeededRng::new(0x5eed);
+    let mut failures = Vec::new();
+    let only = std::env::var("FUZZ_TARGET").ok();
+    for (name, target) in TARGETS {
+        if only.as_deref().is_some_and(|only| only != name) {
+            continue;
+        }
+        let seeds: Vec<Vec<u8>> = files_in(&repo_path(&format!("fuzz/corpus/{name}")))
+            .iter()
+            .map(|path| std::fs::read(path).expect("seed"))
+            .collect();
+        let started = std::time::Instant::now();
+        let mut slowest = std::time::Duration::ZERO;
+        for index in 0..per_target {
+            let mut input = seeds[rng.next_u64() as usize % seeds.len()].clone();
+            let other = &seeds[rng.next_u64() as usize % seeds.len()];
+            for _ in 0..=(rng.next_u64() % 4) {
+                mutate(&mut input, other, &mut rng);
+            }
+            let one = std::time::Instant::now();
+            if catch_unwind(AssertUnwindSafe(|| target(&input))).is_err() {
+                let path = out.join(format!("mutation-{name}-{index}.bin"));
+                std::fs::write(&path, &input).expect("crash input written");
+                failures.push(path);
+            }
+            slowest = slowest.max(one.elapsed());
+        }
+        println!(
+            "{name}: {per_target} inputs in {:.1} s, slowest {:.1} ms",
+            started.elapsed().as_secs_f64(),
+            slowest.as_secs_f64() * 1e3
+        );
+    }
+    let _ = std::panic::take_hook();
+    assert!(failures.is_empty(), "panicked on: {failures:#?}");
+}
+
+fn mutate(input: &mut Vec<u8>, other: &[u8], rng: &mut crate::common::SeededRng) {
+    let mut below = |n: usize| {
+        if n == 0 {
+            0
+        } else {
+            rng.next_u64() as usize % n
+        }
+    };
+    let at = below(input.len() + 1);
+    match below(6) {
+        0 if !input.is_empty() => {
+            let at = at.min(input.len() - 1);
+            input[at] ^= 1 << below(8);
+        }
+        1 if !input.is_empty() => {
+            let at = at.min(input.len() - 1);
+            input[at] = [0, 1, 0x7f, 0x80, 0xff, b'-', b'9', b'\n'][below(8)];
+        }
+        2 => {
+            let end = (at + below(16)).min(input.len());
+            input.drain(at..end);
+        }
+        3 => {
+            let start = below(other.len());
+            let end = (start + below(64)).min(other.len());
+            input.splice(at..at, other[start..end].iter().copied());
+        }
+        4 if input.len() >= at + 4 => {
+            let value: [u8; 4] =
+                [[0xff; 4], [0; 4], [0xff, 0xff, 0xff, 0x7f], [0, 0, 0, 0x80]][below(4)];
+            input[at..at + 4].copy_from_slice(&value);
+        }
+        _ => input.truncate(at),
+    }
+}
+
+/// Found by `mcap_file`: a zstd chunk whose data ends before its declared uncompressed size made
+/// mcap's streaming decompression spin for ever; it is refused when the file is opened.
+#[test]
+fn an_mcap_chunk_shorter_than_declared_is_refused_not_spun_on() {
+    use fisheye_depth::capture::replay::{McapSource, ReplayError, ReplayOptions};
+
+    let path = repo_path("tests/fixtures/fuzz/mcap_file/zstd_chunk_shorter_than_declared.mcap");
+    let error = McapSource::open(&path, &ReplayOptions::default()).expect_err("a corrupt chunk");
+    assert!(
+        matches!(&error, ReplayError::Mcap { path: found, .. } if found == &path),
+        "{error}"
+    );
+    assert!(error.to_string().contains("zstd chunk"), "{error}");
+}

@@ -171,6 +171,82 @@ fn channels_from_summary(file: &mut File) -> Option<Vec<ChannelInfo>> {
     Some(channels)
 }
 
+/// Decompresses every compressed chunk once, into at most its declared size plus one byte, and
+/// refuses the file where a chunk's data does not decompress to exactly that size.
+///
+/// mcap 0.24's streaming decompression loops without end on a chunk whose compressed data ends
+/// before its declared uncompressed size (found by the `mcap_file` fuzz target), so such a
+/// chunk must never reach the linear reader.
+fn check_compressed_chunks(path: &Path) -> Result<(), ReplayError> {
+    let mut file = File::open(path).map_err(|source| not_found_or_io(path, source))?;
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_record_length_limit(MAX_RECORD_BYTES)
+            .with_emit_chunks(true),
+    );
+    let mut decompressed = Vec::new();
+    while let Some(event) = reader.next_event() {
+        let (opcode, data) = match event.map_err(mcap_error(path))? {
+            LinearReadEvent::ReadRequest(wanted) => {
+                feed(&mut reader, &mut file, wanted, path)?;
+                continue;
+            }
+            LinearReadEvent::Record { opcode, data } => (opcode, data),
+        };
+        if opcode != op::CHUNK {
+            continue;
+        }
+        let mcap::records::Record::Chunk { header, data } =
+            mcap::parse_record(opcode, data).map_err(mcap_error(path))?
+        else {
+            continue;
+        };
+        let declared = header.uncompressed_size;
+        decompressed.clear();
+        let read = match header.compression.as_str() {
+            "zstd" => zstd::stream::read::Decoder::new(&data[..]).and_then(|decoder| {
+                decoder
+                    .take(declared.saturating_add(1))
+                    .read_to_end(&mut decompressed)
+            }),
+            "lz4" => lz4::Decoder::new(&data[..]).and_then(|decoder| {
+                decoder
+                    .take(declared.saturating_add(1))
+                    .read_to_end(&mut decompressed)
+            }),
+            // Uncompressed chunks are read as they are; unknown ones the reader refuses.
+            _ => continue,
+        };
+        let found = match read {
+            Ok(found) => found as u64,
+            Err(error) => {
+                return Err(ReplayError::Mcap {
+                    path: path.to_owned(),
+                    source: mcap::McapError::DecompressionError(format!(
+                        "{} chunk: {error}",
+                        header.compression
+                    )),
+                })
+            }
+        };
+        if found != declared {
+            return Err(ReplayError::Mcap {
+                path: path.to_owned(),
+                source: mcap::McapError::DecompressionError(format!(
+                    "a {} chunk declares {declared} uncompressed bytes but holds {}",
+                    header.compression,
+                    if found > declared {
+                        "more".to_owned()
+                    } else {
+                        found.to_string()
+                    }
+                )),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// The channels from one pass over the whole file.
 fn channels_from_scan(path: &Path) -> Result<Vec<ChannelInfo>, ReplayError> {
     let mut file = File::open(path).map_err(|source| not_found_or_io(path, source))?;
@@ -227,6 +303,7 @@ fn split_message(record: &[u8]) -> Option<(u16, u64, &[u8])> {
 
 impl McapSource {
     pub fn open(path: &Path, options: &ReplayOptions) -> Result<Self, ReplayError> {
+        check_compressed_chunks(path)?;
         let mut file = File::open(path).map_err(|source| not_found_or_io(path, source))?;
         let all_channels = match channels_from_summary(&mut file) {
             Some(channels) => channels,
