@@ -483,7 +483,8 @@ fn generated_seeds_are_accepted_by_their_parsers() {
 /// A mutation pass over the committed seeds without coverage guidance, for machines without
 /// nightly Rust: random byte edits, splices and boundary values, each run through its target.
 /// `FUZZ_MUTATIONS` inputs per target (default 2000); inputs that panic are written to
-/// `FUZZ_MUTATION_OUT` (default: the temporary folder); `FUZZ_TARGET` runs one target only.
+/// `FUZZ_MUTATION_OUT` (default: the temporary folder), as are inputs that take over a second;
+/// `FUZZ_TARGET` runs one target only.
 #[test]
 #[ignore = "a long mutation run; see fuzz/README.md"]
 fn mutated_seeds_do_not_panic() {
@@ -518,7 +519,12 @@ fn mutated_seeds_do_not_panic() {
                 std::fs::write(&path, &input).expect("crash input written");
                 failures.push(path);
             }
-            slowest = slowest.max(one.elapsed());
+            let took = one.elapsed();
+            if took > std::time::Duration::from_secs(1) {
+                std::fs::write(out.join(format!("slow-{name}-{index}.bin")), &input)
+                    .expect("slow input written");
+            }
+            slowest = slowest.max(took);
         }
         println!(
             "{name}: {per_target} inputs in {:.1} s, slowest {:.1} ms",

@@ -117,6 +117,10 @@ fn mcap_error(path: &Path) -> impl Fn(mcap::McapError) -> ReplayError + '_ {
     }
 }
 
+/// The most bytes handed to a reader at once. A reader's buffer grows by what it is handed, so
+/// a record length read from a damaged file costs memory only as far as the file really goes.
+const READ_BYTES: usize = 1 << 20;
+
 /// Feeds the reader from the file; called on a `ReadRequest`.
 fn feed(
     reader: &mut LinearReader,
@@ -125,7 +129,7 @@ fn feed(
     path: &Path,
 ) -> Result<(), ReplayError> {
     let read = file
-        .read(reader.insert(wanted))
+        .read(reader.insert(wanted.min(READ_BYTES)))
         .map_err(|source| ReplayError::io(path, source))?;
     reader.notify_read(read);
     Ok(())
@@ -143,7 +147,7 @@ fn channels_from_summary(file: &mut File) -> Option<Vec<ChannelInfo>> {
                 reader.notify_seeked(at);
             }
             SummaryReadEvent::ReadRequest(wanted) => {
-                let read = file.read(reader.insert(wanted)).ok()?;
+                let read = file.read(reader.insert(wanted.min(READ_BYTES))).ok()?;
                 reader.notify_read(read);
             }
         }
@@ -204,6 +208,10 @@ fn check_compressed_chunks(path: &Path) -> Result<(), ReplayError> {
         let declared = header.uncompressed_size;
         decompressed.clear();
         let read = match header.compression.as_str() {
+            "" => {
+                check_chunk_records(&data, path)?;
+                continue;
+            }
             "zstd" => zstd::stream::read::Decoder::new(&data[..]).and_then(|decoder| {
                 decoder
                     .take(declared.saturating_add(1))
@@ -214,7 +222,7 @@ fn check_compressed_chunks(path: &Path) -> Result<(), ReplayError> {
                     .take(declared.saturating_add(1))
                     .read_to_end(&mut decompressed)
             }),
-            // Uncompressed chunks are read as they are; unknown ones the reader refuses.
+            // The reader refuses unknown compressions.
             _ => continue,
         };
         let found = match read {
@@ -243,6 +251,31 @@ fn check_compressed_chunks(path: &Path) -> Result<(), ReplayError> {
                 )),
             });
         }
+        check_chunk_records(&decompressed, path)?;
+    }
+    Ok(())
+}
+
+/// Checks that the records of a chunk (opcode, u64 length, body) end where the chunk does:
+/// mcap 0.24 sizes its buffer by a record's length before it looks at the chunk's.
+fn check_chunk_records(mut records: &[u8], path: &Path) -> Result<(), ReplayError> {
+    while !records.is_empty() {
+        let fits = records
+            .get(1..9)
+            .and_then(|length| {
+                let mut bytes = [0_u8; 8];
+                bytes.copy_from_slice(length);
+                usize::try_from(u64::from_le_bytes(bytes)).ok()
+            })
+            .and_then(|length| length.checked_add(9))
+            .filter(|&end| end <= records.len());
+        let Some(end) = fits else {
+            return Err(ReplayError::Mcap {
+                path: path.to_owned(),
+                source: mcap::McapError::UnexpectedEoc,
+            });
+        };
+        records = &records[end..];
     }
     Ok(())
 }
