@@ -8,6 +8,7 @@ mod common;
 mod daemon;
 mod eval;
 mod faults;
+mod fuzz_corpus;
 mod model_contract;
 mod model_golden;
 mod ort_backend;

@@ -26,9 +26,11 @@ const RECONNECT_INTERVAL: Duration = Duration::from_millis(50);
 const WAIT_SLICE: Duration = Duration::from_millis(100);
 /// How often a stalled subscriber removes dead nodes, so a crashed publisher is seen as gone.
 const DEAD_NODE_CHECK_INTERVAL: Duration = Duration::from_millis(500);
-/// A stream is stalled (and its publisher worth checking on) after this long without a message;
-/// a stream that delivers is alive, and listing nodes costs thousands of allocations.
+/// A stream is stalled (and its publisher worth checking on) after this long without a message,
+/// or after four of its usual gaps if it is slower (a depth stream can be ~1 fps): a stream that
+/// delivers is alive, and listing nodes costs thousands of allocations.
 const STALL_BEFORE_DEAD_NODE_CHECK: Duration = Duration::from_secs(2);
+const STALL_GAPS: u32 = 4;
 
 /// Counters of one subscriber since it was created.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -91,6 +93,8 @@ pub struct Subscriber<K: StreamKind> {
     last_connect_attempt: Option<Instant>,
     last_dead_node_check: Instant,
     last_message: Option<Instant>,
+    /// Running mean of the time between messages.
+    usual_gap: Duration,
     last_sequence: Option<u64>,
     last_origin: Option<u128>,
     ever_connected: bool,
@@ -111,6 +115,7 @@ impl<K: StreamKind> Subscriber<K> {
             last_connect_attempt: None,
             last_dead_node_check: Instant::now(),
             last_message: None,
+            usual_gap: Duration::ZERO,
             last_sequence: None,
             last_origin: None,
             ever_connected: false,
@@ -240,7 +245,16 @@ impl<K: StreamKind> Subscriber<K> {
 
     fn count(&mut self, sample: &Sample<Ipc, K::Payload, K::Header>) {
         self.stats.received += 1;
-        self.last_message = Some(Instant::now());
+        let now = Instant::now();
+        if let Some(previous) = self.last_message {
+            let gap = now - previous;
+            self.usual_gap = if self.usual_gap.is_zero() {
+                gap
+            } else {
+                (self.usual_gap * 7 + gap) / 8
+            };
+        }
+        self.last_message = Some(now);
         let origin = sample.origin().value();
         if self.last_origin.is_some_and(|last| last != origin) {
             self.stats.publisher_changes += 1;
@@ -261,9 +275,8 @@ impl<K: StreamKind> Subscriber<K> {
     /// only its subscribers keep alive; letting go of it lets a restarted service create it anew
     /// (possibly with other sizes).
     fn drop_connection_if_publisher_gone(&mut self) {
-        let stalled = self
-            .last_message
-            .is_none_or(|at| at.elapsed() >= STALL_BEFORE_DEAD_NODE_CHECK);
+        let stall = STALL_BEFORE_DEAD_NODE_CHECK.max(self.usual_gap * STALL_GAPS);
+        let stalled = self.last_message.is_none_or(|at| at.elapsed() >= stall);
         if stalled && self.last_dead_node_check.elapsed() >= DEAD_NODE_CHECK_INTERVAL {
             self.last_dead_node_check = Instant::now();
             // Removes a crashed publisher's port, so it stops counting as connected.

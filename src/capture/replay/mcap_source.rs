@@ -117,6 +117,10 @@ fn mcap_error(path: &Path) -> impl Fn(mcap::McapError) -> ReplayError + '_ {
     }
 }
 
+/// The most bytes handed to a reader at once. A reader's buffer grows by what it is handed, so
+/// a record length read from a damaged file costs memory only as far as the file really goes.
+const READ_BYTES: usize = 1 << 20;
+
 /// Feeds the reader from the file; called on a `ReadRequest`.
 fn feed(
     reader: &mut LinearReader,
@@ -125,7 +129,7 @@ fn feed(
     path: &Path,
 ) -> Result<(), ReplayError> {
     let read = file
-        .read(reader.insert(wanted))
+        .read(reader.insert(wanted.min(READ_BYTES)))
         .map_err(|source| ReplayError::io(path, source))?;
     reader.notify_read(read);
     Ok(())
@@ -143,7 +147,7 @@ fn channels_from_summary(file: &mut File) -> Option<Vec<ChannelInfo>> {
                 reader.notify_seeked(at);
             }
             SummaryReadEvent::ReadRequest(wanted) => {
-                let read = file.read(reader.insert(wanted)).ok()?;
+                let read = file.read(reader.insert(wanted.min(READ_BYTES))).ok()?;
                 reader.notify_read(read);
             }
         }
@@ -169,6 +173,111 @@ fn channels_from_summary(file: &mut File) -> Option<Vec<ChannelInfo>> {
         .collect();
     channels.sort_by_key(|channel| channel.id);
     Some(channels)
+}
+
+/// Decompresses every compressed chunk once, into at most its declared size plus one byte, and
+/// refuses the file where a chunk's data does not decompress to exactly that size.
+///
+/// mcap 0.24's streaming decompression loops without end on a chunk whose compressed data ends
+/// before its declared uncompressed size (found by the `mcap_file` fuzz target), so such a
+/// chunk must never reach the linear reader.
+fn check_compressed_chunks(path: &Path) -> Result<(), ReplayError> {
+    let mut file = File::open(path).map_err(|source| not_found_or_io(path, source))?;
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_record_length_limit(MAX_RECORD_BYTES)
+            .with_emit_chunks(true),
+    );
+    let mut decompressed = Vec::new();
+    while let Some(event) = reader.next_event() {
+        let (opcode, data) = match event.map_err(mcap_error(path))? {
+            LinearReadEvent::ReadRequest(wanted) => {
+                feed(&mut reader, &mut file, wanted, path)?;
+                continue;
+            }
+            LinearReadEvent::Record { opcode, data } => (opcode, data),
+        };
+        if opcode != op::CHUNK {
+            continue;
+        }
+        let mcap::records::Record::Chunk { header, data } =
+            mcap::parse_record(opcode, data).map_err(mcap_error(path))?
+        else {
+            continue;
+        };
+        let declared = header.uncompressed_size;
+        decompressed.clear();
+        let read = match header.compression.as_str() {
+            "" => {
+                check_chunk_records(&data, path)?;
+                continue;
+            }
+            "zstd" => zstd::stream::read::Decoder::new(&data[..]).and_then(|decoder| {
+                decoder
+                    .take(declared.saturating_add(1))
+                    .read_to_end(&mut decompressed)
+            }),
+            "lz4" => lz4::Decoder::new(&data[..]).and_then(|decoder| {
+                decoder
+                    .take(declared.saturating_add(1))
+                    .read_to_end(&mut decompressed)
+            }),
+            // The reader refuses unknown compressions.
+            _ => continue,
+        };
+        let found = match read {
+            Ok(found) => found as u64,
+            Err(error) => {
+                return Err(ReplayError::Mcap {
+                    path: path.to_owned(),
+                    source: mcap::McapError::DecompressionError(format!(
+                        "{} chunk: {error}",
+                        header.compression
+                    )),
+                })
+            }
+        };
+        if found != declared {
+            return Err(ReplayError::Mcap {
+                path: path.to_owned(),
+                source: mcap::McapError::DecompressionError(format!(
+                    "a {} chunk declares {declared} uncompressed bytes but holds {}",
+                    header.compression,
+                    if found > declared {
+                        "more".to_owned()
+                    } else {
+                        found.to_string()
+                    }
+                )),
+            });
+        }
+        check_chunk_records(&decompressed, path)?;
+    }
+    Ok(())
+}
+
+/// Checks that the records of a chunk (opcode, u64 length, body) end where the chunk does:
+/// mcap 0.24 sizes its buffer by a record's length before it looks at the chunk's.
+fn check_chunk_records(mut records: &[u8], path: &Path) -> Result<(), ReplayError> {
+    while !records.is_empty() {
+        let fits = records
+            .get(1..9)
+            .and_then(|length| {
+                let mut bytes = [0_u8; 8];
+                bytes.copy_from_slice(length);
+                usize::try_from(u64::from_le_bytes(bytes)).ok()
+            })
+            .and_then(|length| length.checked_add(9))
+            .filter(|&end| end <= records.len());
+        let Some(end) = fits else {
+            return Err(ReplayError::Mcap {
+                path: path.to_owned(),
+                source: mcap::McapError::UnexpectedEoc,
+            });
+        };
+        records = &records[end..];
+    }
+    Ok(())
 }
 
 /// The channels from one pass over the whole file.
@@ -227,6 +336,7 @@ fn split_message(record: &[u8]) -> Option<(u16, u64, &[u8])> {
 
 impl McapSource {
     pub fn open(path: &Path, options: &ReplayOptions) -> Result<Self, ReplayError> {
+        check_compressed_chunks(path)?;
         let mut file = File::open(path).map_err(|source| not_found_or_io(path, source))?;
         let all_channels = match channels_from_summary(&mut file) {
             Some(channels) => channels,
