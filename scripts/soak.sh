@@ -83,10 +83,14 @@ if rows:
     first, last = rows[0], rows[-1]
     rss = [int(r["rss_kib"]) for r in rows]
     segments = {int(r["shm_segments"]) for r in rows}
-    growth = (int(last["rss_kib"]) - int(first["rss_kib"])) / max(int(first["rss_kib"]), 1)
+    # RSS moves by several MiB between samples (allocator arenas, page cache of the replay); a
+    # leak shows as a higher peak in the second half than in the first.
+    half = max(len(rss) // 2, 1)
+    first_peak, last_peak = max(rss[:half]), max(rss[half:] or rss)
+    growth = (last_peak - first_peak) / max(first_peak, 1)
     print(f"duration {last['elapsed_s']} s, {len(rows)} samples")
-    print(f"daemon RSS: start {int(first['rss_kib']) / 1024:.1f} MiB, end {int(last['rss_kib']) / 1024:.1f} MiB, "
-          f"max {max(rss) / 1024:.1f} MiB, growth {growth * 100:+.2f} %")
+    print(f"daemon RSS: start {rss[0] / 1024:.1f} MiB, end {rss[-1] / 1024:.1f} MiB; peak of the first half "
+          f"{first_peak / 1024:.1f} MiB, of the second half {last_peak / 1024:.1f} MiB ({growth * 100:+.2f} %)")
     print(f"shared-memory segments while running: {sorted(segments)}; bytes {first['shm_bytes']} -> {last['shm_bytes']}")
     ok = ok and abs(growth) < 0.05 and len(segments) == 1
 print(f"daemon exit status {daemon_status}; segments left after exit: {left}")

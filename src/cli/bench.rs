@@ -160,6 +160,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     settings.service_prefix = format!("fisheye-depth-bench-{}", std::process::id());
     settings.node_name = format!("fisheye-depth-bench-{}", std::process::id());
     settings.max_subscribers = settings.max_subscribers.max(args.subscribers + 1);
+    // Every subscriber thread is a node of its own (as a subscriber process would be).
+    settings.max_nodes = settings
+        .max_nodes
+        .max(args.subscribers * config.cameras.len() + 4);
     let node =
         Arc::new(StreamNode::new(settings.clone()).context("cannot start the iceoryx2 node")?);
 
