@@ -514,35 +514,8 @@ pub mod encode {
         data: &[u8],
     ) -> Vec<u8> {
         let mut out = Vec::with_capacity(64 + data.len());
-        ros2_image_cdr_into(
-            &mut out,
-            timestamp_ns,
-            frame_id,
-            width,
-            height,
-            encoding,
-            big_endian,
-            step,
-            data,
-        );
-        out
-    }
-
-    /// [`ros2_image_cdr`] into a buffer that is cleared first (and reused between messages).
-    #[allow(clippy::too_many_arguments)]
-    pub fn ros2_image_cdr_into(
-        out: &mut Vec<u8>,
-        timestamp_ns: u64,
-        frame_id: &str,
-        width: u32,
-        height: u32,
-        encoding: &str,
-        big_endian: bool,
-        step: u32,
-        data: &[u8],
-    ) {
         ros2_image_cdr_head_into(
-            out,
+            &mut out,
             timestamp_ns,
             frame_id,
             (width, height),
@@ -552,6 +525,7 @@ pub mod encode {
             data.len(),
         );
         out.extend_from_slice(data);
+        out
     }
 
     /// Everything of a `sensor_msgs/msg/Image` in CDR up to its pixel bytes, into a cleared
