@@ -57,6 +57,14 @@ impl AllocationCounts {
     }
 }
 
+impl std::ops::AddAssign for AllocationCounts {
+    fn add_assign(&mut self, other: Self) {
+        self.allocations += other.allocations;
+        self.large_allocations += other.large_allocations;
+        self.bytes += other.bytes;
+    }
+}
+
 /// Process-wide counts (zero unless [`CountingAllocator`] is the global allocator).
 pub fn process_counts() -> AllocationCounts {
     AllocationCounts {

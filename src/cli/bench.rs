@@ -283,10 +283,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                         }
                     }
                     // The runner's allocations on this thread are the runtime's, not ours.
-                    let ours = minus(
-                        thread_counts().since(start),
-                        counts.counts().since(runtime_start),
-                    );
+                    let ours = thread_counts()
+                        .since(start)
+                        .since(counts.counts().since(runtime_start));
                     report.skipped = frames.stats().skipped + frames.stats().lost;
                     (report, ours)
                 })?,
@@ -317,7 +316,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         let (report, allocations) = thread
             .join()
             .map_err(|_| anyhow::anyhow!("an inference worker panicked"))?;
-        ours = plus(ours, allocations);
+        ours += allocations;
         worker_reports.push(report);
     }
     let elapsed = started.elapsed();
@@ -344,13 +343,13 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             .map_err(|_| anyhow::anyhow!("a capture thread panicked"))?;
         run.source_ns = report.source.samples_ns().to_vec();
         captured_frames += measured_frames;
-        ours = plus(ours, allocations);
+        ours += allocations;
     }
     for (index, thread) in subscriber_threads {
         let received = thread
             .join()
             .map_err(|_| anyhow::anyhow!("a subscriber panicked"))??;
-        ours = plus(ours, received.allocations);
+        ours += received.allocations;
         let run = &mut runs[index];
         run.subscriber_lost += received.lost;
         for (sequence, end_to_end_ns) in received.samples {
@@ -413,22 +412,6 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(ExitCode::SUCCESS)
-}
-
-fn plus(a: AllocationCounts, b: AllocationCounts) -> AllocationCounts {
-    AllocationCounts {
-        allocations: a.allocations + b.allocations,
-        large_allocations: a.large_allocations + b.large_allocations,
-        bytes: a.bytes + b.bytes,
-    }
-}
-
-fn minus(a: AllocationCounts, b: AllocationCounts) -> AllocationCounts {
-    AllocationCounts {
-        allocations: a.allocations.saturating_sub(b.allocations),
-        large_allocations: a.large_allocations.saturating_sub(b.large_allocations),
-        bytes: a.bytes.saturating_sub(b.bytes),
-    }
 }
 
 /// The capture loop, stepped here so that its thread's allocations are counted from the end of
