@@ -325,20 +325,23 @@ fn a_recording_replays_through_the_daemon() {
             "--prefix",
             &prefix,
             "--depth",
+            "--frames",
+            "20",
             "--idle-timeout-s",
-            "4",
+            "30",
         ])
         .arg("--out")
         .arg(&recording)
         .stderr(Stdio::inherit())
         .spawn()
         .expect("record starts");
-    // Let the recorder subscribe first.
-    std::thread::sleep(Duration::from_millis(500));
-    let mut daemon = spawn_daemon(&prefix, 20);
-    assert!(daemon.wait().expect("daemon exits").success());
+    // The recorder takes the first 20 frames (and depth maps) it sees of a running daemon, so
+    // when it subscribed does not matter.
+    let mut daemon = spawn_daemon(&prefix, 100_000);
     let output = recorder.wait_with_output().expect("record exits");
     assert!(output.status.success(), "record failed");
+    signal(&daemon, "-TERM");
+    assert!(daemon.wait().expect("daemon exits").success());
     let options = fisheye_depth::capture::replay::ReplayOptions::default();
     let mut replay =
         fisheye_depth::capture::replay::open_replay(&recording, &options).expect("replay opens");
