@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use fisheye_depth::allocations::{thread_counts, AllocationCounts, CountingAllocator};
 use fisheye_depth::camera::RayTable;
+use fisheye_depth::capture::retry::RetrySettings;
 use fisheye_depth::capture::synthetic::SyntheticSource;
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::{AllocationCountedRunner, DepthEstimator, TractRunner};
@@ -60,6 +61,7 @@ fn capture_loop(node: &StreamNode, spec: &CameraStreamSpec) -> CaptureLoop {
         pacing: Pacing::Max,
         repeat: false,
         max_frames: None,
+        source_retry: RetrySettings::default(),
     }
 }
 

@@ -4,6 +4,7 @@
 
 pub mod pacing;
 pub mod replay;
+pub mod retry;
 pub mod synthetic;
 pub mod v4l2;
 

@@ -228,6 +228,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                 PacingArg::Realtime => Pacing::Realtime,
             },
             repeat: true,
+            source_retry: config.source_retry,
             max_frames: None,
         };
         // Subscribers first, so that they see every depth map.

@@ -12,7 +12,8 @@ use anyhow::{bail, Context};
 use clap::Args;
 use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::camera::RayTable;
-use fisheye_depth::capture::v4l2::V4l2Settings;
+use fisheye_depth::capture::retry::RetrySettings;
+use fisheye_depth::capture::v4l2::{DeviceSelector, V4l2Settings};
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{calibration_message, CaptureLoop, InferenceWorker, Pacing};
@@ -167,7 +168,15 @@ fn serve(
         let capture_done = Arc::new(AtomicBool::new(false));
         if let Some(source_args) = source {
             let configured = config.sources.get(index).and_then(Option::as_ref);
-            let capture = capture_loop(&node, &spec, camera, configured, source_args, index)?;
+            let capture = capture_loop(
+                &node,
+                &spec,
+                camera,
+                configured,
+                config.source_retry,
+                source_args,
+                index,
+            )?;
             let (stop, done, name) = (
                 Arc::clone(&stop),
                 Arc::clone(&capture_done),
@@ -227,13 +236,21 @@ fn capture_loop(
     spec: &CameraStreamSpec,
     camera: &RigCamera,
     configured: Option<&V4l2Settings>,
+    source_retry: RetrySettings,
     args: &SourceArgs,
     index: usize,
 ) -> anyhow::Result<CaptureLoop> {
     // The source first: a missing camera fails before shared memory is set up.
     let seed = args.seed + index as u64;
     let source = match (&args.source, configured) {
-        (Some(spec), _) => source::open(spec, &camera.model, configured, None, seed)?,
+        (Some(spec), _) => {
+            // A device named only on the command line still reconnects on the config's schedule.
+            let device_settings = configured.cloned().unwrap_or_else(|| V4l2Settings {
+                reconnect: source_retry,
+                ..V4l2Settings::new(DeviceSelector::Path(PathBuf::from(spec)))
+            });
+            source::open(spec, &camera.model, Some(&device_settings), None, seed)?
+        }
         (None, Some(settings)) => source::open_device(settings, &camera.model, None)
             .with_context(|| format!("camera `{}`", camera.name))?,
         (None, None) => source::open("synthetic", &camera.model, None, None, seed)?,
@@ -254,6 +271,7 @@ fn capture_loop(
         },
         repeat: args.repeat,
         max_frames: args.frames,
+        source_retry,
     })
 }
 

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibration::{self, CalibrationError, RigCamera};
 use crate::camera::{KannalaBrandt, KannalaBrandtParams};
+use crate::capture::retry::RetrySettings;
 use crate::capture::v4l2::{
     DeviceSelector, FormatChoice, PixelFormat, V4l2Settings, BUFFER_COUNT_RANGE,
     DEFAULT_BUFFER_COUNT,
@@ -31,6 +32,8 @@ pub struct RawConfig {
     pub model: RawModel,
     #[serde(default)]
     pub streams: RawStreams,
+    #[serde(default)]
+    pub capture: RawCapture,
 }
 
 impl Default for RawConfig {
@@ -39,8 +42,34 @@ impl Default for RawConfig {
             cameras: default_cameras(),
             model: RawModel::default(),
             streams: RawStreams::default(),
+            capture: RawCapture::default(),
         }
     }
+}
+
+/// The `[capture]` section: how a failing source is tried again. After an error (an unreadable
+/// replay frame, a lost V4L2 device) the next try waits `retry-initial-ms`, doubling per failure up
+/// to `retry-max-ms`; the first frame that comes through starts the schedule over. A source is
+/// retried for as long as the daemon runs.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct RawCapture {
+    pub retry_initial_ms: u64,
+    pub retry_max_ms: u64,
+}
+
+impl Default for RawCapture {
+    fn default() -> Self {
+        let retry = RetrySettings::default();
+        Self {
+            retry_initial_ms: duration_ms(retry.initial),
+            retry_max_ms: duration_ms(retry.max),
+        }
+    }
+}
+
+fn duration_ms(duration: std::time::Duration) -> u64 {
+    u64::try_from(duration.as_millis()).unwrap_or(u64::MAX)
 }
 
 /// The `[streams]` section: the shared-memory services. iceoryx2 preallocates every sample these
@@ -263,6 +292,8 @@ pub struct Config {
     pub streams: StreamSettings,
     /// Point cloud decimation stride (1 = every pixel).
     pub cloud_stride: u32,
+    /// How every camera's source is tried again after a failure (also the V4L2 reconnection).
+    pub source_retry: RetrySettings,
 }
 
 /// Why a config file could not be used. Every variant names the file.
@@ -338,6 +369,7 @@ impl Config {
                 expected: "at least one [[camera]] section",
             });
         }
+        let source_retry = validate_capture(&raw.capture, &shown)?;
         let mut cameras = Vec::with_capacity(raw.cameras.len());
         let mut sources = Vec::with_capacity(raw.cameras.len());
         for (index, camera) in raw.cameras.iter().enumerate() {
@@ -346,7 +378,12 @@ impl Config {
                 camera
                     .source
                     .as_ref()
-                    .map(|source| validate_source(source, index, &shown, base_dir))
+                    .map(|source| {
+                        validate_source(source, index, &shown, base_dir).map(|mut settings| {
+                            settings.reconnect = source_retry;
+                            settings
+                        })
+                    })
                     .transpose()?,
             );
             if cameras.iter().any(|c: &RigCamera| c.name == validated.name) {
@@ -368,6 +405,7 @@ impl Config {
             model,
             streams,
             cloud_stride: raw.streams.cloud_stride,
+            source_retry,
         })
     }
 
@@ -433,6 +471,36 @@ fn validate_streams(raw: &RawStreams, path: &Path) -> Result<StreamSettings, Con
         data_history_size: raw.history_size,
         max_nodes: raw.max_nodes,
         ..StreamSettings::default()
+    })
+}
+
+/// The longest wait `[capture]` allows between tries: a minute.
+const MAX_RETRY_MS: u64 = 60_000;
+
+fn validate_capture(raw: &RawCapture, path: &Path) -> Result<RetrySettings, ConfigError> {
+    let bad = |field: &str, expected: &'static str, value: u64| ConfigError::BadField {
+        path: path.to_owned(),
+        field: format!("capture.{field}"),
+        expected,
+        found: value.to_string(),
+    };
+    if !(1..=MAX_RETRY_MS).contains(&raw.retry_initial_ms) {
+        return Err(bad(
+            "retry-initial-ms",
+            "1 to 60000 milliseconds",
+            raw.retry_initial_ms,
+        ));
+    }
+    if !(raw.retry_initial_ms..=MAX_RETRY_MS).contains(&raw.retry_max_ms) {
+        return Err(bad(
+            "retry-max-ms",
+            "retry-initial-ms to 60000 milliseconds",
+            raw.retry_max_ms,
+        ));
+    }
+    Ok(RetrySettings {
+        initial: std::time::Duration::from_millis(raw.retry_initial_ms),
+        max: std::time::Duration::from_millis(raw.retry_max_ms),
     })
 }
 
@@ -776,6 +844,8 @@ fn validate_pose(pose: &RawPose, field: &str, path: &Path) -> Result<DAffine3, C
 
 #[cfg(test)]
 mod tests {
+    use std::time::Duration;
+
     use super::*;
 
     #[test]
@@ -883,6 +953,51 @@ mod tests {
             .expect_err("must fail")
             .to_string();
         assert!(message.contains("streams.prefix"), "{message}");
+    }
+
+    #[test]
+    fn capture_section_sets_the_retry_of_every_source_and_is_bounded() {
+        let text = "[[camera]]\nname = \"cam0\"\nwidth = 640\nheight = 400\nfx-px = 280.0\n\
+                    fy-px = 280.0\ncx-px = 320.0\ncy-px = 200.0\ndistortion = [0.0, 0.0, 0.0, 0.0]\n\
+                    [camera.source]\ndevice = \"/dev/video9\"\n\
+                    [capture]\nretry-initial-ms = 20\nretry-max-ms = 800\n";
+        let config = Config::parse(text, Path::new("x.toml")).expect("valid");
+        let expected = RetrySettings {
+            initial: Duration::from_millis(20),
+            max: Duration::from_millis(800),
+        };
+        assert_eq!(config.source_retry, expected);
+        assert_eq!(
+            config.sources[0].as_ref().map(|source| source.reconnect),
+            Some(expected),
+            "a V4L2 camera reconnects on the same schedule"
+        );
+        assert_eq!(
+            Config::synthetic_default().source_retry,
+            RetrySettings::default()
+        );
+        for (text, field) in [
+            (
+                "[capture]\nretry-initial-ms = 0\n",
+                "capture.retry-initial-ms",
+            ),
+            (
+                "[capture]\nretry-initial-ms = 500\nretry-max-ms = 100\n",
+                "capture.retry-max-ms",
+            ),
+            (
+                "[capture]\nretry-max-ms = 3600000\n",
+                "capture.retry-max-ms",
+            ),
+        ] {
+            let message = Config::parse(text, Path::new("x.toml"))
+                .expect_err("must fail")
+                .to_string();
+            assert!(
+                message.contains(field) && message.contains("x.toml"),
+                "{message}"
+            );
+        }
     }
 
     #[test]

@@ -13,6 +13,7 @@ use fisheye_depth_wire::{Calibration, FrameHeader};
 
 use crate::calibration::RigCamera;
 use crate::camera::RayTable;
+use crate::capture::retry::{Backoff, RetrySettings};
 use crate::capture::{FrameSource, Next};
 use crate::cloud::unproject_depth;
 use crate::infer::DepthEstimator;
@@ -35,8 +36,6 @@ pub enum Pacing {
 pub const STATS_INTERVAL: Duration = Duration::from_secs(5);
 /// How long the worker waits for a frame before checking whether to stop.
 const WORKER_WAIT: Duration = Duration::from_millis(100);
-/// Back-off after a source error before the next try.
-const SOURCE_RETRY: Duration = Duration::from_millis(500);
 
 /// CLOCK_MONOTONIC in nanoseconds: system-wide, so latencies hold across processes.
 pub fn monotonic_ns() -> u64 {
@@ -94,6 +93,8 @@ pub struct CaptureLoop {
     /// Start again at the end of the source (`loop` pacing).
     pub repeat: bool,
     pub max_frames: Option<u64>,
+    /// The waits after a failure (`[capture]` retry); frames flowing again start it over.
+    pub source_retry: RetrySettings,
 }
 
 /// What one capture step did.
@@ -101,7 +102,8 @@ pub struct CaptureLoop {
 pub enum CaptureStep {
     /// A frame was sent.
     Sent,
-    /// Something failed (counted in the report); the loop goes on after a back-off.
+    /// Something failed (counted in the report); the loop goes on after
+    /// [`CaptureState::retry_delay`].
     Failed,
     /// The source ended and was started again (`repeat`).
     Rewound,
@@ -119,6 +121,15 @@ pub struct CaptureState {
     first_timestamp_ns: Option<u64>,
     width: u32,
     height: u32,
+    retry: Backoff,
+    retry_delay: Duration,
+}
+
+impl CaptureState {
+    /// How long to wait before the next step after a [`CaptureStep::Failed`].
+    pub fn retry_delay(&self) -> Duration {
+        self.retry_delay
+    }
 }
 
 impl CaptureLoop {
@@ -131,7 +142,7 @@ impl CaptureLoop {
             }
             match self.step(&mut state) {
                 CaptureStep::Sent => rewound_without_frame = false,
-                CaptureStep::Failed => std::thread::sleep(SOURCE_RETRY),
+                CaptureStep::Failed => std::thread::sleep(state.retry_delay()),
                 // A source that ends again right after a rewind has no frames at all.
                 CaptureStep::Rewound if rewound_without_frame => break,
                 CaptureStep::Rewound => rewound_without_frame = true,
@@ -153,7 +164,27 @@ impl CaptureLoop {
             first_timestamp_ns: None,
             width: self.source.width(),
             height: self.source.height(),
+            retry: Backoff::from(self.source_retry),
+            retry_delay: Duration::ZERO,
         }
+    }
+
+    /// Counts a failure and schedules the next try.
+    fn failed(
+        &self,
+        state: &mut CaptureState,
+        what: &str,
+        error: &dyn std::fmt::Display,
+    ) -> CaptureStep {
+        state.report.source_errors += 1;
+        state.retry_delay = state.retry.next_delay();
+        tracing::warn!(
+            camera = %self.camera,
+            %error,
+            retry_in_ms = state.retry_delay.as_millis() as u64,
+            "{what}"
+        );
+        CaptureStep::Failed
     }
 
     /// One frame: loan a sample, let the source write the pixels straight into it, stamp the
@@ -161,11 +192,7 @@ impl CaptureLoop {
     pub fn step(&mut self, state: &mut CaptureState) -> CaptureStep {
         let mut loan = match self.frames.loan() {
             Ok(loan) => loan,
-            Err(error) => {
-                state.report.source_errors += 1;
-                tracing::warn!(camera = %self.camera, %error, "cannot loan a frame sample");
-                return CaptureStep::Failed;
-            }
+            Err(error) => return self.failed(state, "cannot loan a frame sample", &error),
         };
         let source_started = Instant::now();
         let meta = match self.source.next_frame(loan.payload_mut()) {
@@ -184,11 +211,7 @@ impl CaptureLoop {
             }
             // A lost device: the source logged it and paces its reconnection tries.
             Err(error) if error.is_reconnecting() => return CaptureStep::Reconnecting,
-            Err(error) => {
-                state.report.source_errors += 1;
-                tracing::warn!(camera = %self.camera, %error, "source failed; retrying");
-                return CaptureStep::Failed;
-            }
+            Err(error) => return self.failed(state, "source failed; retrying", &error),
         };
         let live = self.source.is_live();
         if self.pacing == Pacing::Realtime && !live {
@@ -214,15 +237,14 @@ impl CaptureLoop {
             ..FrameHeader::default()
         };
         if let Err(error) = loan.send() {
-            state.report.source_errors += 1;
-            tracing::warn!(camera = %self.camera, %error, "cannot send a frame");
-            return CaptureStep::Failed;
+            return self.failed(state, "cannot send a frame", &error);
         }
         // Late subscribers get the calibration from the history on the next connection update.
         if let Err(error) = self.calibration.deliver_history() {
             tracing::debug!(camera = %self.camera, %error, "calibration history not delivered");
         }
         state.report.frames += 1;
+        state.retry.reset();
         CaptureStep::Sent
     }
 }

@@ -106,9 +106,15 @@ fn a_slow_subscriber_sees_counted_drops_and_the_fast_one_everything() {
 }
 
 #[test]
-fn a_recording_truncated_mid_run_is_reported_and_the_daemon_goes_on() {
+fn a_recording_truncated_mid_run_is_reported_retried_per_config_and_the_daemon_goes_on() {
     let prefix = unique_prefix("fault-truncated");
     let dir = tempfile::tempdir().expect("tempdir");
+    let config = dir.path().join("retry.toml");
+    std::fs::write(
+        &config,
+        "[capture]\nretry-initial-ms = 37\nretry-max-ms = 300\n",
+    )
+    .expect("config");
     let recording = dir.path().join("cam0.raw");
     let frames: Vec<u8> = (0..30 * FRAME_BYTES)
         .map(|i| (i / 640 % 256) as u8)
@@ -117,6 +123,8 @@ fn a_recording_truncated_mid_run_is_reported_and_the_daemon_goes_on() {
     let client = Client::new(&prefix).expect("client");
     let mut depth = client.depth("cam0").expect("depth subscriber");
     let child = daemon(&prefix)
+        .arg("--config")
+        .arg(&config)
         .arg("--source")
         .arg(&recording)
         .args(["--loop"])
@@ -151,6 +159,11 @@ fn a_recording_truncated_mid_run_is_reported_and_the_daemon_goes_on() {
     assert!(
         stderr.contains("source failed") && stderr.contains("cam0.raw"),
         "the failure is reported, naming the file: {stderr}"
+    );
+    // Frames flow between the failures, so every retry waits the configured first delay.
+    assert!(
+        stderr.contains("retry_in_ms=37"),
+        "the retry follows [capture]: {stderr}"
     );
 }
 

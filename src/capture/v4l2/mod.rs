@@ -3,10 +3,9 @@
 //! calibration size, streams through memory-mapped driver buffers, copies each buffer once into
 //! the caller's (loaned) buffer, and reconnects with back-off when the device goes away.
 //!
-//! The only module of the project that names the `v4l` crate is `device`; `convert`, `settings`
-//! and `backoff` are pure and tested without a device.
+//! The only module of the project that names the `v4l` crate is `device`; `convert` and
+//! `settings` are pure and tested without a device (as is the back-off, `capture::retry`).
 
-mod backoff;
 mod convert;
 mod device;
 mod error;
@@ -14,7 +13,6 @@ mod settings;
 
 use std::time::{Duration, Instant};
 
-pub use backoff::Backoff;
 pub use convert::{
     convert_frame, fourcc_text, frames_across_gap, sequence_step, timeval_to_ns, ConvertError,
     FrameLayout, PixelFormat,
@@ -26,6 +24,7 @@ pub use settings::{
     V4l2Settings, BUFFER_COUNT_RANGE, DEFAULT_BUFFER_COUNT,
 };
 
+use super::retry::Backoff;
 use super::{FrameMeta, FrameSource, Next, SourceError};
 use device::{Camera, Opened};
 
@@ -96,7 +95,7 @@ impl V4l2Source {
         let opened = opener(&settings, width, height)?;
         Ok(Self {
             opener,
-            backoff: Backoff::new(settings.reconnect_initial, settings.reconnect_max),
+            backoff: Backoff::from(settings.reconnect),
             settings,
             width,
             height,
@@ -282,6 +281,7 @@ mod tests {
 
     use super::device::Captured;
     use super::*;
+    use crate::capture::retry::RetrySettings;
 
     const INTERVAL_NS: u64 = 33_333_333;
 
@@ -351,8 +351,10 @@ mod tests {
     fn scripted_source(script: &Arc<Mutex<Script>>, max_frames: Option<u64>) -> V4l2Source {
         let mut settings = V4l2Settings::new(DeviceSelector::Path(path()));
         // Millisecond back-off keeps the test's real sleeps short.
-        settings.reconnect_initial = Duration::from_millis(1);
-        settings.reconnect_max = Duration::from_millis(2);
+        settings.reconnect = RetrySettings {
+            initial: Duration::from_millis(1),
+            max: Duration::from_millis(2),
+        };
         let shared = Arc::clone(script);
         let opener: Opener = Box::new(move |_, _, _| {
             let mut script = shared.lock().expect("script");

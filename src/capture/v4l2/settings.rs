@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use super::convert::{fourcc_text, PixelFormat};
+use crate::capture::retry::RetrySettings;
 
 /// Which device to open.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -53,9 +54,8 @@ pub struct V4l2Settings {
     pub gain: Option<f32>,
     /// How long a frame may take before the read fails (the stop flag is seen at least this often).
     pub frame_timeout: Duration,
-    /// First and longest wait between reconnection tries after the device is lost.
-    pub reconnect_initial: Duration,
-    pub reconnect_max: Duration,
+    /// The waits between reconnection tries after the device is lost (`[capture]` retry).
+    pub reconnect: RetrySettings,
 }
 
 pub const DEFAULT_BUFFER_COUNT: u32 = 4;
@@ -72,8 +72,7 @@ impl V4l2Settings {
             exposure_us: None,
             gain: None,
             frame_timeout: Duration::from_secs(2),
-            reconnect_initial: Duration::from_millis(100),
-            reconnect_max: Duration::from_secs(5),
+            reconnect: RetrySettings::default(),
         }
     }
 }

@@ -1,8 +1,24 @@
-//! The reconnection schedule of a lost device: exponential back-off between tries, capped, reset
-//! once frames flow again. Pure: it hands out delays and never sleeps, so it is tested without a
-//! clock.
+//! How a failing source is tried again: exponential back-off between tries, capped, reset once
+//! frames flow again. Used for a lost V4L2 device and for any other source error (an unreadable
+//! replay frame). Pure: it hands out delays and never sleeps, so it is tested without a clock.
 
 use std::time::Duration;
+
+/// The `[capture]` retry schedule: the first wait after a failure, doubling up to `max`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RetrySettings {
+    pub initial: Duration,
+    pub max: Duration,
+}
+
+impl Default for RetrySettings {
+    fn default() -> Self {
+        Self {
+            initial: Duration::from_millis(100),
+            max: Duration::from_secs(5),
+        }
+    }
+}
 
 /// Delays between reconnection tries: `initial`, doubling each failed try, at most `max`.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -37,6 +53,12 @@ impl Backoff {
     /// Frames flow again: the next loss starts at `initial`.
     pub fn reset(&mut self) {
         self.failures = 0;
+    }
+}
+
+impl From<RetrySettings> for Backoff {
+    fn from(settings: RetrySettings) -> Self {
+        Self::new(settings.initial, settings.max)
     }
 }
 
