@@ -458,7 +458,11 @@ fn generated_seeds_are_accepted_by_their_parsers() {
         }
         assert_eq!(frames, 2, "{name}");
     }
-    for path in files_in(&repo_path("fuzz/corpus/npy")) {
+    // The written seeds have names; what libFuzzer added is named by hash and may be invalid.
+    for path in files_in(&repo_path("fuzz/corpus/npy"))
+        .into_iter()
+        .filter(|path| path.extension().is_some_and(|e| e == "npy"))
+    {
         fisheye_depth::npy::read_f32(&path).unwrap_or_else(|error| panic!("{error}"));
     }
     let frame = FrameHeader {
