@@ -7,20 +7,9 @@ use std::time::{Duration, Instant};
 
 use fisheye_depth_client::Client;
 
-use crate::common::{repo_path, unique_prefix};
-
-/// Only a bound on how long a broken test hangs, never an assertion on speed.
-const DEADLINE: Duration = Duration::from_secs(60);
-
-fn binary() -> Command {
-    let mut command = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"));
-    command.env("RUST_LOG", "warn");
-    command
-}
-
-fn tiny_model() -> std::path::PathBuf {
-    repo_path("tests/fixtures/models/tiny-student.onnx")
-}
+use crate::common::{
+    binary, receive_depth, repo_path, signal, tiny_model, unique_prefix, wait_for_depth, DEADLINE,
+};
 
 fn spawn_daemon(prefix: &str, frames: u32) -> Child {
     binary()
@@ -62,27 +51,6 @@ fn spawn_python_subscriber(prefix: &str) -> Child {
         .stderr(Stdio::inherit())
         .spawn()
         .expect("python subscriber starts")
-}
-
-/// Sends `signal` (`-TERM`, `-KILL`) to a child.
-fn signal(child: &Child, signal: &str) {
-    let sent = Command::new("kill")
-        .args([signal, &child.id().to_string()])
-        .status()
-        .expect("kill runs");
-    assert!(sent.success(), "kill {signal}");
-}
-
-/// Receives depth until `count` messages came (or the deadline), returning their sequences.
-fn receive_depth(depth: &mut fisheye_depth_client::DepthSubscriber, count: usize) -> Vec<u64> {
-    let started = Instant::now();
-    let mut sequences = Vec::new();
-    while sequences.len() < count && started.elapsed() < DEADLINE {
-        if let Some(message) = depth.recv(Duration::from_millis(100)).expect("receive") {
-            sequences.push(message.header().sequence);
-        }
-    }
-    sequences
 }
 
 fn spawn_echo(prefix: &str, stream: &str, extra: &[&str]) -> Child {
@@ -364,14 +332,7 @@ fn a_late_subscriber_gets_the_calibration_at_once() {
     let client = Client::new(&prefix).expect("client");
     // Wait until the daemon streams, then subscribe late.
     let mut depth = client.depth("cam0").expect("depth subscriber");
-    let started = Instant::now();
-    while depth
-        .recv(Duration::from_millis(100))
-        .expect("receive")
-        .is_none()
-    {
-        assert!(started.elapsed() < DEADLINE, "the daemon never published");
-    }
+    wait_for_depth(&mut depth);
     let output = spawn_echo(
         &prefix,
         "calibration",
@@ -380,11 +341,7 @@ fn a_late_subscriber_gets_the_calibration_at_once() {
     .wait_with_output()
     .expect("echo output");
     // SIGTERM: the daemon stops cleanly.
-    let terminated = Command::new("kill")
-        .args(["-TERM", &daemon.id().to_string()])
-        .status()
-        .expect("kill runs");
-    assert!(terminated.success());
+    signal(&daemon, "-TERM");
     let status = daemon.wait().expect("daemon exits");
     assert!(status.success(), "daemon after SIGTERM: {status}");
     let text = String::from_utf8_lossy(&output.stdout);

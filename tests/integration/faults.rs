@@ -8,40 +8,17 @@ use std::time::{Duration, Instant};
 
 use fisheye_depth_client::Client;
 
-use crate::common::{repo_path, unique_prefix};
+use crate::common::{binary, signal, tiny_model, unique_prefix, wait_for_depth, DEADLINE};
 
-/// Only a bound on how long a broken test hangs, never an assertion on speed.
-const DEADLINE: Duration = Duration::from_secs(60);
 const FRAME_BYTES: usize = 640 * 400;
 
 fn daemon(prefix: &str) -> Command {
-    let mut command = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"));
+    let mut command = binary();
     command
-        .env("RUST_LOG", "warn")
         .args(["run", "--prefix", prefix])
         .arg("--model")
-        .arg(repo_path("tests/fixtures/models/tiny-student.onnx"));
+        .arg(tiny_model());
     command
-}
-
-fn terminate(child: &Child) {
-    let sent = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .expect("kill runs");
-    assert!(sent.success());
-}
-
-/// Waits for the first depth map of `camera`.
-fn wait_for_depth(depth: &mut fisheye_depth_client::DepthSubscriber) {
-    let started = Instant::now();
-    while depth
-        .recv(Duration::from_millis(100))
-        .expect("receive")
-        .is_none()
-    {
-        assert!(started.elapsed() < DEADLINE, "the daemon never published");
-    }
 }
 
 fn stderr_of(mut child: Child) -> (std::process::ExitStatus, String) {
@@ -153,7 +130,7 @@ fn a_recording_truncated_mid_run_is_reported_retried_per_config_and_the_daemon_g
         }
     }
     assert_eq!(received, 10, "the daemon stayed up and went on");
-    terminate(&child);
+    signal(&child, "-TERM");
     let (status, stderr) = stderr_of(child);
     assert!(status.success(), "{status}: {stderr}");
     assert!(
@@ -199,12 +176,11 @@ fn a_budget_larger_than_shared_memory_is_refused_at_start_naming_it() {
 fn a_corrupt_model_is_a_clear_error_at_start() {
     let dir = tempfile::tempdir().expect("tempdir");
     let model = dir.path().join("corrupt.onnx");
-    let mut bytes =
-        std::fs::read(repo_path("tests/fixtures/models/tiny-student.onnx")).expect("tiny model");
+    let mut bytes = std::fs::read(tiny_model()).expect("tiny model");
     bytes.truncate(bytes.len() / 2);
     std::fs::write(&model, &bytes).expect("corrupt model");
     let prefix = unique_prefix("fault-model");
-    let output = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"))
+    let output = binary()
         .args(["run", "--prefix", &prefix, "--frames", "1"])
         .arg("--model")
         .arg(&model)
@@ -256,7 +232,7 @@ fn sigterm_under_load_exits_cleanly_and_leaves_no_service_behind() {
         // Subscribers leave before the daemon, so nothing keeps the services alive.
     }
     let signalled = Instant::now();
-    terminate(&child);
+    signal(&child, "-TERM");
     let (status, stderr) = stderr_of(child);
     let exit_time = signalled.elapsed();
     assert!(status.success(), "{status}: {stderr}");

@@ -7,17 +7,10 @@
 //! not set`), so neither vivid nor v4l2loopback (DKMS) can be had, and CUSE is off too.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use fisheye_depth::capture::v4l2::{DeviceSelector, V4l2Error, V4l2Settings, V4l2Source};
 
-use crate::common::{repo_path, unique_prefix};
-
-fn binary() -> Command {
-    let mut command = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"));
-    command.env("RUST_LOG", "warn");
-    command
-}
+use crate::common::{binary, repo_path, tiny_model, unique_prefix};
 
 /// A `/dev/videoN` that does not exist here.
 fn absent_device() -> PathBuf {
@@ -95,7 +88,7 @@ fn run_and_infer_take_a_device_path_as_source() {
             .arg("--source")
             .arg(&path)
             .arg("--model")
-            .arg(repo_path("tests/fixtures/models/tiny-student.onnx"))
+            .arg(tiny_model())
             .output()
             .expect("runs");
         let stderr = String::from_utf8_lossy(&output.stderr);
@@ -126,7 +119,7 @@ fn run_reads_each_cameras_source_section() {
         .arg("--config")
         .arg(&config)
         .arg("--model")
-        .arg(repo_path("tests/fixtures/models/tiny-student.onnx"))
+        .arg(tiny_model())
         .output()
         .expect("runs");
     let stderr = String::from_utf8_lossy(&output.stderr);

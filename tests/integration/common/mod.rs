@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests.
 
 use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
 
 use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::config::Config;
@@ -54,6 +56,51 @@ impl SeededRng {
         let unit = (self.next_u64() >> 11) as f64 / (1_u64 << 53) as f64;
         lo + (hi - lo) * unit
     }
+}
+
+/// Only a bound on how long a broken test hangs, never an assertion on speed.
+pub const DEADLINE: Duration = Duration::from_secs(60);
+
+/// The project's binary, logging warnings only.
+pub fn binary() -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"));
+    command.env("RUST_LOG", "warn");
+    command
+}
+
+/// The small student that fits the model contract and runs fast.
+pub fn tiny_model() -> PathBuf {
+    repo_path("tests/fixtures/models/tiny-student.onnx")
+}
+
+/// Sends `signal` (`-TERM`, `-KILL`) to a child.
+pub fn signal(child: &Child, signal: &str) {
+    let sent = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(sent.success(), "kill {signal}");
+}
+
+/// Receives depth until `count` messages came (or the deadline), returning their sequences.
+pub fn receive_depth(depth: &mut fisheye_depth_client::DepthSubscriber, count: usize) -> Vec<u64> {
+    let started = Instant::now();
+    let mut sequences = Vec::new();
+    while sequences.len() < count && started.elapsed() < DEADLINE {
+        if let Some(message) = depth.recv(Duration::from_millis(100)).expect("receive") {
+            sequences.push(message.header().sequence);
+        }
+    }
+    sequences
+}
+
+/// Waits for the first depth map of a running daemon.
+pub fn wait_for_depth(depth: &mut fisheye_depth_client::DepthSubscriber) {
+    assert_eq!(
+        receive_depth(depth, 1).len(),
+        1,
+        "the daemon never published"
+    );
 }
 
 /// A service-name prefix no other test (or run) uses, so tests run in parallel.
