@@ -217,6 +217,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                 &args.source,
                 &camera.model,
                 config.sources.get(index).and_then(Option::as_ref),
+                config.source_retry,
                 None,
                 args.seed + index as u64,
             )?,
@@ -430,7 +431,7 @@ fn run_capture(
         }
         match capture.step(&mut state) {
             CaptureStep::Sent | CaptureStep::Rewound | CaptureStep::Reconnecting => {}
-            CaptureStep::Failed => std::thread::sleep(RECEIVE_WAIT),
+            CaptureStep::Failed { retry_in } => std::thread::sleep(retry_in),
             CaptureStep::Ended => break,
         }
     }

@@ -149,7 +149,14 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
     let (spec, mut source) = match (&args.source, configured) {
         (Some(spec), _) => (
             spec.clone(),
-            source::open(spec, &camera.model, configured, args.frames, args.seed)?,
+            source::open(
+                spec,
+                &camera.model,
+                configured,
+                config.source_retry,
+                args.frames,
+                args.seed,
+            )?,
         ),
         (None, Some(settings)) => (
             settings.device.to_string(),
@@ -157,7 +164,14 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
         ),
         (None, None) => (
             "synthetic".to_owned(),
-            source::open("synthetic", &camera.model, None, args.frames, args.seed)?,
+            source::open(
+                "synthetic",
+                &camera.model,
+                None,
+                config.source_retry,
+                args.frames,
+                args.seed,
+            )?,
         ),
     };
     let (width, height) = (camera.model.width(), camera.model.height());

@@ -13,7 +13,7 @@ use clap::Args;
 use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::retry::RetrySettings;
-use fisheye_depth::capture::v4l2::{DeviceSelector, V4l2Settings};
+use fisheye_depth::capture::v4l2::V4l2Settings;
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{calibration_message, CaptureLoop, InferenceWorker, Pacing};
@@ -243,17 +243,10 @@ fn capture_loop(
     // The source first: a missing camera fails before shared memory is set up.
     let seed = args.seed + index as u64;
     let source = match (&args.source, configured) {
-        (Some(spec), _) => {
-            // A device named only on the command line still reconnects on the config's schedule.
-            let device_settings = configured.cloned().unwrap_or_else(|| V4l2Settings {
-                reconnect: source_retry,
-                ..V4l2Settings::new(DeviceSelector::Path(PathBuf::from(spec)))
-            });
-            source::open(spec, &camera.model, Some(&device_settings), None, seed)?
-        }
+        (Some(spec), _) => source::open(spec, &camera.model, configured, source_retry, None, seed)?,
         (None, Some(settings)) => source::open_device(settings, &camera.model, None)
             .with_context(|| format!("camera `{}`", camera.name))?,
-        (None, None) => source::open("synthetic", &camera.model, None, None, seed)?,
+        (None, None) => source::open("synthetic", &camera.model, None, source_retry, None, seed)?,
     };
     let publishers = node
         .capture_publishers(spec)

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use fisheye_depth::camera::KannalaBrandt;
 use fisheye_depth::capture::replay::{open_replay, ReplayOptions};
+use fisheye_depth::capture::retry::RetrySettings;
 use fisheye_depth::capture::synthetic::SyntheticSource;
 use fisheye_depth::capture::v4l2::{is_device_path, DeviceSelector, V4l2Settings, V4l2Source};
 use fisheye_depth::capture::FrameSource;
@@ -13,11 +14,12 @@ use fisheye_depth::synth::{Condition, SynthSettings};
 /// Opens `spec`: `synthetic` (optionally `synthetic:<condition>`, e.g. `synthetic:low-light`),
 /// a V4L2 device (`/dev/video2`, `/dev/v4l/by-id/...`) or a recording path. A device is read
 /// with `configured` (the camera's `[camera.source]`, its device replaced by `spec`) or the
-/// defaults. `frames` limits an endless source.
+/// defaults with the config's `retry`. `frames` limits an endless source.
 pub fn open(
     spec: &str,
     camera: &KannalaBrandt,
     configured: Option<&V4l2Settings>,
+    retry: RetrySettings,
     frames: Option<u64>,
     seed: u64,
 ) -> anyhow::Result<Box<dyn FrameSource>> {
@@ -28,7 +30,10 @@ pub fn open(
                 device,
                 ..settings.clone()
             },
-            None => V4l2Settings::new(device),
+            None => V4l2Settings {
+                reconnect: retry,
+                ..V4l2Settings::new(device)
+            },
         };
         return open_device(&settings, camera, frames);
     }

@@ -102,9 +102,8 @@ pub struct CaptureLoop {
 pub enum CaptureStep {
     /// A frame was sent.
     Sent,
-    /// Something failed (counted in the report); the loop goes on after
-    /// [`CaptureState::retry_delay`].
-    Failed,
+    /// Something failed (counted in the report); the next step comes after `retry_in`.
+    Failed { retry_in: Duration },
     /// The source ended and was started again (`repeat`).
     Rewound,
     /// A live device is being reconnected; the source paces the tries itself.
@@ -122,14 +121,6 @@ pub struct CaptureState {
     width: u32,
     height: u32,
     retry: Backoff,
-    retry_delay: Duration,
-}
-
-impl CaptureState {
-    /// How long to wait before the next step after a [`CaptureStep::Failed`].
-    pub fn retry_delay(&self) -> Duration {
-        self.retry_delay
-    }
 }
 
 impl CaptureLoop {
@@ -142,7 +133,7 @@ impl CaptureLoop {
             }
             match self.step(&mut state) {
                 CaptureStep::Sent => rewound_without_frame = false,
-                CaptureStep::Failed => std::thread::sleep(state.retry_delay()),
+                CaptureStep::Failed { retry_in } => std::thread::sleep(retry_in),
                 // A source that ends again right after a rewind has no frames at all.
                 CaptureStep::Rewound if rewound_without_frame => break,
                 CaptureStep::Rewound => rewound_without_frame = true,
@@ -165,7 +156,6 @@ impl CaptureLoop {
             width: self.source.width(),
             height: self.source.height(),
             retry: Backoff::from(self.source_retry),
-            retry_delay: Duration::ZERO,
         }
     }
 
@@ -177,14 +167,14 @@ impl CaptureLoop {
         error: &dyn std::fmt::Display,
     ) -> CaptureStep {
         state.report.source_errors += 1;
-        state.retry_delay = state.retry.next_delay();
+        let retry_in = state.retry.next_delay();
         tracing::warn!(
             camera = %self.camera,
             %error,
-            retry_in_ms = state.retry_delay.as_millis() as u64,
+            retry_in_ms = retry_in.as_millis() as u64,
             "{what}"
         );
-        CaptureStep::Failed
+        CaptureStep::Failed { retry_in }
     }
 
     /// One frame: loan a sample, let the source write the pixels straight into it, stamp the
