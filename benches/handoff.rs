@@ -91,6 +91,66 @@ fn spec() -> CameraStreamSpec {
 /// Set in the child process: `<kind> <prefix> <messages>`.
 const SUBSCRIBER_ROLE: &str = "FISHEYE_DEPTH_HANDOFF_SUBSCRIBER";
 
+/// Subscribes to `kind`'s stream, waits until connected, runs `ready`, then for each of `messages`
+/// messages touches the payload and runs `report` with the latency in ns bound to `latency`.
+/// A macro because the three subscriber types share no trait.
+macro_rules! receive_loop {
+    ($kind:expr, $client:expr, $messages:expr, ready: $ready:expr, report: |$latency:ident| $report:expr) => {{
+        macro_rules! one_stream {
+            ($subscriber:expr) => {{
+                let mut subscriber = $subscriber.expect("subscriber");
+                while !subscriber.is_connected() {
+                    let _ = subscriber.try_recv();
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                $ready;
+                for _ in 0..$messages {
+                    let message = subscriber
+                        .recv(Duration::from_secs(5))
+                        .expect("recv")
+                        .expect("in time");
+                    let received_ns = monotonic_ns();
+                    black_box(message.data()[0]);
+                    let sent_ns = message.header().capture_timestamp_monotonic_ns;
+                    drop(message);
+                    let $latency = received_ns - sent_ns;
+                    $report;
+                }
+            }};
+        }
+        match $kind {
+            Kind::Frame => one_stream!($client.frames(CAMERA)),
+            Kind::Depth => one_stream!($client.depth(CAMERA)),
+            Kind::Cloud => one_stream!($client.cloud(CAMERA)),
+        }
+    }};
+}
+
+/// Sends `messages` samples of `kind`'s stream, each stamped with the send time, and collects
+/// `latency` (an expression that waits for the subscriber's answer) after each.
+macro_rules! send_loop {
+    ($kind:expr, $publishers:expr, $messages:expr, latency: $latency:expr) => {{
+        let mut latencies = Vec::with_capacity($messages);
+        macro_rules! one_stream {
+            ($publisher:expr) => {{
+                for _ in 0..$messages {
+                    let mut loan = $publisher.loan().expect("loan");
+                    loan.payload_mut()[0] = Default::default();
+                    loan.header_mut().capture_timestamp_monotonic_ns = monotonic_ns();
+                    loan.send().expect("send");
+                    latencies.push($latency);
+                }
+            }};
+        }
+        match $kind {
+            Kind::Frame => one_stream!($publishers.frame),
+            Kind::Depth => one_stream!($publishers.depth),
+            Kind::Cloud => one_stream!($publishers.cloud),
+        }
+        latencies
+    }};
+}
+
 /// The child: subscribe, say `ready`, then answer every message with its latency in ns (the
 /// answer is also the parent's cue to send the next).
 fn subscriber_process(role: &str) {
@@ -105,32 +165,13 @@ fn subscriber_process(role: &str) {
     let client = Client::new(prefix).expect("client");
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    let timeout = Duration::from_secs(5);
-    macro_rules! answer_loop {
-        ($subscriber:expr) => {{
-            let mut subscriber = $subscriber.expect("subscriber");
-            while !subscriber.is_connected() {
-                let _ = subscriber.try_recv();
-                std::thread::sleep(Duration::from_millis(1));
-            }
-            writeln!(out, "ready").expect("stdout");
-            out.flush().expect("stdout");
-            for _ in 0..messages {
-                let message = subscriber.recv(timeout).expect("recv").expect("in time");
-                let received_ns = monotonic_ns();
-                black_box(message.data()[0]);
-                let sent_ns = message.header().capture_timestamp_monotonic_ns;
-                drop(message);
-                writeln!(out, "{}", received_ns - sent_ns).expect("stdout");
-                out.flush().expect("stdout");
-            }
-        }};
-    }
-    match kind {
-        Kind::Frame => answer_loop!(client.frames(CAMERA)),
-        Kind::Depth => answer_loop!(client.depth(CAMERA)),
-        Kind::Cloud => answer_loop!(client.cloud(CAMERA)),
-    }
+    let mut answer = |line: &dyn std::fmt::Display| {
+        writeln!(out, "{line}").expect("stdout");
+        out.flush().expect("stdout");
+    };
+    receive_loop!(kind, client, messages,
+        ready: answer(&"ready"),
+        report: |latency| answer(&latency));
 }
 
 fn cross_process_ns(kind: Kind, messages: usize) -> Vec<u64> {
@@ -148,23 +189,8 @@ fn cross_process_ns(kind: Kind, messages: usize) -> Vec<u64> {
     let mut answers = BufReader::new(child.stdout.take().expect("stdout")).lines();
     let mut next_answer = || answers.next().expect("answer").expect("answer line");
     assert_eq!(next_answer(), "ready");
-    let mut latencies = Vec::with_capacity(messages);
-    macro_rules! send_loop {
-        ($publisher:expr) => {{
-            for _ in 0..messages {
-                let mut loan = $publisher.loan().expect("loan");
-                loan.payload_mut()[0] = Default::default();
-                loan.header_mut().capture_timestamp_monotonic_ns = monotonic_ns();
-                loan.send().expect("send");
-                latencies.push(next_answer().parse().expect("latency"));
-            }
-        }};
-    }
-    match kind {
-        Kind::Frame => send_loop!(publishers.frame),
-        Kind::Depth => send_loop!(publishers.depth),
-        Kind::Cloud => send_loop!(publishers.cloud),
-    }
+    let latencies = send_loop!(kind, publishers, messages,
+        latency: next_answer().parse().expect("latency"));
     assert!(child.wait().expect("subscriber exits").success());
     latencies
 }
@@ -178,53 +204,17 @@ fn cross_thread_ns(kind: Kind, messages: usize) -> Vec<u64> {
     let subscriber_prefix = prefix.clone();
     let subscriber = std::thread::spawn(move || {
         let client = Client::new(&subscriber_prefix).expect("client");
-        let timeout = Duration::from_secs(5);
-        macro_rules! receive_loop {
-            ($subscriber:expr) => {{
-                let mut subscriber = $subscriber.expect("subscriber");
-                // Connected once the publisher's services exist (the publisher waits for us).
-                while !subscriber.is_connected() {
-                    let _ = subscriber.try_recv();
-                    std::thread::sleep(Duration::from_millis(1));
-                }
-                ready_tx.send(()).expect("ready");
-                for _ in 0..messages {
-                    let message = subscriber.recv(timeout).expect("recv").expect("in time");
-                    let received_ns = monotonic_ns();
-                    black_box(message.data()[0]);
-                    let sent_ns = message.header().capture_timestamp_monotonic_ns;
-                    drop(message);
-                    received_tx.send(received_ns - sent_ns).expect("report");
-                }
-            }};
-        }
-        match kind {
-            Kind::Frame => receive_loop!(client.frames(CAMERA)),
-            Kind::Depth => receive_loop!(client.depth(CAMERA)),
-            Kind::Cloud => receive_loop!(client.cloud(CAMERA)),
-        }
+        // Connected once the publisher's services exist (the publisher waits for us).
+        receive_loop!(kind, client, messages,
+            ready: ready_tx.send(()).expect("ready"),
+            report: |latency| received_tx.send(latency).expect("report"));
     });
 
     let node = StreamNode::new(StreamSettings::with_prefix(&prefix)).expect("node");
     let publishers = node.camera(&spec).expect("camera");
     ready_rx.recv().expect("subscriber ready");
-    let mut latencies = Vec::with_capacity(messages);
-    macro_rules! send_loop {
-        ($publisher:expr) => {{
-            for _ in 0..messages {
-                let mut loan = $publisher.loan().expect("loan");
-                loan.payload_mut()[0] = Default::default();
-                loan.header_mut().capture_timestamp_monotonic_ns = monotonic_ns();
-                loan.send().expect("send");
-                latencies.push(received_rx.recv().expect("latency"));
-            }
-        }};
-    }
-    match kind {
-        Kind::Frame => send_loop!(publishers.frame),
-        Kind::Depth => send_loop!(publishers.depth),
-        Kind::Cloud => send_loop!(publishers.cloud),
-    }
+    let latencies = send_loop!(kind, publishers, messages,
+        latency: received_rx.recv().expect("latency"));
     subscriber.join().expect("subscriber thread");
     latencies
 }
