@@ -104,6 +104,15 @@ def _resize(array: np.ndarray, width: int, height: int) -> np.ndarray:
     return cv2.resize(array, (width, height), interpolation=cv2.INTER_AREA)
 
 
+def _resize_frame(image: np.ndarray, width: int, height: int) -> np.ndarray:
+    """A camera frame at the network size the way the service resizes it (bilinear, half-pixel
+    centres: src/infer/resample.rs, OpenCV's INTER_LINEAR), so the student trains on the
+    input it will be run on."""
+    if image.shape[1] == width and image.shape[0] == height:
+        return image
+    return cv2.resize(image, (width, height), interpolation=cv2.INTER_LINEAR)
+
+
 def _resize_with_nan(array: np.ndarray, width: int, height: int) -> np.ndarray:
     """Area-resample a map with NaN holes: the mean of the valid part, NaN where none is."""
     valid = np.isfinite(array).astype(np.float32)
@@ -146,7 +155,7 @@ def load_sequence(
         image = cv2.imread(str(cam_dir / "data" / name), cv2.IMREAD_GRAYSCALE)
         if image is None:
             raise DatasetError(f"{cam_dir / 'data' / name}: cannot read the image")
-        images.append(_resize(image, width_px, height_px))
+        images.append(_resize_frame(image, width_px, height_px))
         stem = pathlib.Path(name).stem
         if has_teacher:
             teacher.append(_resize_with_nan(np.load(cam_dir / "teacher" / f"{stem}.npy"),

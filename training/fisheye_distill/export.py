@@ -99,6 +99,30 @@ def build_onnx(student: DepthStudent, doc: str, height_px: int = HEIGHT_PX,
     return ms.finish(b, "student_r18", [image], [ms.add_graph_output(b, out)], doc)
 
 
+def store_weights_fp16(model: onnx.ModelProto, min_elements: int = 1024) -> onnx.ModelProto:
+    """Stores every large float32 initialiser as float16 with a Cast back to float32 at the
+    start of the graph: half the file, the same float32 arithmetic in every runtime (the
+    runtimes fold the casts at load). The weights are rounded to float16 once, here."""
+    graph = model.graph
+    casts, kept = [], []
+    for init in graph.initializer:
+        array = onnx.numpy_helper.to_array(init)
+        if init.data_type != onnx.TensorProto.FLOAT or array.size < min_elements:
+            kept.append(init)
+            continue
+        half = onnx.numpy_helper.from_array(array.astype(np.float16), f"{init.name}.fp16")
+        kept.append(half)
+        casts.append(onnx.helper.make_node("Cast", [half.name], [init.name],
+                                           name=f"{init.name}.cast", to=onnx.TensorProto.FLOAT))
+    del graph.initializer[:]
+    graph.initializer.extend(kept)
+    nodes = casts + list(graph.node)
+    del graph.node[:]
+    graph.node.extend(nodes)
+    onnx.checker.check_model(model, full_check=True)
+    return model
+
+
 def load_student(checkpoint: pathlib.Path) -> DepthStudent:
     state = torch.load(checkpoint, map_location="cpu", weights_only=True)
     student = DepthStudent()
@@ -111,12 +135,23 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("checkpoint", type=pathlib.Path)
     p.add_argument("--out", type=pathlib.Path, required=True)
-    p.add_argument("--doc", default="Monodepth2-style ResNet18 depth student trained with the "
-                   "FisheyeDistill losses. Input image float32 [1,3,384,640] in [0,1], "
-                   "normalised inside as (x-0.45)/0.225. Output disparity float32 "
-                   "[1,1,384,640], sigmoid s; depth = 1/(9.99*s + 0.01), z-depth.")
+    p.add_argument("--width", type=int, default=WIDTH_PX, help="network input width")
+    p.add_argument("--height", type=int, default=HEIGHT_PX, help="network input height")
+    p.add_argument("--trained-at", help="WxH the weights were trained at (into the doc string)")
+    p.add_argument("--fp16-weights", action="store_true",
+                   help="store the weights as float16, cast to float32 inside the graph")
+    p.add_argument("--doc", help="doc string (default: the contract, the sizes)")
     a = p.parse_args(argv)
-    model = build_onnx(load_student(a.checkpoint), a.doc)
+    size = f"{a.width}x{a.height}"
+    doc = a.doc or (
+        "Monodepth2-style ResNet18 depth student trained with the FisheyeDistill losses"
+        f"{f' at {a.trained_at}' if a.trained_at else ''}. Input image float32 "
+        f"[1,3,{a.height},{a.width}] ({size}) in [0,1], normalised inside as (x-0.45)/0.225. "
+        f"Output disparity float32 [1,1,{a.height},{a.width}], sigmoid s; "
+        "depth = 1/(9.99*s + 0.01), z-depth.")
+    model = build_onnx(load_student(a.checkpoint), doc, height_px=a.height, width_px=a.width)
+    if a.fp16_weights:
+        model = store_weights_fp16(model)
     data = model.SerializeToString(deterministic=True)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_bytes(data)

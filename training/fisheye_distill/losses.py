@@ -107,6 +107,14 @@ def teacher_pseudo_depth(teacher: torch.Tensor) -> torch.Tensor:
     return (1.0 / disparity).view_as(teacher)
 
 
+def median_normalised(depth: torch.Tensor) -> torch.Tensor:
+    """Depth over its per-image median (the median held fixed): the ordinal term then acts on
+    relative depth, so its strength does not depend on the student's arbitrary monocular
+    scale (on raw depth, D ~ 0.2 at initialisation made it a hundredth of the others)."""
+    median = depth.detach().flatten(1).median(dim=1).values.clamp_min(1e-6)
+    return depth / median.view(-1, 1, 1, 1)
+
+
 def ordinal_loss(student_depth: torch.Tensor, teacher_depth: torch.Tensor,
                  alpha: float = ORDINAL_ALPHA, beta: float = ORDINAL_BETA) -> torch.Tensor:
     """L_od = L_l + L_t (Eq. 5): for each pixel (i, j) and its left neighbour (i-1, j), and

@@ -2,8 +2,12 @@
 
   python -m fisheye_distill.train --data 'data/train/*' --out runs/full --steps 2000
 
-Logs one JSON line per `--log-every` steps to OUT/log.jsonl and writes OUT/student.pt (the
-depth network's state dict and the settings) at the end and every `--save-every` steps.
+Logs one JSON line per `--log-every` steps to OUT/log.jsonl, writes OUT/student.pt (networks,
+optimizer, step, sampler state, settings) every `--save-every` steps and at the end; `--resume`
+continues from it. `--eval-data` scores the held-out sequences every `--eval-every` steps into
+OUT/curve.jsonl (the learning curve). Under `torchrun --nproc-per-node N` it trains with
+DistributedDataParallel (gloo): each process draws its own batches, gradients are averaged,
+rank 0 logs and saves.
 """
 
 from __future__ import annotations
@@ -17,9 +21,13 @@ import random
 import sys
 import time
 
+import os
+
 import numpy as np
 import torch
+from torch import distributed as dist
 from torch.nn import functional as F
+from torch.nn.parallel import DistributedDataParallel
 
 from . import losses
 from .data import Sequence, load_sequence, snippets
@@ -53,36 +61,86 @@ class Settings:
     lr: float = 1e-4
     batch: int = 4
     seed: int = 0
+    # "dataset": the recording's own relative poses (synth writes exact ones; headsets track
+    # theirs); "posenet": the paper's pose network, for recordings without poses.
+    poses: str = "dataset"
+    # Depth the untrained student starts at (the last conv's bias): a plausible room distance,
+    # so that the photometric term with metric poses sees useful parallax from the first step.
+    initial_depth_m: float = 2.5
+
+
+POSE_SOURCES = ("dataset", "posenet")
 
 
 @dataclasses.dataclass
 class Batch:
     target: torch.Tensor  # [B,1,H,W] in [0,1]
-    sources: list[torch.Tensor]  # t-1, t+1
+    sources: list[torch.Tensor]  # t-k, t+k
     teacher: torch.Tensor  # [B,1,H,W], NaN where invalid
+    # source_from_target [B,4,4] per source, from the recording; None without poses.
+    poses: list[torch.Tensor] | None = None
 
 
-def make_batch(items: list[tuple[Sequence, tuple[int, int, int]]]) -> Batch:
+def make_batch(items: list[tuple[Sequence, tuple[int, int, int]]], with_poses: bool = False) -> Batch:
     def frames(index: int) -> torch.Tensor:
         stack = np.stack([seq.images[triple[index]] for seq, triple in items])
         return torch.from_numpy(stack).float().div_(255.0).unsqueeze(1)
+
+    def poses(index: int) -> torch.Tensor:
+        stack = np.stack([seq.relative_pose(triple[1], triple[index]) for seq, triple in items])
+        return torch.from_numpy(stack.astype(np.float32))
 
     teacher = np.stack([
         seq.teacher[triple[1]] if seq.teacher is not None
         else np.full(seq.images.shape[1:], np.nan, np.float32)
         for seq, triple in items
     ])
-    return Batch(frames(1), [frames(0), frames(2)], torch.from_numpy(teacher).unsqueeze(1))
+    return Batch(frames(1), [frames(0), frames(2)], torch.from_numpy(teacher).unsqueeze(1),
+                 [poses(0), poses(2)] if with_poses else None)
+
+
+def initial_logit(depth_m: float) -> float:
+    """The sigmoid logit at which D = 1 / (a s + b) equals `depth_m`."""
+    s = (1.0 / depth_m - DISP_B) / DISP_A
+    return float(np.log(s / (1.0 - s)))
+
+
+class FrozenBatchNormError(ValueError):
+    pass
 
 
 class Trainer:
-    def __init__(self, settings: Settings, camera) -> None:
+    def __init__(self, settings: Settings, camera, init: pathlib.Path | None = None) -> None:
+        if settings.poses not in POSE_SOURCES:
+            raise ValueError(f"poses must be one of {POSE_SOURCES}, found {settings.poses!r}")
         self.settings = settings
         torch.manual_seed(settings.seed)
         self.depth = DepthStudent()
         self.pose = PoseNet()
+        with torch.no_grad():
+            for name, module in self.depth.decoder.convs.items():
+                if name.startswith("dispconv_"):
+                    module.conv.bias.fill_(initial_logit(settings.initial_depth_m))
+        if init is not None:
+            state = torch.load(init, map_location="cpu", weights_only=True)
+            self.depth.load_state_dict(state["depth"])
+            if "pose" in state:
+                self.pose.load_state_dict(state["pose"])
+        elif settings.freeze_bn:
+            # The residual branches' last BN gains start at zero (networks.ResNet18): frozen from
+            # scratch they would stay zero and every block would be its shortcut for good.
+            raise FrozenBatchNormError(
+                "--freeze-bn needs trained BatchNorm statistics and gains: start from a trained "
+                "checkpoint with --init (from scratch every residual branch's gain is 0)")
         self.warp = ViewSynthesis(camera, settings.route)
-        params = [p for p in list(self.depth.parameters()) + list(self.pose.parameters())]
+        self.depth_model: torch.nn.Module = self.depth
+        self.pose_model: torch.nn.Module = self.pose
+        if dist.is_available() and dist.is_initialized():
+            self.depth_model = DistributedDataParallel(self.depth)
+            self.pose_model = DistributedDataParallel(self.pose)
+        params = list(self.depth.parameters())
+        if settings.poses == "posenet":
+            params += list(self.pose.parameters())
         self.optimizer = torch.optim.Adam(params, lr=settings.lr)
         self.step = 0
 
@@ -96,8 +154,14 @@ class Trainer:
     def losses(self, batch: Batch) -> dict[str, torch.Tensor]:
         s = self.settings
         h, w = batch.target.shape[2:]
-        disparities = self.depth(batch.target)
-        poses = [axis_angle_to_matrix(*self.pose(batch.target, src)) for src in batch.sources]
+        disparities = self.depth_model(batch.target)
+        if s.poses == "dataset":
+            if batch.poses is None:
+                raise ValueError("poses = dataset but the batch carries no poses")
+            poses = batch.poses
+        else:
+            poses = [axis_angle_to_matrix(*self.pose_model(batch.target, src))
+                     for src in batch.sources]
         target_on_grid = self.warp.to_loss_grid(batch.target)
         identity = [self.warp.to_loss_grid(src) for src in batch.sources]
         teacher_depth = losses.teacher_pseudo_depth(batch.teacher)
@@ -119,7 +183,8 @@ class Trainer:
             disparity = DISP_A * sigmoid + DISP_B
             parts["sm"] = parts["sm"] + losses.smoothness_loss(disparity, image_at_scale) / 2**scale
             if s.ordinal:
-                parts["od"] = parts["od"] + losses.ordinal_loss(depth_full, teacher_depth)
+                parts["od"] = parts["od"] + losses.ordinal_loss(
+                    losses.median_normalised(depth_full), teacher_depth)
             if s.scale_invariant:
                 parts["sd"] = parts["sd"] + losses.scale_invariant_loss(
                     DISP_A * sigmoid_full + DISP_B, batch.teacher)
@@ -138,9 +203,42 @@ class Trainer:
         self.step += 1
         return {k: float(v.detach()) for k, v in parts.items()}
 
-    def save(self, path: pathlib.Path) -> None:
+    def save(self, path: pathlib.Path, sampler_state=None) -> None:
+        """Networks, optimizer, step and the sampler's state, written atomically."""
+        partial = path.with_suffix(".partial")
         torch.save({"depth": self.depth.state_dict(), "pose": self.pose.state_dict(),
-                    "settings": dataclasses.asdict(self.settings), "step": self.step}, path)
+                    "optimizer": self.optimizer.state_dict(),
+                    "settings": dataclasses.asdict(self.settings), "step": self.step,
+                    "sampler": sampler_state}, partial)
+        partial.replace(path)
+
+    def load(self, path: pathlib.Path):
+        """Continues a run saved by `save`; returns the sampler state it held."""
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        self.depth.load_state_dict(state["depth"])
+        self.pose.load_state_dict(state["pose"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.step = int(state["step"])
+        return state.get("sampler")
+
+    def predictor(self):
+        """evaluate.evaluate's predict: the depth network at the training size on the
+        service's bilinear resize, upsampled back to the frame."""
+        import cv2
+
+        s = self.settings
+
+        def predict(image, cam, stem, gt):
+            x = cv2.resize(image.astype(np.float32) / 255.0, (s.width_px, s.height_px),
+                           interpolation=cv2.INTER_LINEAR)
+            self.depth.eval()
+            with torch.no_grad():
+                sigmoid = self.depth(torch.from_numpy(x)[None, None])[0][0, 0].numpy()
+            h, w = image.shape
+            sigmoid = cv2.resize(sigmoid, (w, h), interpolation=cv2.INTER_LINEAR)
+            return 1.0 / (DISP_A * sigmoid + DISP_B)
+
+        return predict
 
 
 def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
@@ -148,10 +246,20 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
     p.add_argument("--data", action="append", required=True,
                    help="ASL folder or glob (repeatable)")
     p.add_argument("--out", type=pathlib.Path, required=True)
-    p.add_argument("--steps", type=int, required=True)
+    p.add_argument("--steps", type=int, required=True, help="total steps of the run")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--log-every", type=int, default=10)
     p.add_argument("--save-every", type=int, default=50)
+    p.add_argument("--resume", action="store_true",
+                   help="continue OUT/student.pt (networks, optimizer, step, sampler)")
+    p.add_argument("--init", type=pathlib.Path,
+                   help="start from this checkpoint's weights (a fresh optimizer and step 0), "
+                   "e.g. a run at a smaller size")
+    p.add_argument("--eval-data", action="append", default=[],
+                   help="held-out ASL folder or glob with depth/ (repeatable)")
+    p.add_argument("--eval-every", type=int, default=250)
+    p.add_argument("--eval-frames-every", type=int, default=15,
+                   help="score every Nth held-out frame")
     d = Settings()
     p.add_argument("--width", type=int, default=d.width_px)
     p.add_argument("--height", type=int, default=d.height_px)
@@ -159,62 +267,157 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
                    help="t' = t +- this many frames")
     p.add_argument("--static-threshold", type=float, default=d.static_threshold)
     p.add_argument("--route", choices=ROUTES, default=d.route)
+    p.add_argument("--poses", choices=POSE_SOURCES, default=d.poses,
+                   help="relative poses from the recording (dataset) or the pose network")
     p.add_argument("--no-sid", action="store_true", help="drop the scale-invariant distillation")
     p.add_argument("--no-ord", action="store_true", help="drop the ordinal distillation")
     p.add_argument("--no-decay", action="store_true", help="constant distillation weights")
     p.add_argument("--distill-weight", type=float, default=d.distill_weight)
-    p.add_argument("--decay-period", type=int, default=d.decay_period_steps,
-                   help="steps per decay period (the paper: 10000)")
-    p.add_argument("--freeze-bn", action="store_true")
+    p.add_argument("--decay-period", type=int, default=0,
+                   help="steps per decay period (the paper: 10000 of ~240k, i.e. 1/24 of the "
+                   "run); 0 takes steps / 24")
+    p.add_argument("--initial-depth", type=float, default=d.initial_depth_m)
+    p.add_argument("--freeze-bn", action="store_true",
+                   help="freeze BatchNorm (the paper's setting); needs --init")
     p.add_argument("--lr", type=float, default=d.lr)
-    p.add_argument("--batch", type=int, default=d.batch)
+    p.add_argument("--batch", type=int, default=d.batch, help="per process")
     p.add_argument("--seed", type=int, default=d.seed)
     a = p.parse_args(argv)
+    period = a.decay_period if a.decay_period > 0 else max(1, a.steps // 24)
     settings = Settings(
         width_px=a.width, height_px=a.height, frame_offset=a.frame_offset,
         static_threshold=a.static_threshold, route=a.route, scale_invariant=not a.no_sid,
         ordinal=not a.no_ord, decay=not a.no_decay, distill_weight=a.distill_weight,
-        decay_period_steps=a.decay_period, freeze_bn=a.freeze_bn, lr=a.lr, batch=a.batch,
-        seed=a.seed)
+        decay_period_steps=period, freeze_bn=a.freeze_bn, lr=a.lr, batch=a.batch,
+        seed=a.seed, poses=a.poses, initial_depth_m=a.initial_depth)
     return a, settings
+
+
+def parameter_digest(module: torch.nn.Module) -> str:
+    """sha256 of every parameter's bytes, in order."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for tensor in module.state_dict().values():
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()
+
+
+def _distributed() -> tuple[int, int]:
+    """(rank, world size); starts the gloo process group under torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("gloo")
+    return (dist.get_rank(), world) if world > 1 else (0, 1)
 
 
 def main(argv: list[str]) -> int:
     args, settings = parse_args(argv)
     torch.set_num_threads(args.threads)
+    rank, world = _distributed()
     roots = sorted({pathlib.Path(p) for pattern in args.data for p in glob.glob(pattern)})
     if not roots:
         print(f"no data matches {args.data}", file=sys.stderr)
         return 2
+    eval_roots = sorted({pathlib.Path(p) for pattern in args.eval_data
+                         for p in glob.glob(pattern)})
+    if args.eval_data and not eval_roots:
+        print(f"no held-out data matches {args.eval_data}", file=sys.stderr)
+        return 2
+    if set(roots) & set(eval_roots):
+        print(f"held-out data is also training data: {sorted(set(roots) & set(eval_roots))}",
+              file=sys.stderr)
+        return 2
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.time()
     sequences = [load_sequence(r, settings.width_px, settings.height_px) for r in roots]
+    if settings.poses == "dataset":
+        missing = [str(s.root) for s in sequences if s.camera_from_world is None]
+        if missing:
+            print(f"--poses dataset: no ground-truth poses in {missing} "
+                  "(mav0/state_groundtruth_estimate0/data.csv); use --poses posenet",
+                  file=sys.stderr)
+            return 2
     items = [(seq, t) for seq in sequences
              for t in snippets(seq, settings.frame_offset, settings.static_threshold)]
     total_frames = sum(len(s.images) for s in sequences)
-    print(f"{len(sequences)} sequences, {total_frames} frames, {len(items)} snippets after "
-          f"static-frame filtering ({time.time() - started:.1f} s)", flush=True)
-    trainer = Trainer(settings, sequences[0].camera)
-    rng = random.Random(settings.seed)
-    (args.out / "settings.json").write_text(json.dumps(
-        {**dataclasses.asdict(settings), "data": [str(r) for r in roots],
-         "snippets": len(items), "steps": args.steps}, indent=1))
-    log = (args.out / "log.jsonl").open("a")
+    if rank == 0:
+        print(f"{len(sequences)} sequences, {total_frames} frames, {len(items)} snippets after "
+              f"static-frame filtering ({time.time() - started:.1f} s)", flush=True)
+    try:
+        trainer = Trainer(settings, sequences[0].camera, init=args.init)
+    except FrozenBatchNormError as error:
+        print(error, file=sys.stderr)
+        return 2
+    rng = random.Random(settings.seed + 1000 * rank)
+    checkpoint = args.out / "student.pt"
+    if args.resume and checkpoint.is_file():
+        sampler = trainer.load(checkpoint)
+        if sampler is not None and rank < len(sampler):
+            rng.setstate(sampler[rank])
+        if rank == 0:
+            print(f"resumed {checkpoint} at step {trainer.step}", flush=True)
+    elif args.resume and rank == 0:
+        print(f"--resume: no {checkpoint} yet, starting at step 0", flush=True)
+
+    def sampler_states():
+        if world == 1:
+            return [rng.getstate()]
+        states = [None] * world
+        dist.all_gather_object(states, rng.getstate())
+        return states
+
+    with_poses = settings.poses == "dataset"
+    if rank == 0:
+        (args.out / "settings.json").write_text(json.dumps(
+            {**dataclasses.asdict(settings), "data": [str(r) for r in roots],
+             "eval_data": [str(r) for r in eval_roots], "init": str(args.init or ""),
+             "snippets": len(items), "steps": args.steps, "processes": world}, indent=1))
+    log = (args.out / "log.jsonl").open("a") if rank == 0 else None
+    curve = (args.out / "curve.jsonl").open("a") if rank == 0 and eval_roots else None
+
+    def score() -> None:
+        from .evaluate import evaluate
+
+        result = evaluate(eval_roots, trainer.predictor(), args.eval_frames_every, 20.0)
+        record = {"step": trainer.step, "wall_s": round(time.time() - started, 1),
+                  "abs_rel": result.get("abs_rel"), "a1": result.get("a1"),
+                  "wall_floor_angle_error_deg": result["wall_floor_angle_error_deg"],
+                  "conditions": {c: v.get("abs_rel") for c, v in result["conditions"].items()}}
+        curve.write(json.dumps(record) + "\n")
+        curve.flush()
+        print(f"step {trainer.step}: held-out abs_rel {record['abs_rel']:.4f}", flush=True)
+
     started = time.time()
-    for step in range(args.steps):
-        batch = make_batch(rng.sample(items, settings.batch))
+    while trainer.step < args.steps:
+        batch = make_batch(rng.sample(items, settings.batch), with_poses)
         parts = trainer.train_step(batch)
-        if step % args.log_every == 0 or step == args.steps - 1:
-            record = {"step": trainer.step, "wall_s": round(time.time() - started, 1), **parts}
+        step = trainer.step
+        if log is not None and (step % args.log_every == 1 or step == args.steps):
+            record = {"step": step, "wall_s": round(time.time() - started, 1), **parts}
             log.write(json.dumps(record) + "\n")
             log.flush()
-        if trainer.step % args.save_every == 0:
-            trainer.save(args.out / "student.pt")
-            # Depth-only snapshots, so that variants cut short can be compared at equal steps.
-            torch.save({"depth": trainer.depth.state_dict(), "step": trainer.step},
-                       args.out / f"depth-{trainer.step:05d}.pt")
-    trainer.save(args.out / "student.pt")
-    print(f"{args.steps} steps in {time.time() - started:.0f} s", flush=True)
+        if step % args.save_every == 0 or step == args.steps:
+            states = sampler_states()
+            if rank == 0:
+                trainer.save(checkpoint, states)
+                # Depth-only snapshots, so that variants can be compared at equal steps.
+                torch.save({"depth": trainer.depth.state_dict(), "step": step},
+                           args.out / f"depth-{step:05d}.pt")
+        if curve is not None and (step % args.eval_every == 0 or step == args.steps):
+            score()
+    if rank == 0:
+        print(f"{args.steps} steps, {time.time() - started:.0f} s this process", flush=True)
+    if world > 1:
+        # Every replica must hold the same weights after the averaged steps: record each
+        # process's parameter digest, so a run (and the test) can check it.
+        digests = [None] * world
+        dist.all_gather_object(digests, parameter_digest(trainer.depth))
+        if rank == 0:
+            (args.out / "replicas.json").write_text(json.dumps(
+                {"processes": world, "digests": digests,
+                 "agree": all(d == digests[0] for d in digests)}, indent=1))
+        dist.destroy_process_group()
     return 0
 
 

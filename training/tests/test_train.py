@@ -3,7 +3,9 @@ import torch
 
 from conftest import REPO_ROOT
 from fisheye_distill.camera import KannalaBrandt
-from fisheye_distill.train import Batch, Settings, Trainer
+from fisheye_distill import losses
+from fisheye_distill.networks import sigmoid_to_depth
+from fisheye_distill.train import Batch, FrozenBatchNormError, Settings, Trainer
 
 FIXTURE = REPO_ROOT / "tests/fixtures/training/snippet.npz"
 
@@ -28,17 +30,94 @@ def tiny_batch() -> tuple[KannalaBrandt, Batch]:
 def test_a_few_steps_lower_the_loss():
     torch.manual_seed(0)
     camera, batch = tiny_batch()
-    trainer = Trainer(Settings(width_px=96, height_px=64, lr=1e-3), camera)
+    trainer = Trainer(Settings(width_px=96, height_px=64, lr=1e-3, poses="posenet"), camera)
     first = trainer.train_step(batch)["total"]
     for _ in range(4):
         last = trainer.train_step(batch)["total"]
     assert np.isfinite(first) and last < first
 
 
-def test_frozen_batchnorm_keeps_statistics():
+def test_frozen_batchnorm_keeps_statistics(tmp_path):
     camera, batch = tiny_batch()
-    trainer = Trainer(Settings(width_px=96, height_px=64, freeze_bn=True), camera)
+    Trainer(Settings(width_px=96, height_px=64), camera).save(tmp_path / "init.pt")
+    trainer = Trainer(Settings(width_px=96, height_px=64, freeze_bn=True, poses="posenet"), camera,
+                      init=tmp_path / "init.pt")
     before = trainer.depth.encoder.encoder.bn1.running_mean.clone()
     trainer.train_step(batch)
     assert torch.equal(before, trainer.depth.encoder.encoder.bn1.running_mean)
     assert not trainer.depth.encoder.encoder.bn1.weight.requires_grad
+
+
+def test_frozen_batchnorm_from_scratch_is_refused():
+    """From scratch every residual branch's last BN gain is 0: frozen, it would stay 0."""
+    camera, _ = tiny_batch()
+    try:
+        Trainer(Settings(width_px=96, height_px=64, freeze_bn=True, poses="posenet"), camera)
+    except FrozenBatchNormError:
+        return
+    raise AssertionError("freeze_bn without --init was accepted")
+
+
+def test_frozen_batchnorm_from_a_checkpoint_keeps_its_gains(tmp_path):
+    camera, batch = tiny_batch()
+    warm = Trainer(Settings(width_px=96, height_px=64, lr=1e-3, poses="posenet"), camera)
+    for _ in range(2):
+        warm.train_step(batch)
+    warm.save(tmp_path / "warm.pt")
+    gain = warm.depth.encoder.encoder.layer1[0].bn2.weight.detach().clone()
+    assert gain.abs().max() > 0  # trained away from the zero init
+    frozen = Trainer(Settings(width_px=96, height_px=64, freeze_bn=True, poses="posenet"), camera,
+                     init=tmp_path / "warm.pt")
+    frozen.train_step(batch)
+    assert torch.equal(gain, frozen.depth.encoder.encoder.layer1[0].bn2.weight)
+
+
+def test_dataset_poses_train_without_the_pose_network():
+    torch.manual_seed(0)
+    camera, batch = tiny_batch()
+    batch.poses = [torch.eye(4)[None], torch.eye(4)[None]]
+    trainer = Trainer(Settings(width_px=96, height_px=64, lr=1e-3, poses="dataset"), camera)
+    pose_before = [p.detach().clone() for p in trainer.pose.parameters()]
+    first = trainer.train_step(batch)["total"]
+    for _ in range(4):
+        last = trainer.train_step(batch)["total"]
+    assert np.isfinite(first) and last < first
+    assert all(torch.equal(a, b) for a, b in zip(pose_before, trainer.pose.parameters()))
+
+
+def test_the_untrained_student_starts_at_the_initial_depth():
+    camera, batch = tiny_batch()
+    trainer = Trainer(Settings(width_px=96, height_px=64, initial_depth_m=2.5), camera)
+    with torch.no_grad():
+        depth = sigmoid_to_depth(trainer.depth(batch.target)[0])
+    assert 1.5 < float(depth.median()) < 4.0
+
+
+def test_resume_continues_the_optimizer_and_the_step(tmp_path):
+    camera, batch = tiny_batch()
+    settings = Settings(width_px=96, height_px=64, lr=1e-3, poses="posenet")
+    torch.manual_seed(0)
+    straight = Trainer(settings, camera)
+    for _ in range(3):
+        straight.train_step(batch)
+    torch.manual_seed(0)
+    first = Trainer(settings, camera)
+    for _ in range(2):
+        first.train_step(batch)
+    first.save(tmp_path / "student.pt", sampler_state=["state"])
+    resumed = Trainer(settings, camera)
+    assert resumed.load(tmp_path / "student.pt") == ["state"]
+    assert resumed.step == 2
+    resumed.train_step(batch)
+    # The photometric auto-mask draws noise, so the runs agree closely, not bit for bit.
+    for a, b in zip(straight.depth.parameters(), resumed.depth.parameters()):
+        assert torch.allclose(a, b, atol=1e-4)
+
+
+def test_ordinal_loss_does_not_depend_on_the_depth_scale():
+    torch.manual_seed(1)
+    depth = torch.rand(2, 1, 8, 8) + 0.5
+    teacher = losses.teacher_pseudo_depth(torch.rand(2, 1, 8, 8))
+    small = losses.ordinal_loss(losses.median_normalised(0.2 * depth), teacher)
+    large = losses.ordinal_loss(losses.median_normalised(5.0 * depth), teacher)
+    assert torch.allclose(small, large, atol=1e-5)
