@@ -22,7 +22,7 @@ use fisheye_depth::publish::{CameraStreamSpec, SharedMemoryBudget, StreamNode};
 use fisheye_depth_client::Client;
 use serde_json::json;
 
-use super::infer::{load_config, warn_if_untrained, BackendFlag};
+use super::infer::{load_config, warn_about_model, BackendFlag};
 use super::source;
 
 #[derive(Debug, Args)]
@@ -152,7 +152,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         }
         config.cloud_stride = stride;
     }
-    warn_if_untrained(&config.model);
+    warn_about_model(&config.model);
     if !allocations::is_counting() {
         tracing::warn!("the counting allocator is not installed: allocation counts read 0");
     }

@@ -97,7 +97,7 @@ pub fn load_config(
         None => Config::synthetic_default(),
     };
     if let Some(model) = model {
-        model.clone_into(&mut config.model.path);
+        config.model.set_model(model);
     }
     if let Some(backend) = backend {
         config.model.backend = backend.into();
@@ -105,14 +105,28 @@ pub fn load_config(
     Ok(config)
 }
 
-/// Says loudly when the model declares untrained weights.
-pub fn warn_if_untrained(settings: &ModelSettings) {
-    let untrained = contract::ModelSignature::read(&settings.path)
-        .is_ok_and(|signature| signature.declares_untrained());
-    if untrained {
+/// Says loudly when the model declares untrained weights, or was trained at another input size
+/// than the config runs it at.
+pub fn warn_about_model(settings: &ModelSettings) {
+    let Ok(signature) = contract::ModelSignature::read(&settings.path) else {
+        return; // the runner reports an unreadable model
+    };
+    if signature.declares_untrained() {
         tracing::warn!(
             model = %settings.path.display(),
             "the model's weights are UNTRAINED: its output is not depth; use it for timing and plumbing only"
+        );
+    }
+    if let Some((width, height)) =
+        signature.trained_elsewhere(settings.network_width, settings.network_height)
+    {
+        tracing::warn!(
+            model = %settings.path.display(),
+            trained = %format!("{width}x{height}"),
+            configured = %format!("{}x{}", settings.network_width, settings.network_height),
+            "the model was trained at another input size than model.input-width x input-height: \
+             its depth is much worse away from its training size; use a student trained at this size \
+             or set the input size it was trained at"
         );
     }
 }
@@ -137,7 +151,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
         bail!("--stride must be at least 1");
     }
     let rays = RayTable::new(&camera.model);
-    warn_if_untrained(&config.model);
+    warn_about_model(&config.model);
     let mut estimator = DepthEstimator::new(&camera.model, &rays, &config.model)
         .context("cannot load the depth model")?;
     let index = config

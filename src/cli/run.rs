@@ -19,7 +19,7 @@ use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{calibration_message, CaptureLoop, InferenceWorker, Pacing};
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode};
 
-use super::infer::{load_config, warn_if_untrained, BackendFlag};
+use super::infer::{load_config, warn_about_model, BackendFlag};
 use super::source;
 
 /// What every process of the daemon shares.
@@ -145,7 +145,7 @@ fn serve(
             .context("cannot install the signal handlers")?;
     }
     if model.is_some() {
-        warn_if_untrained(&config.model);
+        warn_about_model(&config.model);
     }
     let role = match (source.is_some(), model.is_some()) {
         (true, true) => "daemon",

@@ -14,7 +14,8 @@ use crate::capture::v4l2::{
     DEFAULT_BUFFER_COUNT,
 };
 use crate::infer::{
-    Backend, DepthKind, FrameFit, InputChannels, ModelSettings, OrtOptimization, OrtSettings,
+    input_size_of, Backend, DepthKind, FrameFit, InputChannels, ModelSettings, OrtOptimization,
+    OrtSettings,
 };
 use crate::publish::StreamSettings;
 
@@ -116,8 +117,12 @@ pub struct RawModel {
     pub path: PathBuf,
     /// `tract` (pure Rust, built in) or `ort` (ONNX Runtime, the `ort` feature).
     pub backend: String,
-    pub input_width: u32,
-    pub input_height: u32,
+    /// The network input size; both or neither. Unset: the size the model file declares (a
+    /// student's size is part of its contract), else 640x384.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub input_width: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub input_height: Option<u32>,
     /// `auto` (what the model declares), `3` (gray replicated) or `1`.
     pub input_channels: String,
     /// `resize` the whole frame to the input (the paper) or `crop` its centre.
@@ -143,10 +148,10 @@ pub struct RawModel {
 impl Default for RawModel {
     fn default() -> Self {
         Self {
-            path: PathBuf::from("models/student-r18-synthetic.onnx"),
+            path: PathBuf::from("models/student-r18-320x192.onnx"),
             backend: "tract".to_owned(),
-            input_width: 640,
-            input_height: 384,
+            input_width: None,
+            input_height: None,
             input_channels: "auto".to_owned(),
             fit: "resize".to_owned(),
             min_depth_m: 0.1,
@@ -676,12 +681,29 @@ fn validate_model(
         "range" => DepthKind::Range,
         other => return Err(bad("depth-kind", "`z` or `range`", format!("{other:?}"))),
     };
-    for (name, value) in [
-        ("input-width", raw.input_width),
-        ("input-height", raw.input_height),
-    ] {
-        if value == 0 || value > 8192 {
-            return Err(bad(name, "a size in pixels, 1..=8192", value.to_string()));
+    let configured_size = match (raw.input_width, raw.input_height) {
+        (Some(width), Some(height)) => Some((width, height)),
+        (None, None) => None,
+        (Some(_), None) => {
+            return Err(bad(
+                "input-height",
+                "a size in pixels beside input-width (or neither)",
+                "nothing".to_owned(),
+            ))
+        }
+        (None, Some(_)) => {
+            return Err(bad(
+                "input-width",
+                "a size in pixels beside input-height (or neither)",
+                "nothing".to_owned(),
+            ))
+        }
+    };
+    if let Some((width, height)) = configured_size {
+        for (name, value) in [("input-width", width), ("input-height", height)] {
+            if value == 0 || value > 8192 {
+                return Err(bad(name, "a size in pixels, 1..=8192", value.to_string()));
+            }
         }
     }
     let (min, max) = (raw.min_depth_m, raw.max_depth_m);
@@ -715,11 +737,15 @@ fn validate_model(
             ))
         }
     };
+    let model_path = base_dir.join(&raw.path);
+    let (network_width, network_height) =
+        configured_size.unwrap_or_else(|| input_size_of(&model_path));
     Ok(ModelSettings {
-        path: base_dir.join(&raw.path),
+        path: model_path,
         backend,
-        network_width: raw.input_width,
-        network_height: raw.input_height,
+        network_width,
+        network_height,
+        input_size_from_model: configured_size.is_none(),
         channels,
         fit,
         min_depth_m: min,

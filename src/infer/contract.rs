@@ -40,6 +40,19 @@ pub struct ModelSignature {
     pub doc: String,
     pub inputs: Vec<TensorSignature>,
     pub outputs: Vec<TensorSignature>,
+    /// The input size (width, height) the weights were trained at, from the model's
+    /// `trained_size` metadata (`"320x192"`, written by `fisheye_distill.export`).
+    pub trained_size: Option<(u32, u32)>,
+}
+
+/// The metadata key that records the training input size.
+pub const TRAINED_SIZE_KEY: &str = "trained_size";
+
+/// `"WxH"` as (width, height); `None` for anything else.
+pub fn parse_size(text: &str) -> Option<(u32, u32)> {
+    let (w, h) = text.trim().split_once('x')?;
+    let (w, h) = (w.parse().ok()?, h.parse().ok()?);
+    (w > 0 && h > 0).then_some((w, h))
 }
 
 impl ModelSignature {
@@ -63,7 +76,13 @@ impl ModelSignature {
             (inputs, outputs)
         });
         let graph_doc = proto.graph.as_ref().map_or("", |g| g.doc_string.as_str());
+        let trained_size = proto
+            .metadata_props
+            .iter()
+            .find(|entry| entry.key == TRAINED_SIZE_KEY)
+            .and_then(|entry| parse_size(&entry.value));
         Self {
+            trained_size,
             opset,
             doc: format!("{} {graph_doc}", proto.doc_string)
                 .trim()
@@ -76,6 +95,22 @@ impl ModelSignature {
     /// Reads the signature of a model file.
     pub fn read(path: &Path) -> Result<Self, ModelError> {
         Ok(Self::from_proto(&read_proto(path)?))
+    }
+
+    /// The fixed (width, height) of the first input's NCHW shape; `None` if symbolic.
+    pub fn declared_input_size(&self) -> Option<(u32, u32)> {
+        let input = self.inputs.first()?;
+        let [_, _, Some(height), Some(width)] = input.shape.as_slice() else {
+            return None;
+        };
+        Some((u32::try_from(*width).ok()?, u32::try_from(*height).ok()?))
+    }
+
+    /// Whether the model was trained at another input size than `width` x `height`: a CNN's
+    /// receptive field does not carry over, so its depth is much worse there. `None` when the
+    /// model does not say (or says the same size).
+    pub fn trained_elsewhere(&self, width: u32, height: u32) -> Option<(u32, u32)> {
+        self.trained_size.filter(|&size| size != (width, height))
     }
 
     /// Whether the file says its weights are untrained (the generated timing student does).
@@ -292,4 +327,42 @@ pub fn read_proto(path: &Path) -> Result<pb::ModelProto, ModelError> {
             path: PathBuf::from(path),
             message: format!("{error:#}"),
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn proto_with_metadata(entries: &[(&str, &str)]) -> pb::ModelProto {
+        pb::ModelProto {
+            metadata_props: entries
+                .iter()
+                .map(|(key, value)| pb::StringStringEntryProto {
+                    key: (*key).to_owned(),
+                    value: (*value).to_owned(),
+                })
+                .collect(),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn sizes_parse_as_width_by_height() {
+        assert_eq!(parse_size("320x192"), Some((320, 192)));
+        assert_eq!(parse_size(" 640x384 "), Some((640, 384)));
+        for bad in ["", "320", "x192", "320x", "0x192", "-3x2", "320X192", "axb"] {
+            assert_eq!(parse_size(bad), None, "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn a_model_trained_at_another_size_says_so() {
+        let signature =
+            ModelSignature::from_proto(&proto_with_metadata(&[(TRAINED_SIZE_KEY, "320x192")]));
+        assert_eq!(signature.trained_size, Some((320, 192)));
+        assert_eq!(signature.trained_elsewhere(320, 192), None);
+        assert_eq!(signature.trained_elsewhere(640, 384), Some((320, 192)));
+        let silent = ModelSignature::from_proto(&proto_with_metadata(&[("other", "1x1")]));
+        assert_eq!(silent.trained_elsewhere(640, 384), None);
+    }
 }

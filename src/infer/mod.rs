@@ -11,7 +11,7 @@ mod preprocess;
 mod resample;
 mod tract_runner;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 pub use contract::{AcceptedModel, InputChannels, ModelSignature, TensorSignature};
@@ -115,6 +115,9 @@ pub struct ModelSettings {
     pub backend: Backend,
     pub network_width: u32,
     pub network_height: u32,
+    /// The size came from the model file (the config left `input-width`/`input-height` unset):
+    /// [`ModelSettings::set_model`] takes a new model's size too.
+    pub input_size_from_model: bool,
     /// `None`: take the layout the model declares.
     pub channels: Option<InputChannels>,
     pub fit: FrameFit,
@@ -124,6 +127,29 @@ pub struct ModelSettings {
     /// Threads of the runtime (tract's matrix products; ONNX Runtime's intra-op pool).
     pub threads: usize,
     pub ort: OrtSettings,
+}
+
+/// The input size (width, height) a model file declares, or the paper's 640x384 when the file
+/// cannot be read (the runner then reports why) or leaves a dimension symbolic.
+pub fn input_size_of(path: &Path) -> (u32, u32) {
+    contract::ModelSignature::read(path)
+        .ok()
+        .and_then(|signature| signature.declared_input_size())
+        .unwrap_or((DEFAULT_INPUT_WIDTH, DEFAULT_INPUT_HEIGHT))
+}
+
+/// The paper's network input (640x400 frames resized to 640x384).
+pub const DEFAULT_INPUT_WIDTH: u32 = 640;
+pub const DEFAULT_INPUT_HEIGHT: u32 = 384;
+
+impl ModelSettings {
+    /// Runs another model file: its declared input size too, unless the config fixed the size.
+    pub fn set_model(&mut self, path: &Path) {
+        path.clone_into(&mut self.path);
+        if self.input_size_from_model {
+            (self.network_width, self.network_height) = input_size_of(path);
+        }
+    }
 }
 
 /// Why a model cannot be used. Every variant names the file.

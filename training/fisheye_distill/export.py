@@ -150,6 +150,9 @@ def main(argv: list[str]) -> int:
         f"Output disparity float32 [1,1,{a.height},{a.width}], sigmoid s; "
         "depth = 1/(9.99*s + 0.01), z-depth.")
     model = build_onnx(load_student(a.checkpoint), doc, height_px=a.height, width_px=a.width)
+    if a.trained_at:
+        # The service warns when a config runs the model at another size (src/infer/contract.rs).
+        onnx.helper.set_model_props(model, {"trained_size": a.trained_at})
     if a.fp16_weights:
         model = store_weights_fp16(model)
     data = model.SerializeToString(deterministic=True)

@@ -280,6 +280,9 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
     p.add_argument("--freeze-bn", action="store_true",
                    help="freeze BatchNorm (the paper's setting); needs --init")
     p.add_argument("--lr", type=float, default=d.lr)
+    p.add_argument("--lr-drop-at", type=float, default=0.8,
+                   help="share of the run after which the learning rate is a tenth "
+                   "(Monodepth2 drops it for the last quarter); 1 keeps it constant")
     p.add_argument("--batch", type=int, default=d.batch, help="per process")
     p.add_argument("--seed", type=int, default=d.seed)
     a = p.parse_args(argv)
@@ -388,13 +391,21 @@ def main(argv: list[str]) -> int:
         curve.flush()
         print(f"step {trainer.step}: held-out abs_rel {record['abs_rel']:.4f}", flush=True)
 
-    started = time.time()
+    # A resumed run's clock goes on from the last logged wall time.
+    previous_s = 0.0
+    if args.resume and (args.out / "log.jsonl").is_file():
+        lines = (args.out / "log.jsonl").read_text().splitlines()
+        previous_s = float(json.loads(lines[-1])["wall_s"]) if lines else 0.0
+    started = time.time() - previous_s
     while trainer.step < args.steps:
+        lr = settings.lr * (0.1 if trainer.step >= args.lr_drop_at * args.steps else 1.0)
+        for group in trainer.optimizer.param_groups:
+            group["lr"] = lr
         batch = make_batch(rng.sample(items, settings.batch), with_poses)
         parts = trainer.train_step(batch)
         step = trainer.step
         if log is not None and (step % args.log_every == 1 or step == args.steps):
-            record = {"step": step, "wall_s": round(time.time() - started, 1), **parts}
+            record = {"step": step, "wall_s": round(time.time() - started, 1), "lr": lr, **parts}
             log.write(json.dumps(record) + "\n")
             log.flush()
         if step % args.save_every == 0 or step == args.steps:
