@@ -184,3 +184,53 @@ fn depth_and_cloud_path_makes_no_frame_sized_allocation_outside_the_runtime() {
         measured.allocations
     );
 }
+
+/// OpenVINO and ONNX Runtime run with their tensors set once at load: writing a frame into the
+/// input and running allocates nothing frame-sized through Rust's allocator, and OpenVINO
+/// nothing at all (the libraries' own C++ allocations are theirs and not seen here).
+#[cfg(all(feature = "openvino", feature = "ort"))]
+#[test]
+fn openvino_and_ort_runs_allocate_nothing_per_frame() {
+    use fisheye_depth::infer::{
+        DepthRunner, OpenvinoRunner, OpenvinoSettings, OrtRunner, OrtSettings,
+    };
+    let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/models/tiny-student.onnx");
+    let runners: [Box<dyn DepthRunner>; 2] = [
+        Box::new(
+            OpenvinoRunner::load(&model, 640, 384, None, 1, &OpenvinoSettings::default())
+                .unwrap_or_else(|error| panic!("{error}")),
+        ),
+        Box::new(
+            OrtRunner::load(&model, 640, 384, None, 1, &OrtSettings::default())
+                .unwrap_or_else(|error| panic!("{error}")),
+        ),
+    ];
+    for mut runner in runners {
+        let mut measured = AllocationCounts::default();
+        for index in 0..10 {
+            let before = thread_counts();
+            runner.input_mut().fill(index as f32 / 10.0);
+            let output = runner.run().expect("runs");
+            assert!(output[0] > 0.0);
+            let spent = thread_counts().since(before);
+            if index >= 2 {
+                measured.allocations += spent.allocations;
+                measured.large_allocations += spent.large_allocations;
+            }
+        }
+        assert_eq!(
+            measured.large_allocations,
+            0,
+            "{}: frame-sized allocations over 8 frames",
+            runner.backend()
+        );
+        // ort's `run_binding` builds a small output map per run; OpenVINO's bindings nothing.
+        if runner.backend() == "openvino" {
+            assert_eq!(
+                measured.allocations, 0,
+                "openvino: allocations over 8 frames"
+            );
+        }
+    }
+}

@@ -9,7 +9,7 @@ use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::Next;
 use fisheye_depth::cloud::{cloud_size, unproject_depth};
 use fisheye_depth::config::Config;
-use fisheye_depth::infer::{contract, Backend, DepthEstimator, ModelSettings};
+use fisheye_depth::infer::{contract, Backend, DepthEstimator, ModelSettings, Precision};
 use fisheye_depth::{npy, output};
 
 use super::source;
@@ -31,6 +31,8 @@ pub struct InferArgs {
     pub model: Option<PathBuf>,
     #[command(flatten)]
     pub runtime: BackendFlag,
+    #[command(flatten)]
+    pub precision: PrecisionFlag,
     /// What to write, comma-separated: depth (.npy), depth-mm (16-bit PNG), png (turbo),
     /// side-by-side (image | depth PNG), cloud (.ply).
     #[arg(long, value_delimiter = ',', default_value = "depth,png,cloud")]
@@ -52,27 +54,29 @@ pub struct InferArgs {
     pub seed: u64,
 }
 
-/// `--backend tract|ort`: flattened (`#[command(flatten)]`) into every command that runs the
-/// model.
+/// `--backend auto|openvino|ort|tract`: flattened (`#[command(flatten)]`) into every command
+/// that runs the model.
 #[derive(Debug, Clone, Copy, Default, Args)]
 pub struct BackendFlag {
-    /// Runtime: `tract` (built in) or `ort` (ONNX Runtime, in a binary built with
-    /// `--features ort`). Overrides the config's `model.backend`.
+    /// Runtime (overrides the config's `model.backend`; default `auto`: the fastest available,
+    /// OpenVINO, then ONNX Runtime, then tract).
     #[arg(long, value_enum)]
-    pub backend: Option<BackendArg>,
+    pub backend: Option<Backend>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum BackendArg {
-    Tract,
-    Ort,
+/// `--precision fp32|int8`: flattened beside `BackendFlag`.
+#[derive(Debug, Clone, Copy, Default, Args)]
+pub struct PrecisionFlag {
+    /// Weights (overrides the config's `model.precision`): `int8` runs the quantized model made
+    /// by models/quantize.py.
+    #[arg(long, value_enum)]
+    pub precision: Option<Precision>,
 }
 
-impl From<BackendArg> for Backend {
-    fn from(value: BackendArg) -> Self {
-        match value {
-            BackendArg::Tract => Backend::Tract,
-            BackendArg::Ort => Backend::Ort,
+impl PrecisionFlag {
+    pub fn apply(self, config: &mut Config) {
+        if let Some(precision) = self.precision {
+            config.model.precision = precision;
         }
     }
 }
@@ -90,7 +94,7 @@ pub enum SaveKind {
 pub fn load_config(
     config: Option<&Path>,
     model: Option<&Path>,
-    backend: Option<BackendArg>,
+    backend: Option<Backend>,
 ) -> anyhow::Result<Config> {
     let mut config = match config {
         Some(path) => Config::load(path)?,
@@ -100,7 +104,7 @@ pub fn load_config(
         model.clone_into(&mut config.model.path);
     }
     if let Some(backend) = backend {
-        config.model.backend = backend.into();
+        config.model.backend = backend;
     }
     Ok(config)
 }
@@ -120,11 +124,12 @@ pub fn warn_if_untrained(settings: &ModelSettings) {
 // One straight sequence: set up, then the per-frame loop and its outputs.
 #[allow(clippy::too_many_lines)]
 pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
-    let config = load_config(
+    let mut config = load_config(
         args.config.as_deref(),
         args.model.as_deref(),
         args.runtime.backend,
     )?;
+    args.precision.apply(&mut config);
     let camera = match &args.camera {
         Some(name) => config
             .cameras

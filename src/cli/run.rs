@@ -19,7 +19,7 @@ use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{calibration_message, CaptureLoop, InferenceWorker, Pacing};
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode};
 
-use super::infer::{load_config, warn_if_untrained, BackendFlag};
+use super::infer::{load_config, warn_if_untrained, BackendFlag, PrecisionFlag};
 use super::source;
 
 /// What every process of the daemon shares.
@@ -63,6 +63,8 @@ pub struct ModelArgs {
     pub model: Option<PathBuf>,
     #[command(flatten)]
     pub runtime: BackendFlag,
+    #[command(flatten)]
+    pub precision: PrecisionFlag,
     /// Point cloud decimation stride (overrides the config's `streams.cloud-stride`).
     #[arg(long)]
     pub cloud_stride: Option<u32>,
@@ -124,6 +126,9 @@ fn serve(
         model_args.and_then(|m| m.model.as_deref()),
         model_args.and_then(|m| m.runtime.backend),
     )?;
+    if let Some(model_args) = model_args {
+        model_args.precision.apply(&mut config);
+    }
     if let Some(prefix) = &service.prefix {
         prefix.clone_into(&mut config.streams.service_prefix);
     }

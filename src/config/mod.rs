@@ -14,7 +14,8 @@ use crate::capture::v4l2::{
     DEFAULT_BUFFER_COUNT,
 };
 use crate::infer::{
-    Backend, DepthKind, FrameFit, InputChannels, ModelSettings, OrtOptimization, OrtSettings,
+    Backend, DepthKind, FrameFit, InputChannels, ModelSettings, OpenvinoSettings, OrtOptimization,
+    OrtSettings, Precision,
 };
 use crate::publish::StreamSettings;
 
@@ -114,8 +115,14 @@ impl Default for RawStreams {
 pub struct RawModel {
     /// The ONNX student; a relative path is resolved from the config file's folder.
     pub path: PathBuf,
-    /// `tract` (pure Rust, built in) or `ort` (ONNX Runtime, the `ort` feature).
-    pub backend: String,
+    /// `auto` (the fastest available: `openvino`, then `ort`, then `tract`), `openvino`
+    /// (OpenVINO), `ort` (ONNX Runtime) or `tract` (pure Rust, always built in).
+    pub backend: Backend,
+    /// `fp32` (the model file) or `int8` (its static quantization by models/quantize.py).
+    pub precision: Precision,
+    /// The int8 model for `precision = "int8"`; default: `<model stem>.int8.onnx` beside `path`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub int8_path: Option<PathBuf>,
     pub input_width: u32,
     pub input_height: u32,
     /// `auto` (what the model declares), `3` (gray replicated) or `1`.
@@ -138,13 +145,19 @@ pub struct RawModel {
     /// Where ONNX Runtime writes the optimised graph at load (optional).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ort_save_optimized: Option<PathBuf>,
+    /// The OpenVINO C library (`libopenvino_c.so.*`) for `backend = "openvino"` (and `auto`);
+    /// default: OPENVINO_LIB_PATH, then the openvino wheel of the project's venv.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub openvino_library: Option<PathBuf>,
 }
 
 impl Default for RawModel {
     fn default() -> Self {
         Self {
             path: PathBuf::from("models/student-r18-synthetic.onnx"),
-            backend: "tract".to_owned(),
+            backend: Backend::Auto,
+            precision: Precision::Fp32,
+            int8_path: None,
             input_width: 640,
             input_height: 384,
             input_channels: "auto".to_owned(),
@@ -156,6 +169,7 @@ impl Default for RawModel {
             ort_library: None,
             ort_optimization: "all".to_owned(),
             ort_save_optimized: None,
+            openvino_library: None,
         }
     }
 }
@@ -649,11 +663,6 @@ fn validate_model(
         expected,
         found,
     };
-    let backend = match raw.backend.as_str() {
-        "tract" => Backend::Tract,
-        "ort" => Backend::Ort,
-        other => return Err(bad("backend", "`tract` or `ort`", format!("{other:?}"))),
-    };
     let channels = match raw.input_channels.as_str() {
         "auto" => None,
         "3" => Some(InputChannels::Gray3),
@@ -717,7 +726,9 @@ fn validate_model(
     };
     Ok(ModelSettings {
         path: base_dir.join(&raw.path),
-        backend,
+        backend: raw.backend,
+        precision: raw.precision,
+        int8_path: raw.int8_path.as_ref().map(|p| base_dir.join(p)),
         network_width: raw.input_width,
         network_height: raw.input_height,
         channels,
@@ -730,6 +741,9 @@ fn validate_model(
             library: raw.ort_library.as_ref().map(|p| base_dir.join(p)),
             optimization,
             save_optimized: raw.ort_save_optimized.as_ref().map(|p| base_dir.join(p)),
+        },
+        openvino: OpenvinoSettings {
+            library: raw.openvino_library.as_ref().map(|p| base_dir.join(p)),
         },
     })
 }
@@ -1019,6 +1033,73 @@ mod tests {
             Config::synthetic_default().model.ort,
             OrtSettings::default()
         );
+    }
+
+    #[test]
+    fn backend_precision_and_openvino_fields_parse_and_resolve_from_the_config_folder() {
+        let defaults = Config::synthetic_default().model;
+        assert_eq!(defaults.backend, Backend::Auto);
+        assert_eq!(defaults.precision, Precision::Fp32);
+        assert_eq!(defaults.openvino, OpenvinoSettings::default());
+        let text = "[model]\nbackend = \"openvino\"\nprecision = \"int8\"\n\
+                    int8-path = \"q/student.int8.onnx\"\n\
+                    openvino-library = \"lib/libopenvino_c.so.2641\"\n";
+        let config = Config::parse(text, Path::new("conf/x.toml")).expect("parses");
+        assert_eq!(config.model.backend, Backend::Openvino);
+        assert_eq!(config.model.precision, Precision::Int8);
+        assert_eq!(
+            config.model.int8_file(),
+            PathBuf::from("conf/q/student.int8.onnx")
+        );
+        assert_eq!(
+            config.model.openvino.library,
+            Some(PathBuf::from("conf/lib/libopenvino_c.so.2641"))
+        );
+        for backend in ["auto", "tract", "ort"] {
+            let text = format!("[model]\nbackend = \"{backend}\"\n");
+            let config = Config::parse(&text, Path::new("x.toml")).expect("parses");
+            assert_eq!(config.model.backend.name(), backend);
+        }
+    }
+
+    #[test]
+    fn the_int8_model_defaults_to_a_file_beside_the_model_and_must_exist() {
+        let text = "[model]\npath = \"m/student.onnx\"\nprecision = \"int8\"\n";
+        let config = Config::parse(text, Path::new("conf/x.toml")).expect("parses");
+        let int8 = PathBuf::from("conf/m/student.int8.onnx");
+        assert_eq!(config.model.int8_file(), int8);
+        let message = config
+            .model
+            .runtime_path()
+            .expect_err("not made")
+            .to_string();
+        assert!(
+            message.contains("conf/m/student.int8.onnx")
+                && message.contains("models/quantize.py --model conf/m/student.onnx"),
+            "{message}"
+        );
+        let fp32 = Config::parse("[model]\npath = \"m/s.onnx\"\n", Path::new("conf/x.toml"))
+            .expect("parses");
+        assert_eq!(
+            fp32.model.runtime_path().expect("fp32 path"),
+            PathBuf::from("conf/m/s.onnx")
+        );
+    }
+
+    #[test]
+    fn unknown_backends_and_precisions_are_refused_with_the_choices() {
+        for (text, choices) in [
+            ("[model]\nbackend = \"onnx\"\n", "openvino"),
+            ("[model]\nprecision = \"fp16\"\n", "int8"),
+        ] {
+            let message = Config::parse(text, Path::new("x.toml"))
+                .expect_err("must fail")
+                .to_string();
+            assert!(
+                message.contains("x.toml") && message.contains(choices),
+                "{message}"
+            );
+        }
     }
 
     #[test]

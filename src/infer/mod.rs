@@ -1,9 +1,14 @@
 //! The depth runner: the student's contract, pre-processing (frame to network input), the runtime
-//! behind the `DepthRunner` trait (tract here; ONNX Runtime as an option) and post-processing
-//! (disparity to depth at sensor resolution). Only this module names tract or ort.
+//! behind the `DepthRunner` trait (tract, built in; ONNX Runtime and OpenVINO, default features
+//! that load their libraries at run time) and post-processing (disparity to depth at sensor
+//! resolution). Only this module names tract, ort or OpenVINO.
 
 pub mod contract;
 mod counted_runner;
+#[cfg(any(feature = "ort", feature = "openvino"))]
+mod library;
+#[cfg(feature = "openvino")]
+mod openvino_runner;
 #[cfg(feature = "ort")]
 mod ort_runner;
 mod postprocess;
@@ -11,12 +16,16 @@ mod preprocess;
 mod resample;
 mod tract_runner;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
 
 pub use contract::{AcceptedModel, InputChannels, ModelSignature, TensorSignature};
 pub use counted_runner::{AllocationCountedRunner, RuntimeAllocations};
 pub use fisheye_depth_wire::DepthKind;
+#[cfg(feature = "openvino")]
+pub use openvino_runner::{resolve_openvino_library, OpenvinoRunner};
 #[cfg(feature = "ort")]
 pub use ort_runner::{resolve_ort_library, OrtRunner};
 pub use postprocess::{PostprocessStats, Postprocessor};
@@ -53,19 +62,67 @@ pub enum FrameFit {
     Crop,
 }
 
-/// The runtime that runs the model.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+/// The runtime that runs the model: `model.backend` in the config, `--backend` on the command
+/// line (one definition for both).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
 pub enum Backend {
+    /// The fastest runtime this binary and machine have, in the order of `Backend::AUTO_ORDER`
+    /// (OpenVINO, ONNX Runtime, tract); runtimes whose library is missing are skipped.
     #[default]
+    Auto,
+    /// tract: pure Rust, always built in, the slowest.
     Tract,
+    /// ONNX Runtime (feature `ort`), from the onnxruntime wheel of the venv.
     Ort,
+    /// OpenVINO (feature `openvino`), from the openvino wheel of the venv.
+    Openvino,
 }
 
 impl Backend {
+    /// What `auto` tries, fastest first. Measured on the 2-core Xeon (AVX-512, no VNNI) with the
+    /// 640x384 student, median ms per frame: OpenVINO 319 fp32 / 179 int8, ONNX Runtime 310-338
+    /// fp32 / 326 int8, tract ~590 (docs/PERFORMANCE.md; `bench --backend B` checks it on
+    /// another machine). OpenVINO leads because it is as fast at fp32 and the only one whose
+    /// int8 kernels pay off without VNNI, and it wins at 320x192 (92 against 114 ms).
+    pub const AUTO_ORDER: [Backend; 3] = [Backend::Openvino, Backend::Ort, Backend::Tract];
+
     pub fn name(self) -> &'static str {
         match self {
+            Self::Auto => "auto",
             Self::Tract => "tract",
             Self::Ort => "ort",
+            Self::Openvino => "openvino",
+        }
+    }
+
+    /// Whether this binary has the runtime (tract and `auto` always).
+    pub fn is_built_in(self) -> bool {
+        match self {
+            Self::Auto | Self::Tract => true,
+            Self::Ort => cfg!(feature = "ort"),
+            Self::Openvino => cfg!(feature = "openvino"),
+        }
+    }
+}
+
+/// Which weights run: the fp32 student, or its static int8 (QDQ) quantization made by
+/// models/quantize.py.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Precision {
+    /// The model file as configured.
+    #[default]
+    Fp32,
+    /// The quantized file: `model.int8-path`, else `<model stem>.int8.onnx` beside the model.
+    Int8,
+}
+
+impl Precision {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Fp32 => "fp32",
+            Self::Int8 => "int8",
         }
     }
 }
@@ -90,6 +147,13 @@ pub struct OrtSettings {
     pub save_optimized: Option<PathBuf>,
 }
 
+/// The OpenVINO backend's settings (used only with `Backend::Openvino` and `auto`).
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct OpenvinoSettings {
+    /// The `libopenvino_c` shared library; `None`: `OPENVINO_LIB_PATH`, then the project's venv.
+    pub library: Option<PathBuf>,
+}
+
 /// D = 1 / (scale * s + offset), bounding depth to [min, max] for s in [0, 1]
 /// (Monodepth2's `disp_to_depth`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -111,8 +175,12 @@ impl DepthBounds {
 /// Everything the runner needs from the config, validated.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ModelSettings {
+    /// The fp32 model (the int8 file is found from it, see `runtime_path`).
     pub path: PathBuf,
     pub backend: Backend,
+    pub precision: Precision,
+    /// The int8 model for `Precision::Int8`; `None`: `<stem>.int8.onnx` beside `path`.
+    pub int8_path: Option<PathBuf>,
     pub network_width: u32,
     pub network_height: u32,
     /// `None`: take the layout the model declares.
@@ -124,6 +192,43 @@ pub struct ModelSettings {
     /// Threads of the runtime (tract's matrix products; ONNX Runtime's intra-op pool).
     pub threads: usize,
     pub ort: OrtSettings,
+    pub openvino: OpenvinoSettings,
+}
+
+impl ModelSettings {
+    /// The int8 file this config names: `int8_path`, else `<stem>.int8.onnx` beside `path`.
+    pub fn int8_file(&self) -> PathBuf {
+        self.int8_path
+            .clone()
+            .unwrap_or_else(|| int8_beside(&self.path))
+    }
+
+    /// The file the runtime loads: `path` at fp32, the int8 file at int8 (which must exist:
+    /// it is derived by models/quantize.py, not shipped).
+    pub fn runtime_path(&self) -> Result<PathBuf, ModelError> {
+        match self.precision {
+            Precision::Fp32 => Ok(self.path.clone()),
+            Precision::Int8 => {
+                let int8 = self.int8_file();
+                if int8.is_file() {
+                    Ok(int8)
+                } else {
+                    Err(ModelError::Int8Missing {
+                        path: int8,
+                        model: self.path.clone(),
+                    })
+                }
+            }
+        }
+    }
+}
+
+/// `<stem>.int8.onnx` in the folder of `model`.
+pub fn int8_beside(model: &Path) -> PathBuf {
+    let stem = model
+        .file_stem()
+        .map_or_else(|| "model".into(), |s| s.to_string_lossy().into_owned());
+    model.with_file_name(format!("{stem}.int8.onnx"))
 }
 
 /// Why a model cannot be used. Every variant names the file.
@@ -166,7 +271,8 @@ pub enum ModelError {
         network_height: u32,
     },
     #[error(
-        "backend `{backend}` is not built into this binary (rebuild with `--features {backend}`)"
+        "backend `{backend}` is not built into this binary (it was built without the default \
+         feature `{backend}`: rebuild with default features)"
     )]
     BackendMissing { backend: &'static str },
     #[error(
@@ -180,6 +286,55 @@ pub enum ModelError {
     },
     #[error("{path}: cannot use this ONNX Runtime library: {message}")]
     OrtLibrary { path: PathBuf, message: String },
+    #[error(
+        "no OpenVINO library at {}: install it with ./scripts/setup.sh (the openvino wheel of \
+         the project's venv), or name one with `model.openvino-library` or OPENVINO_LIB_PATH",
+        join_paths(.tried)
+    )]
+    OpenvinoLibraryMissing {
+        /// Every path (or venv pattern) looked at, in order.
+        tried: Vec<PathBuf>,
+    },
+    #[error("{path}: cannot use this OpenVINO library: {message}")]
+    OpenvinoLibrary { path: PathBuf, message: String },
+    #[error(
+        "{path}: no int8 model for {model} (model.precision = \"int8\"); make it with \
+         `python models/quantize.py --model {model} --out {path} --frames DIR...` on frames from \
+         `fisheye-depth synth` (models/README.md, \"int8\"), or name one with `model.int8-path`"
+    )]
+    Int8Missing {
+        /// The int8 file looked for.
+        path: PathBuf,
+        /// The fp32 model it is derived from.
+        model: PathBuf,
+    },
+    #[error("backend `auto` found no runtime that loads the model: {}", join_reasons(.tried))]
+    NoBackend {
+        /// Each runtime tried, fastest first, with why it was skipped.
+        tried: Vec<(Backend, ModelError)>,
+    },
+}
+
+fn join_reasons(tried: &[(Backend, ModelError)]) -> String {
+    tried
+        .iter()
+        .map(|(backend, error)| format!("{}: {error}", backend.name()))
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+impl ModelError {
+    /// Whether the error is about the model file itself (missing, unreadable, off the contract),
+    /// so that every runtime would refuse it: `auto` stops there instead of trying the next.
+    pub fn is_about_the_model(&self) -> bool {
+        matches!(
+            self,
+            Self::Missing { .. }
+                | Self::Corrupt { .. }
+                | Self::Contract { .. }
+                | Self::Int8Missing { .. }
+        )
+    }
 }
 
 fn join_paths(paths: &[PathBuf]) -> String {
@@ -222,31 +377,78 @@ pub struct StageTimings {
     pub postprocess: Duration,
 }
 
-/// Frame in, depth out: pre-processing, the runner and post-processing of one camera.
-/// Loads the model of `settings` on its backend.
+/// Loads the model of `settings` on its backend; `auto` takes the first of
+/// `Backend::AUTO_ORDER` that loads and logs which one and why.
 pub fn load_runner(settings: &ModelSettings) -> Result<Box<dyn DepthRunner>, ModelError> {
-    match settings.backend {
+    let path = settings.runtime_path()?;
+    if settings.backend != Backend::Auto {
+        return load_on(settings.backend, &path, settings);
+    }
+    let mut skipped = Vec::new();
+    for backend in Backend::AUTO_ORDER {
+        match load_on(backend, &path, settings) {
+            Ok(runner) => {
+                let reasons = join_reasons(&skipped);
+                tracing::info!(
+                    backend = backend.name(),
+                    precision = settings.precision.name(),
+                    model = %path.display(),
+                    order = "openvino > ort > tract",
+                    skipped = %if reasons.is_empty() { "none" } else { reasons.as_str() },
+                    "backend auto: {} is the fastest runtime available here",
+                    backend.name()
+                );
+                return Ok(runner);
+            }
+            Err(error) if error.is_about_the_model() => return Err(error),
+            Err(error) => skipped.push((backend, error)),
+        }
+    }
+    Err(ModelError::NoBackend { tried: skipped })
+}
+
+/// Loads `path` on one concrete backend.
+fn load_on(
+    backend: Backend,
+    path: &Path,
+    settings: &ModelSettings,
+) -> Result<Box<dyn DepthRunner>, ModelError> {
+    let (width, height) = (settings.network_width, settings.network_height);
+    match backend {
         Backend::Tract => Ok(Box::new(TractRunner::load(
-            &settings.path,
-            settings.network_width,
-            settings.network_height,
+            path,
+            width,
+            height,
             settings.channels,
             settings.threads,
         )?)),
         #[cfg(feature = "ort")]
         Backend::Ort => Ok(Box::new(OrtRunner::load(
-            &settings.path,
-            settings.network_width,
-            settings.network_height,
+            path,
+            width,
+            height,
             settings.channels,
             settings.threads,
             &settings.ort,
         )?)),
-        #[cfg(not(feature = "ort"))]
-        Backend::Ort => Err(ModelError::BackendMissing { backend: "ort" }),
+        #[cfg(feature = "openvino")]
+        Backend::Openvino => Ok(Box::new(OpenvinoRunner::load(
+            path,
+            width,
+            height,
+            settings.channels,
+            settings.threads,
+            &settings.openvino,
+        )?)),
+        #[allow(unreachable_patterns)] // Only where a runtime's feature is off.
+        Backend::Ort | Backend::Openvino => Err(ModelError::BackendMissing {
+            backend: backend.name(),
+        }),
+        Backend::Auto => unreachable!("auto is resolved by load_runner"),
     }
 }
 
+/// Frame in, depth out: pre-processing, the runner and post-processing of one camera.
 pub struct DepthEstimator {
     preprocessor: Preprocessor,
     runner: Box<dyn DepthRunner>,

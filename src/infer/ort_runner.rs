@@ -4,7 +4,6 @@
 //! once and bound to the session: a frame is written into the bound input in place and the
 //! disparity is read from the bound output, so nothing frame-sized is allocated per frame.
 
-use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, PoisonError};
 
@@ -14,15 +13,17 @@ use ort::session::{IoBinding, Session};
 use ort::value::Tensor;
 
 use super::contract::{self, AcceptedModel, InputChannels, ModelSignature};
+use super::library::{self, WheelLibrary};
 use super::tract_runner::model_id;
 use super::{DepthRunner, InferError, ModelError, OrtOptimization, OrtSettings};
 
 /// ort's own variable for the library path.
 const LIBRARY_ENV: &str = "ORT_DYLIB_PATH";
-/// Where scripts/setup.sh puts the venv (its `$cache`).
-const CACHE_ENV: &str = "FISHEYE_DEPTH_CACHE";
-/// The library inside a venv: the onnxruntime wheel ships only the versioned file name.
-const VENV_PATTERN: &str = "venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.*";
+/// The library inside the onnxruntime wheel, which ships only the versioned file name.
+const WHEEL: WheelLibrary = WheelLibrary {
+    folder: "onnxruntime/capi",
+    prefix: "libonnxruntime.so.",
+};
 
 pub struct OrtRunner {
     session: Session,
@@ -48,60 +49,8 @@ static RUNTIME: Mutex<Option<Runtime>> = Mutex::new(None);
 /// (`$FISHEYE_DEPTH_CACHE` or `$HOME/.cache/fisheye-depth`). A path that is named but missing is
 /// an error rather than a reason to pick another library.
 pub fn resolve_ort_library(configured: Option<&Path>) -> Result<PathBuf, ModelError> {
-    let non_empty = |name: &str| std::env::var_os(name).filter(|v| !v.is_empty());
-    let from_env = non_empty(LIBRARY_ENV).map(PathBuf::from);
-    let cache = non_empty(CACHE_ENV)
-        .map(PathBuf::from)
-        .or_else(|| non_empty("HOME").map(|home| PathBuf::from(home).join(".cache/fisheye-depth")));
-    find_library(configured, from_env.as_deref(), cache.as_deref())
-}
-
-fn find_library(
-    configured: Option<&Path>,
-    from_env: Option<&Path>,
-    cache: Option<&Path>,
-) -> Result<PathBuf, ModelError> {
-    if let Some(path) = configured.or(from_env) {
-        return if path.is_file() {
-            Ok(path.to_owned())
-        } else {
-            Err(ModelError::OrtLibraryMissing {
-                tried: vec![path.to_owned()],
-            })
-        };
-    }
-    let cache = cache.map_or_else(
-        || PathBuf::from("$HOME/.cache/fisheye-depth"),
-        Path::to_path_buf,
-    );
-    venv_library(&cache.join("venv/lib")).ok_or_else(|| ModelError::OrtLibraryMissing {
-        tried: vec![cache.join(VENV_PATTERN)],
-    })
-}
-
-/// `lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.*` under a venv's `lib`.
-fn venv_library(lib: &Path) -> Option<PathBuf> {
-    let names_in = |dir: &Path, prefix: &str| -> Vec<OsString> {
-        let mut names: Vec<OsString> = std::fs::read_dir(dir)
-            .into_iter()
-            .flatten()
-            .filter_map(Result::ok)
-            .map(|entry| entry.file_name())
-            .filter(|name| name.to_string_lossy().starts_with(prefix))
-            .collect();
-        names.sort();
-        names
-    };
-    names_in(lib, "python3")
-        .into_iter()
-        .rev()
-        .find_map(|python| {
-            let capi = lib.join(python).join("site-packages/onnxruntime/capi");
-            names_in(&capi, "libonnxruntime.so.")
-                .pop()
-                .map(|name| capi.join(name))
-                .filter(|path| path.is_file())
-        })
+    library::resolve(configured, LIBRARY_ENV, WHEEL)
+        .map_err(|tried| ModelError::OrtLibraryMissing { tried })
 }
 
 /// The process's environment, loading `library` on first use.
@@ -282,38 +231,14 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_named_library_that_is_missing_is_refused_without_falling_back() {
+    fn a_missing_library_names_the_wheel_and_the_setup_script() {
         let dir = tempfile::tempdir().expect("tempdir");
-        let missing = dir.path().join("libonnxruntime.so.1.31.1");
-        let venv = dir.path().join("cache");
-        let error = find_library(Some(&missing), None, Some(&venv)).expect_err("missing");
+        let tried = library::find(None, None, Some(dir.path()), WHEEL).expect_err("no venv");
+        let message = ModelError::OrtLibraryMissing { tried }.to_string();
         assert!(
-            matches!(&error, ModelError::OrtLibraryMissing { tried } if tried.as_slice() == std::slice::from_ref(&missing)),
-            "{error}"
-        );
-        let error = find_library(None, Some(&missing), Some(&venv)).expect_err("missing");
-        assert!(
-            error.to_string().contains("libonnxruntime.so.1.31.1"),
-            "{error}"
-        );
-    }
-
-    #[test]
-    fn the_venv_library_is_found_by_its_versioned_name() {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let empty = find_library(None, None, Some(dir.path())).expect_err("no venv");
-        let message = empty.to_string();
-        assert!(
-            message.contains("python3*") && message.contains("./scripts/setup.sh"),
+            message.contains("onnxruntime/capi/libonnxruntime.so.*")
+                && message.contains("./scripts/setup.sh"),
             "{message}"
         );
-        let capi = dir
-            .path()
-            .join("venv/lib/python3.11/site-packages/onnxruntime/capi");
-        std::fs::create_dir_all(&capi).expect("mkdir");
-        std::fs::write(capi.join("libonnxruntime_providers_shared.so"), b"").expect("write");
-        std::fs::write(capi.join("libonnxruntime.so.1.31.1"), b"").expect("write");
-        let found = find_library(None, None, Some(dir.path())).expect("found");
-        assert_eq!(found, capi.join("libonnxruntime.so.1.31.1"));
     }
 }

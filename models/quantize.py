@@ -1,0 +1,219 @@
+#!/usr/bin/env python3
+"""Static int8 quantization of a depth student (QDQ, per-channel), calibrated on synthetic frames.
+
+    python models/quantize.py --model models/student-r18-synthetic.onnx \
+        --out models/student-r18-synthetic.int8.onnx --frames CAL/normal CAL/low-light ...
+
+Each `--frames` item is a `fisheye-depth synth` output folder (its `mav0/cam*/data/*.png` are
+read and its `dataset.toml` names the condition), a folder of 8-bit PNGs, or one PNG. Instead of
+`--frames`, `--synth BINARY` renders the calibration set itself: `--frames-per-condition` frames of
+each of the four conditions (normal, low-light, over-exposed, textureless) with fixed seeds.
+
+Steps, all deterministic (the same inputs give the same bytes; the sha256 is printed):
+1. float16 weights stored as initialisers behind `Cast(to=float)` nodes are folded into float32
+   initialisers (the quantizer calibrates and quantizes float32 weights only);
+2. onnxruntime's `quant_pre_process` (shape inference, graph optimisation: BatchNorm/constant
+   folding);
+3. `quantize_static`: QDQ format, int8 weights per output channel, uint8 activations (asymmetric),
+   MinMax calibration over the frames in sorted order.
+
+Frames are fed as the service feeds them: gray 8-bit, resized (bilinear, half-pixel centres) to
+the model's own input size (read from the model, so 640x384, 320x192 and 160x96 students all
+work), scaled to [0,1], replicated to 3 channels when the model takes 3.
+
+Only the OpenVINO backend gains from the result on CPUs without VNNI (models/README.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import re
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import onnx
+from onnx import TensorProto, numpy_helper
+
+CONDITIONS = ("normal", "low-light", "over-exposed", "textureless")
+
+
+def input_signature(model: onnx.ModelProto) -> tuple[str, int, int, int]:
+    """The model's single input: name, channels, height, width (fixed dimensions required)."""
+    weights = {t.name for t in model.graph.initializer}
+    inputs = [i for i in model.graph.input if i.name not in weights]
+    if len(inputs) != 1:
+        raise SystemExit(f"the model has {len(inputs)} inputs, expected exactly one")
+    dims = [d.dim_value if d.HasField("dim_value") else 0 for d in inputs[0].type.tensor_type.shape.dim]
+    if len(dims) != 4 or dims[1] not in (1, 3) or dims[2] <= 0 or dims[3] <= 0:
+        raise SystemExit(
+            f"input `{inputs[0].name}` has shape {dims}, expected fixed [1,3,H,W] or [1,1,H,W]"
+        )
+    return inputs[0].name, dims[1], dims[2], dims[3]
+
+
+def fold_float16_casts(model: onnx.ModelProto) -> int:
+    """Replaces every Cast(to=float) of an initialiser by a float32 initialiser; returns the count."""
+    graph = model.graph
+    initializers = {t.name: t for t in graph.initializer}
+    consumers: dict[str, int] = {}
+    for node in graph.node:
+        for name in node.input:
+            consumers[name] = consumers.get(name, 0) + 1
+    outputs = {o.name for o in graph.output}
+    folded = []
+    for node in graph.node:
+        if node.op_type != "Cast" or len(node.input) != 1 or node.input[0] not in initializers:
+            continue
+        to = next((a.i for a in node.attribute if a.name == "to"), None)
+        if to != TensorProto.FLOAT or node.output[0] in outputs:
+            continue
+        source = initializers[node.input[0]]
+        value = numpy_helper.to_array(source).astype(np.float32)
+        graph.initializer.append(numpy_helper.from_array(value, node.output[0]))
+        consumers[source.name] -= 1
+        if consumers[source.name] == 0:
+            graph.initializer.remove(source)
+            del initializers[source.name]
+        folded.append(node)
+    for node in folded:
+        graph.node.remove(node)
+    return len(folded)
+
+
+def condition_of(folder: Path) -> str | None:
+    dataset = folder / "dataset.toml"
+    if not dataset.is_file():
+        return None
+    match = re.search(r'^condition\s*=\s*"([^"]+)"', dataset.read_text(), re.MULTILINE)
+    return match.group(1) if match else None
+
+
+def frame_files(item: Path) -> list[Path]:
+    if item.is_file():
+        return [item]
+    if not item.is_dir():
+        raise SystemExit(f"{item}: no such folder or file (expected a `fisheye-depth synth` output)")
+    if (item / "mav0").is_dir():
+        files = sorted(item.glob("mav0/cam*/data/*.png"))
+    else:
+        files = sorted(item.glob("*.png"))
+    if not files:
+        raise SystemExit(f"{item}: no frames (expected mav0/cam*/data/*.png or *.png)")
+    return files
+
+
+def load_frame(path: Path, channels: int, height: int, width: int) -> np.ndarray:
+    import cv2  # opencv-python-headless (scripts/requirements.txt)
+
+    gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if gray is None:
+        raise SystemExit(f"{path}: not a readable image")
+    if gray.shape != (height, width):
+        gray = cv2.resize(gray, (width, height), interpolation=cv2.INTER_LINEAR)
+    x = gray.astype(np.float32) / np.float32(255.0)
+    return np.ascontiguousarray(np.broadcast_to(x, (1, channels, height, width)), dtype=np.float32)
+
+
+def synthesize(binary: str, out: Path, frames: int, seed: int) -> list[Path]:
+    """Renders `frames` frames of every condition with `fisheye-depth synth`; returns the folders."""
+    folders = []
+    for index, condition in enumerate(CONDITIONS):
+        folder = out / condition
+        subprocess.run(
+            [binary, "synth", "--out", str(folder), "--frames", str(frames),
+             "--seed", str(seed + index), "--condition", condition],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
+        folders.append(folder)
+    return folders
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--model", type=Path, required=True, help="the fp32 ONNX student")
+    parser.add_argument("--out", type=Path, required=True, help="the int8 QDQ model to write")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--frames", type=Path, nargs="+", help="synth folders, PNG folders or PNGs")
+    source.add_argument("--synth", metavar="BINARY", help="render the frames with `BINARY synth`")
+    parser.add_argument("--frames-per-condition", type=int, default=4, help="with --synth (4)")
+    parser.add_argument("--seed", type=int, default=1000, help="with --synth: first seed (1000)")
+    parser.add_argument(
+        "--any-conditions",
+        action="store_true",
+        help="accept a calibration set that lacks some of the four conditions",
+    )
+    args = parser.parse_args(argv)
+
+    from onnxruntime.quantization import (
+        CalibrationDataReader,
+        CalibrationMethod,
+        QuantFormat,
+        QuantType,
+        quantize_static,
+    )
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    model = onnx.load(str(args.model))
+    name, channels, height, width = input_signature(model)
+    folded = fold_float16_casts(model)
+
+    with tempfile.TemporaryDirectory(prefix="fisheye-depth-quantize-") as tmp:
+        tmp = Path(tmp)
+        items = args.frames or synthesize(args.synth, tmp / "frames", args.frames_per_condition, args.seed)
+        files: list[Path] = []
+        conditions = set()
+        for item in items:
+            files += frame_files(item)
+            if item.is_dir() and (condition := condition_of(item)):
+                conditions.add(condition)
+        missing = [c for c in CONDITIONS if c not in conditions]
+        if missing and not args.any_conditions:
+            raise SystemExit(
+                f"the calibration frames lack the condition(s) {', '.join(missing)} (found "
+                f"{sorted(conditions) or 'none'} in the folders' dataset.toml): calibrate on all four "
+                "(`fisheye-depth synth --condition C`), or pass --any-conditions"
+            )
+        frames = [load_frame(f, channels, height, width) for f in files]
+
+        class Frames(CalibrationDataReader):
+            def __init__(self) -> None:
+                self.items = iter(frames)
+
+            def get_next(self):
+                frame = next(self.items, None)
+                return None if frame is None else {name: frame}
+
+        folded_path = tmp / "folded.onnx"
+        onnx.save(model, str(folded_path))
+        del model
+        prepared = tmp / "prepared.onnx"
+        quant_pre_process(str(folded_path), str(prepared), skip_symbolic_shape=True)
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        quantize_static(
+            str(prepared),
+            str(args.out),
+            Frames(),
+            quant_format=QuantFormat.QDQ,
+            per_channel=True,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            calibrate_method=CalibrationMethod.MinMax,
+            # Not `CalibMaxIntermediateOutputs`: onnxruntime 1.31 drops the collected outputs
+            # without reducing them when that count is reached, so only the last frames count.
+        )
+    digest = hashlib.sha256(args.out.read_bytes()).hexdigest()
+    print(
+        f"{args.out}: int8 QDQ per-channel, input {channels}x{height}x{width}, "
+        f"{len(files)} calibration frames ({', '.join(sorted(conditions)) or 'no condition named'}), "
+        f"{folded} float16 casts folded, {args.out.stat().st_size} bytes, sha256 {digest}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
