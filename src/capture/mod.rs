@@ -1,7 +1,9 @@
 //! Frame sources: everything that yields camera frames (the synthetic camera, replays of
 //! recordings, and V4L2 devices). A source writes each frame into a buffer the caller provides
-//! (in the daemon, a loaned shared-memory sample), so no source allocates per frame.
+//! (in the daemon, a loaned shared-memory sample), so no source allocates per frame. `memory`
+//! keeps a source's first frames in memory and loops them (rendered or decoded once).
 
+pub mod memory;
 pub mod pacing;
 pub mod replay;
 pub mod retry;

@@ -294,6 +294,12 @@ impl<T: FrameSource + ?Sized> FrameSource for Box<T> {
     fn rewind(&mut self) -> Result<(), SourceError> {
         (**self).rewind()
     }
+
+    // Without this a boxed V4L2 source would take the default (`false`) and be paced and
+    // restamped like a replay.
+    fn is_live(&self) -> bool {
+        (**self).is_live()
+    }
 }
 
 #[cfg(test)]
