@@ -11,12 +11,14 @@ use std::time::Duration;
 use fisheye_depth::allocations::{thread_counts, AllocationCounts, CountingAllocator};
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::retry::RetrySettings;
+use fisheye_depth::capture::memory::MemoryLoop;
 use fisheye_depth::capture::synthetic::SyntheticSource;
+use fisheye_depth::capture::FrameSource;
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::{AllocationCountedRunner, DepthEstimator, TractRunner};
 use fisheye_depth::pipeline::{
-    calibration_message, CaptureLoop, CaptureStep, InferenceWorker, Pacing, WorkerReport,
-    WorkerStep,
+    calibration_message, lock_step, CaptureGate, CaptureLoop, CaptureStep, InferenceWorker,
+    Pacing, WorkerReport, WorkerStep,
 };
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode, StreamSettings};
 use fisheye_depth::synth::{Condition, SynthSettings};
@@ -42,19 +44,33 @@ fn unique_prefix(test: &str) -> String {
     format!("fisheye-depth-test-{test}-{}-{nanos}", std::process::id())
 }
 
-fn capture_loop(node: &StreamNode, spec: &CameraStreamSpec) -> CaptureLoop {
+fn synthetic_source() -> Box<dyn FrameSource> {
     let config = Config::synthetic_default();
-    let camera = &config.cameras[0];
-    let publishers = node.capture_publishers(spec).expect("capture services");
     let settings = SynthSettings {
         seed: 1,
         room: 1,
         condition: Condition::Normal,
         supersample: false,
     };
+    Box::new(SyntheticSource::new(
+        &config.cameras[0].model,
+        settings,
+        None,
+    ))
+}
+
+fn capture_loop(
+    node: &StreamNode,
+    spec: &CameraStreamSpec,
+    source: Box<dyn FrameSource>,
+    gate: Option<CaptureGate>,
+) -> CaptureLoop {
+    let config = Config::synthetic_default();
+    let camera = &config.cameras[0];
+    let publishers = node.capture_publishers(spec).expect("capture services");
     CaptureLoop {
         camera: camera.name.clone(),
-        source: Box::new(SyntheticSource::new(&camera.model, settings, None)),
+        source,
         frames: publishers.frame,
         calibration: publishers.calibration,
         calibration_message: calibration_message(camera),
@@ -62,6 +78,7 @@ fn capture_loop(node: &StreamNode, spec: &CameraStreamSpec) -> CaptureLoop {
         repeat: false,
         max_frames: None,
         source_retry: RetrySettings::default(),
+        gate,
     }
 }
 
@@ -80,7 +97,7 @@ fn capture_publish_receive_makes_no_frame_sized_allocation() {
     let prefix = unique_prefix("alloc-frames");
     let node = StreamNode::new(StreamSettings::with_prefix(&prefix)).expect("node");
     let spec = spec();
-    let mut capture = capture_loop(&node, &spec);
+    let mut capture = capture_loop(&node, &spec, synthetic_source(), None);
     let client = Client::new(&prefix).expect("client");
     let mut frames = client.frames("cam0").expect("frame subscriber");
     let mut state = capture.start();
@@ -116,10 +133,28 @@ fn capture_publish_receive_makes_no_frame_sized_allocation() {
 
 #[test]
 fn depth_and_cloud_path_makes_no_frame_sized_allocation_outside_the_runtime() {
-    let prefix = unique_prefix("alloc-depth");
+    depth_and_cloud_path("alloc-depth", synthetic_source(), false);
+}
+
+/// As `bench` runs it: frames replayed from memory, the source in lock-step with the worker.
+#[test]
+fn lock_stepped_replay_from_memory_makes_no_frame_sized_allocation_outside_the_runtime() {
+    let mut preloaded = MemoryLoop::new(synthetic_source(), 4);
+    assert_eq!(preloaded.fill().expect("preload"), 4);
+    depth_and_cloud_path("alloc-lock-step", Box::new(preloaded), true);
+}
+
+fn depth_and_cloud_path(test: &str, source: Box<dyn FrameSource>, lock_stepped: bool) {
+    let prefix = unique_prefix(test);
     let node = Arc::new(StreamNode::new(StreamSettings::with_prefix(&prefix)).expect("node"));
     let spec = spec();
-    let mut capture = capture_loop(&node, &spec);
+    let (capture_gate, worker_gate) = if lock_stepped {
+        let (capture, worker) = lock_step();
+        (Some(capture), Some(worker))
+    } else {
+        (None, None)
+    };
+    let mut capture = capture_loop(&node, &spec, source, capture_gate);
     let config = Config::synthetic_default();
     let camera = &config.cameras[0];
     let rays = RayTable::new(&camera.model);
@@ -143,6 +178,7 @@ fn depth_and_cloud_path_makes_no_frame_sized_allocation_outside_the_runtime() {
         cloud: publishers.cloud,
         cloud_stride: 1,
         max_frames: None,
+        gate: worker_gate,
     };
     let mut frames = worker.subscribe().expect("frame subscriber");
     let client = Client::new(&prefix).expect("client");
@@ -151,8 +187,15 @@ fn depth_and_cloud_path_makes_no_frame_sized_allocation_outside_the_runtime() {
     let mut state = capture.start();
     let mut report = WorkerReport::default();
     let mut measured = AllocationCounts::default();
+    let mut capture_measured = AllocationCounts::default();
     for index in 0..WARM_UP_FRAMES + MEASURED_FRAMES {
+        // Stepped on one thread: the worker's request (which its step repeats) comes first.
+        if let Some(gate) = &worker.gate {
+            gate.want_next();
+        }
+        let capture_before = thread_counts();
         assert_eq!(capture.step(&mut state), CaptureStep::Sent);
+        let capture_spent = thread_counts().since(capture_before);
         let before = thread_counts();
         let runtime_before = inside_runtime.counts();
         assert_eq!(
@@ -169,9 +212,21 @@ fn depth_and_cloud_path_makes_no_frame_sized_allocation_outside_the_runtime() {
             let spent = thread_counts().since(before);
             measured.allocations += spent.allocations - runtime.allocations;
             measured.large_allocations += spent.large_allocations - runtime.large_allocations;
+            capture_measured.allocations += capture_spent.allocations;
+            capture_measured.large_allocations += capture_spent.large_allocations;
         }
     }
+    assert_eq!(
+        capture_measured.large_allocations, 0,
+        "frame-sized allocations on the capture path"
+    );
+    assert!(
+        capture_measured.allocations <= ICEORYX2_ALLOCATIONS_PER_LOAN * MEASURED_FRAMES as u64,
+        "{} allocations on the capture path over {MEASURED_FRAMES} frames",
+        capture_measured.allocations
+    );
     assert_eq!(report.frames_out, (WARM_UP_FRAMES + MEASURED_FRAMES) as u64);
+    assert_eq!(frames.stats().skipped, 0, "every frame taken");
     assert_eq!(
         measured.large_allocations, 0,
         "frame-sized allocations outside the runtime"

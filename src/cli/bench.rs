@@ -1,7 +1,14 @@
 //! `bench`: the real pipeline on a replay or the synthetic camera (source -> frame service ->
 //! runner -> depth and cloud services -> subscribers in the same process), after a warm-up, with
-//! per-stage percentiles, CPU time, peak RSS, the shared memory reserved and the heap
-//! allocations per frame.
+//! per-stage percentiles, fps per camera, CPU time, peak RSS, the shared memory reserved and the
+//! heap allocations per frame.
+//!
+//! It measures the pipeline, not the source: the frames are rendered (or decoded) into memory
+//! before timing starts and replayed from there, and at `--pacing max` the source runs in
+//! lock-step with the worker (a frame is sent when the worker asks for one), so every frame
+//! becomes a depth map and none is produced only to be skipped. `--reference` times the bare
+//! runtime (the same runner, on the same preprocessed input, in a loop) in the same run and
+//! reports service/bare.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -13,10 +20,12 @@ use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use fisheye_depth::allocations::{self, thread_counts, AllocationCounts};
 use fisheye_depth::camera::RayTable;
+use fisheye_depth::capture::memory::MemoryLoop;
+use fisheye_depth::capture::FrameSource;
 use fisheye_depth::infer::{load_runner, AllocationCountedRunner, DepthEstimator};
 use fisheye_depth::pipeline::{
-    calibration_message, monotonic_ns, CaptureLoop, CaptureReport, CaptureStep, InferenceWorker,
-    Pacing, WorkerReport, WorkerStep,
+    calibration_message, lock_step, monotonic_ns, threads_per_worker, CaptureLoop, CaptureReport,
+    CaptureStep, InferenceWorker, Pacing, WorkerReport, WorkerStep,
 };
 use fisheye_depth::publish::{CameraStreamSpec, SharedMemoryBudget, StreamNode};
 use fisheye_depth_client::Client;
@@ -60,7 +69,19 @@ pub struct BenchArgs {
     /// Seed of the synthetic source.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Frames per camera rendered or decoded into memory before timing and replayed from
+    /// there in a loop (default: warm-up + measured frames, at most 128 MiB per camera); 0: the
+    /// source renders or decodes during the run. Live cameras are never preloaded.
+    #[arg(long)]
+    pub preload: Option<usize>,
+    /// Also time the bare runtime (each camera's runner on the input of its last frame, in a
+    /// loop without the pipeline) after the run, and report service/bare.
+    #[arg(long)]
+    pub reference: bool,
 }
+
+/// The most memory the preloaded frames of one camera take by default.
+const PRELOAD_MAX_BYTES: usize = 128 << 20;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PacingArg {
@@ -85,7 +106,10 @@ const RECEIVE_WAIT: Duration = Duration::from_millis(100);
 
 /// What one camera's threads return.
 struct CameraRun {
+    camera: String,
     worker: WorkerReport,
+    /// From the end of warm-up to this camera's last measured depth map.
+    elapsed: Duration,
     source_ns: Vec<u64>,
     end_to_end_ns: Vec<u64>,
     delivered: u64,
@@ -132,6 +156,56 @@ fn peak_rss_bytes() -> Option<u64> {
     Some(kib * 1024)
 }
 
+/// What one camera's worker thread returns: the worker itself (its runner is timed bare
+/// afterwards), its report, our allocations and how long its measured depth maps took.
+struct WorkerRun {
+    worker: InferenceWorker,
+    report: WorkerReport,
+    allocations: AllocationCounts,
+    elapsed: Duration,
+}
+
+/// Opens camera `index`'s source for the bench; a source that is not live is preloaded into a
+/// [`MemoryLoop`] unless `--preload 0`. Returns the source and how many frames it holds.
+fn bench_source(
+    args: &BenchArgs,
+    camera: &fisheye_depth::calibration::RigCamera,
+    configured: Option<&fisheye_depth::capture::v4l2::V4l2Settings>,
+    retry: fisheye_depth::capture::retry::RetrySettings,
+    index: usize,
+) -> anyhow::Result<(Box<dyn FrameSource>, usize)> {
+    let source = source::open(
+        &args.source,
+        &camera.model,
+        configured,
+        retry,
+        None,
+        args.seed + index as u64,
+    )?;
+    let frame_bytes = (camera.model.width() as usize * camera.model.height() as usize).max(1);
+    let frames = args.preload.unwrap_or_else(|| {
+        ((args.warmup + args.frames) as usize).min((PRELOAD_MAX_BYTES / frame_bytes).max(1))
+    });
+    if source.is_live() || frames == 0 {
+        return Ok((source, 0));
+    }
+    let started = Instant::now();
+    let mut preloaded = MemoryLoop::new(source, frames);
+    let stored = preloaded
+        .fill()
+        .with_context(|| format!("camera `{}`: cannot preload the source", camera.name))?;
+    if stored == 0 {
+        bail!("camera `{}`: the source `{}` has no frames", camera.name, args.source);
+    }
+    tracing::info!(
+        camera = %camera.name,
+        frames = stored,
+        seconds = format!("{:.1}", started.elapsed().as_secs_f64()),
+        "source preloaded into memory; it is replayed from there"
+    );
+    Ok((Box::new(preloaded), stored))
+}
+
 // One straight sequence: set up every camera, run, then report.
 #[allow(clippy::too_many_lines)]
 pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
@@ -168,6 +242,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         Arc::new(StreamNode::new(settings.clone()).context("cannot start the iceoryx2 node")?);
 
     let cameras = config.cameras.len();
+    // The cameras' workers share the runtime's thread budget, as in the daemon.
+    let mut model_settings = config.model.clone();
+    model_settings.threads = threads_per_worker(config.model.threads, cameras);
     let stop = Arc::new(AtomicBool::new(false));
     // Set when warm-up is over: the threads count their own allocations from then on.
     let measuring = Arc::new(AtomicBool::new(false));
@@ -180,6 +257,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     let mut subscriber_threads = Vec::new();
     let mut model_id = String::new();
     let mut backend = "";
+    let mut preloaded_frames = 0;
+    let mut lock_stepped = 0;
     for (index, camera) in config.cameras.iter().enumerate() {
         let spec = CameraStreamSpec {
             camera: camera.name.clone(),
@@ -189,17 +268,34 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             cloud_stride: config.cloud_stride,
         };
         shared_memory_bytes += SharedMemoryBudget::new(&settings, &spec).total_bytes();
+        let (source, stored) = bench_source(
+            args,
+            camera,
+            config.sources.get(index).and_then(Option::as_ref),
+            config.source_retry,
+            index,
+        )?;
+        preloaded_frames = preloaded_frames.max(stored);
+        // Lock-step at max pacing: the next frame goes out when the worker asks for it. A live
+        // camera does not wait, and `realtime` pacing keeps the daemon's latest-frame-wins.
+        let (capture_gate, worker_gate) = if args.pacing == PacingArg::Max && !source.is_live() {
+            lock_stepped += 1;
+            let (capture, worker) = lock_step();
+            (Some(capture), Some(worker))
+        } else {
+            (None, None)
+        };
         let capture_publishers = node.capture_publishers(&spec)?;
         let depth_publishers = node.depth_publishers(&spec)?;
         let rays = RayTable::new(&camera.model);
         let (runner, counts) =
-            AllocationCountedRunner::new(load_runner(&config.model).with_context(|| {
+            AllocationCountedRunner::new(load_runner(&model_settings).with_context(|| {
                 format!("camera `{}`: cannot load the depth model", camera.name)
             })?);
         model_id = runner_id(&runner);
         backend = fisheye_depth::infer::DepthRunner::backend(&runner);
         let estimator =
-            DepthEstimator::with_runner(&camera.model, &rays, &config.model, Box::new(runner))
+            DepthEstimator::with_runner(&camera.model, &rays, &model_settings, Box::new(runner))
                 .with_context(|| format!("camera `{}`", camera.name))?;
         let mut worker = InferenceWorker {
             camera: camera.name.clone(),
@@ -210,17 +306,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             cloud: depth_publishers.cloud,
             cloud_stride: config.cloud_stride,
             max_frames: None,
+            gate: worker_gate,
         };
         let capture = CaptureLoop {
             camera: camera.name.clone(),
-            source: source::open(
-                &args.source,
-                &camera.model,
-                config.sources.get(index).and_then(Option::as_ref),
-                config.source_retry,
-                None,
-                args.seed + index as u64,
-            )?,
+            source,
             frames: capture_publishers.frame,
             calibration: capture_publishers.calibration,
             calibration_message: calibration_message(camera),
@@ -231,6 +321,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             repeat: true,
             source_retry: config.source_retry,
             max_frames: None,
+            gate: capture_gate,
         };
         // Subscribers first, so that they see every depth map.
         for subscriber in 0..args.subscribers {
@@ -264,7 +355,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         worker_threads.push(
             std::thread::Builder::new()
                 .name(format!("bench-infer-{name}"))
-                .spawn(move || -> (WorkerReport, AllocationCounts) {
+                .spawn(move || -> WorkerRun {
                     let mut report = WorkerReport::default();
                     let mut done = 0;
                     while done < warmup {
@@ -275,7 +366,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                         }
                     }
                     report = WorkerReport::default();
+                    let skipped_before = frames.stats().skipped + frames.stats().lost;
                     warmed_up.wait();
+                    let started = Instant::now();
                     let (start, runtime_start) = (thread_counts(), counts.counts());
                     while report.frames_out < measured {
                         if worker.step(&mut frames, RECEIVE_WAIT, &mut report)
@@ -284,12 +377,22 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                             processed.fetch_add(1, Ordering::Relaxed);
                         }
                     }
+                    let elapsed = started.elapsed();
                     // The runner's allocations on this thread are the runtime's, not ours.
                     let ours = thread_counts()
                         .since(start)
                         .since(counts.counts().since(runtime_start));
-                    report.skipped = frames.stats().skipped + frames.stats().lost;
-                    (report, ours)
+                    report.skipped = frames.stats().skipped + frames.stats().lost - skipped_before;
+                    // No more frames wanted: a lock-stepped capture loop stops waiting.
+                    if let Some(gate) = &worker.gate {
+                        gate.close();
+                    }
+                    WorkerRun {
+                        worker,
+                        report,
+                        allocations: ours,
+                        elapsed,
+                    }
                 })?,
         );
     }
@@ -311,15 +414,25 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             break;
         }
     }
-    let mut worker_reports = Vec::new();
+    let mut workers = Vec::new();
+    let mut runs = Vec::new();
     // Allocations of our own threads (capture, worker outside the runtime, subscribers).
     let mut ours = AllocationCounts::default();
     for thread in worker_threads {
-        let (report, allocations) = thread
+        let run = thread
             .join()
             .map_err(|_| anyhow::anyhow!("an inference worker panicked"))?;
-        ours += allocations;
-        worker_reports.push(report);
+        ours += run.allocations;
+        runs.push(CameraRun {
+            camera: run.worker.camera.clone(),
+            worker: run.report,
+            elapsed: run.elapsed,
+            source_ns: Vec::new(),
+            end_to_end_ns: Vec::new(),
+            delivered: 0,
+            subscriber_lost: 0,
+        });
+        workers.push(run.worker);
     }
     let elapsed = started.elapsed();
     let cpu_ns = process_cpu_ns() - cpu_start;
@@ -328,16 +441,6 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     // Let the subscribers take the last messages, then stop everything.
     std::thread::sleep(Duration::from_millis(200));
     stop.store(true, Ordering::Relaxed);
-    let mut runs: Vec<CameraRun> = worker_reports
-        .into_iter()
-        .map(|worker| CameraRun {
-            worker,
-            source_ns: Vec::new(),
-            end_to_end_ns: Vec::new(),
-            delivered: 0,
-            subscriber_lost: 0,
-        })
-        .collect();
     let mut captured_frames = 0;
     for (run, thread) in runs.iter_mut().zip(capture_threads) {
         let (report, measured_frames, allocations) = thread
@@ -361,6 +464,15 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             }
         }
     }
+    // The bare runtime, with the pipeline's threads gone: the same runners, their inputs
+    // still holding the last frame each.
+    let bare = if args.reference {
+        let samples = time_bare_runtime(&mut workers, args.warmup, args.frames)?;
+        percentiles(samples)
+    } else {
+        None
+    };
+    drop(workers);
 
     let frames_total: u64 = runs.iter().map(|r| r.worker.frames_out).sum();
     let mut stages = serde_json::Map::new();
@@ -378,10 +490,37 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             table.push((stage, p));
         }
     }
+    let stage_p50 = |name: &str| {
+        table
+            .iter()
+            .find(|(stage, _)| *stage == name)
+            .map_or(0.0, |(_, p)| p.p50_ms)
+    };
+    let (end_to_end_ms, inference_ms) = (stage_p50("end_to_end"), stage_p50("inference"));
+    let outside_model_ms = (end_to_end_ms - inference_ms).max(0.0);
+    let stage_sum_ms: f64 = ["handoff", "preprocess", "postprocess", "cloud", "publish"]
+        .iter()
+        .map(|stage| stage_p50(stage))
+        .sum();
     let per_frame = |count: u64| count as f64 / frames_total.max(1) as f64;
     let fps = frames_total as f64 / elapsed.as_secs_f64() / cameras as f64;
+    let per_camera: Vec<serde_json::Value> = runs.iter_mut().map(camera_summary).collect();
     let expected_deliveries = frames_total * args.subscribers as u64;
     let delivered: u64 = runs.iter().map(|r| r.delivered).sum();
+    let reference = bare.map(|bare| {
+        let frame_ms = 1e3 / fps.max(f64::MIN_POSITIVE);
+        json!({
+            "p50_ms": bare.p50_ms,
+            "p95_ms": bare.p95_ms,
+            "p99_ms": bare.p99_ms,
+            "samples": bare.samples,
+            "service_over_bare": {
+                "end_to_end": end_to_end_ms / bare.p50_ms,
+                "inference": inference_ms / bare.p50_ms,
+                "frame_time": frame_ms / bare.p50_ms,
+            },
+        })
+    });
     let report = json!({
         "frames": frames_total,
         "cameras": cameras,
@@ -389,11 +528,17 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         "warmup_frames": args.warmup,
         "source": args.source,
         "pacing": match args.pacing { PacingArg::Max => "max", PacingArg::Realtime => "realtime" },
+        "lock_step": lock_stepped == cameras,
+        "preloaded_frames": preloaded_frames,
         "backend": backend,
         "model": model_id,
+        "network_width": config.model.network_width,
+        "network_height": config.model.network_height,
         "threads": config.model.threads,
+        "threads_per_worker": model_settings.threads,
         "elapsed_s": elapsed.as_secs_f64(),
         "fps": fps,
+        "per_camera": per_camera,
         "cpu_ms_per_frame": cpu_ns as f64 / 1e6 / frames_total.max(1) as f64,
         "peak_rss_bytes": peak_rss_bytes(),
         "shared_memory_bytes": shared_memory_bytes,
@@ -405,6 +550,12 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         "deliveries_expected": expected_deliveries,
         "deliveries_received": delivered,
         "subscriber_lost": runs.iter().map(|r| r.subscriber_lost).sum::<u64>(),
+        "outside_model": {
+            "ms": outside_model_ms,
+            "share_of_end_to_end": outside_model_ms / end_to_end_ms.max(f64::MIN_POSITIVE),
+            "stage_sum_ms": stage_sum_ms,
+        },
+        "reference": reference,
         "stages": stages,
     });
     print_table(&report, &table);
@@ -414,6 +565,64 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// One camera's line of the report.
+fn camera_summary(run: &mut CameraRun) -> serde_json::Value {
+    let p50 = |samples: Vec<u64>| percentiles(samples).map(|p| p.p50_ms);
+    json!({
+        "camera": run.camera,
+        "frames": run.worker.frames_out,
+        "fps": run.worker.frames_out as f64 / run.elapsed.as_secs_f64().max(f64::MIN_POSITIVE),
+        "inference_p50_ms": p50(stage_samples(run, "inference")),
+        "end_to_end_p50_ms": p50(stage_samples(run, "end_to_end")),
+        "frames_skipped": run.worker.skipped,
+        "deliveries_received": run.delivered,
+    })
+}
+
+/// Times each worker's runner bare: `warmup` runs, then `frames` timed runs, the cameras side
+/// by side (as their workers ran) from a common start. Returns every run's time in ns.
+fn time_bare_runtime(
+    workers: &mut [InferenceWorker],
+    warmup: u64,
+    frames: u64,
+) -> anyhow::Result<Vec<u64>> {
+    let start = Barrier::new(workers.len());
+    std::thread::scope(|scope| {
+        let threads: Vec<_> = workers
+            .iter_mut()
+            .map(|worker| {
+                let start = &start;
+                scope.spawn(move || -> anyhow::Result<Vec<u64>> {
+                    let camera = worker.camera.clone();
+                    let runner = worker.estimator.runner_mut();
+                    let warm = (0..warmup).try_for_each(|_| runner.run().map(|_| ()));
+                    // Every thread meets here, failed or not, so none waits for ever.
+                    start.wait();
+                    warm.with_context(|| format!("camera `{camera}`: bare runtime"))?;
+                    let mut samples = Vec::with_capacity(frames as usize);
+                    for _ in 0..frames {
+                        let started = Instant::now();
+                        runner
+                            .run()
+                            .with_context(|| format!("camera `{camera}`: bare runtime"))?;
+                        samples.push(started.elapsed().as_nanos() as u64);
+                    }
+                    Ok(samples)
+                })
+            })
+            .collect();
+        let mut samples = Vec::new();
+        for thread in threads {
+            samples.extend(
+                thread
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("a bare runtime thread panicked"))??,
+            );
+        }
+        Ok(samples)
+    })
 }
 
 /// The capture loop, stepped here so that its thread's allocations are counted from the end of
@@ -432,7 +641,7 @@ fn run_capture(
         match capture.step(&mut state) {
             CaptureStep::Sent | CaptureStep::Rewound | CaptureStep::Reconnecting => {}
             CaptureStep::Failed { retry_in } => std::thread::sleep(retry_in),
-            CaptureStep::Ended => break,
+            CaptureStep::Ended | CaptureStep::Unwanted => break,
         }
     }
     let (allocations, frames) = measured_from
@@ -499,9 +708,48 @@ fn print_table(report: &serde_json::Value, table: &[(&str, Percentiles)]) {
         report["large_allocs_per_frame_outside_runtime"].as_f64().unwrap_or(0.0),
     );
     println!(
-        "frames skipped by the worker (latest wins) {}, deliveries {}/{}",
-        report["frames_skipped"], report["deliveries_received"], report["deliveries_expected"]
+        "frames skipped by the worker {} ({}), deliveries {}/{}",
+        report["frames_skipped"],
+        if report["lock_step"].as_bool() == Some(true) {
+            "lock-step: every frame is wanted"
+        } else {
+            "latest frame wins"
+        },
+        report["deliveries_received"],
+        report["deliveries_expected"]
     );
+    if let Some(cameras) = report["per_camera"].as_array().filter(|c| c.len() > 1) {
+        for camera in cameras {
+            println!(
+                "camera {:<8} {:>8.3} fps, inference p50 {:.3} ms, end to end p50 {:.3} ms, skipped {}",
+                camera["camera"].as_str().unwrap_or("?"),
+                camera["fps"].as_f64().unwrap_or(0.0),
+                camera["inference_p50_ms"].as_f64().unwrap_or(f64::NAN),
+                camera["end_to_end_p50_ms"].as_f64().unwrap_or(f64::NAN),
+                camera["frames_skipped"],
+            );
+        }
+    }
+    let outside = &report["outside_model"];
+    println!(
+        "outside the model: {:.3} ms of the end-to-end p50 ({:.2} %; stages around it sum to {:.3} ms)",
+        outside["ms"].as_f64().unwrap_or(f64::NAN),
+        100.0 * outside["share_of_end_to_end"].as_f64().unwrap_or(f64::NAN),
+        outside["stage_sum_ms"].as_f64().unwrap_or(f64::NAN),
+    );
+    let reference = &report["reference"];
+    if !reference.is_null() {
+        let ratio = &reference["service_over_bare"];
+        println!(
+            "bare runtime p50 {:.3} ms (p95 {:.3}, {} runs); service/bare: end to end {:.3}x, inference {:.3}x, frame time {:.3}x",
+            reference["p50_ms"].as_f64().unwrap_or(f64::NAN),
+            reference["p95_ms"].as_f64().unwrap_or(f64::NAN),
+            reference["samples"],
+            ratio["end_to_end"].as_f64().unwrap_or(f64::NAN),
+            ratio["inference"].as_f64().unwrap_or(f64::NAN),
+            ratio["frame_time"].as_f64().unwrap_or(f64::NAN),
+        );
+    }
 }
 
 /// What a subscriber thread received: (depth sequence, capture -> receive ns) per depth map,

@@ -12,11 +12,15 @@ use anyhow::{bail, Context};
 use clap::Args;
 use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::camera::RayTable;
+use fisheye_depth::capture::memory::MemoryLoop;
 use fisheye_depth::capture::retry::RetrySettings;
 use fisheye_depth::capture::v4l2::V4l2Settings;
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::DepthEstimator;
-use fisheye_depth::pipeline::{calibration_message, CaptureLoop, InferenceWorker, Pacing};
+use fisheye_depth::pipeline::{
+    calibration_message, lock_step, threads_per_worker, CaptureGate, CaptureLoop,
+    InferenceWorker, Pacing, WorkerGate,
+};
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode};
 
 use super::infer::{load_config, warn_if_untrained, BackendFlag};
@@ -68,6 +72,10 @@ pub struct ModelArgs {
     pub cloud_stride: Option<u32>,
 }
 
+/// The synthetic camera renders this many frames (about 2 s at its 30 fps) once and then loops
+/// them from memory: rendering a frame costs more than its period, and the model needs the cores.
+const SYNTHETIC_LOOP_FRAMES: usize = 64;
+
 #[derive(Debug, Args)]
 pub struct RunArgs {
     #[command(flatten)]
@@ -76,6 +84,11 @@ pub struct RunArgs {
     pub source: SourceArgs,
     #[command(flatten)]
     pub model: ModelArgs,
+    /// Turn every frame into depth: each camera's source waits for its worker (lock-step)
+    /// instead of the worker taking the newest frame and skipping the rest. For recordings and
+    /// the synthetic camera; a live camera does not wait and is refused.
+    #[arg(long)]
+    pub every_frame: bool,
 }
 
 #[derive(Debug, Args)]
@@ -98,25 +111,32 @@ pub struct InferWorkerArgs {
 }
 
 pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
-    serve(&args.service, Some(&args.source), Some((&args.model, None)))
+    serve(
+        &args.service,
+        Some(&args.source),
+        Some((&args.model, None)),
+        args.every_frame,
+    )
 }
 
 pub fn capture(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
-    serve(&args.service, Some(&args.source), None)
+    serve(&args.service, Some(&args.source), None, false)
 }
 
 pub fn infer_worker(args: &InferWorkerArgs) -> anyhow::Result<ExitCode> {
-    serve(&args.service, None, Some((&args.model, args.frames)))
+    serve(&args.service, None, Some((&args.model, args.frames)), false)
 }
 
 /// The threads of one daemon process: capture threads when `source` is given, inference workers
-/// when `model` is (with a limit on their outputs).
+/// when `model` is (with a limit on their outputs); `every_frame` lock-steps each camera's two
+/// (both must be in this process).
 // One straight sequence: config, signals, node, then per camera its threads.
 #[allow(clippy::too_many_lines)]
 fn serve(
     service: &ServiceArgs,
     source: Option<&SourceArgs>,
     model: Option<(&ModelArgs, Option<u64>)>,
+    every_frame: bool,
 ) -> anyhow::Result<ExitCode> {
     let model_args = model.map(|(args, _)| args);
     let mut config = load_config(
@@ -155,6 +175,18 @@ fn serve(
     let mut settings = config.streams.clone();
     settings.node_name = format!("fisheye-depth-{role}-{}", std::process::id());
     let node = Arc::new(StreamNode::new(settings).context("cannot start the iceoryx2 node")?);
+    // The cameras' workers run side by side and share the runtime's thread budget, so that
+    // together they do not oversubscribe the cores.
+    let worker_threads = threads_per_worker(config.model.threads, config.cameras.len());
+    if model.is_some() && config.cameras.len() > 1 {
+        tracing::info!(
+            cameras = config.cameras.len(),
+            threads = config.model.threads,
+            threads_per_worker = worker_threads,
+            "the cameras' workers share the runtime threads"
+        );
+    }
+    config.model.threads = worker_threads;
     let mut threads = Vec::new();
     for (index, camera) in config.cameras.iter().enumerate() {
         let spec = CameraStreamSpec {
@@ -166,6 +198,12 @@ fn serve(
         };
         // Without a capture thread here, the worker must not wait for one to finish.
         let capture_done = Arc::new(AtomicBool::new(false));
+        let (capture_gate, worker_gate) = if every_frame {
+            let (capture, worker) = lock_step();
+            (Some(capture), Some(worker))
+        } else {
+            (None, None)
+        };
         if let Some(source_args) = source {
             let configured = config.sources.get(index).and_then(Option::as_ref);
             let capture = capture_loop(
@@ -176,6 +214,7 @@ fn serve(
                 config.source_retry,
                 source_args,
                 index,
+                capture_gate,
             )?;
             let (stop, done, name) = (
                 Arc::clone(&stop),
@@ -193,7 +232,8 @@ fn serve(
             );
         }
         if let Some((_, max_frames)) = model {
-            let worker = inference_worker(&node, &spec, camera, &config, max_frames)?;
+            let worker =
+                inference_worker(&node, &spec, camera, &config, max_frames, worker_gate)?;
             let (stop, name) = (Arc::clone(&stop), spec.camera.clone());
             threads.push(
                 std::thread::Builder::new()
@@ -231,6 +271,8 @@ fn serve(
     Ok(ExitCode::SUCCESS)
 }
 
+// The camera's whole set-up, each piece named.
+#[allow(clippy::too_many_arguments)]
 fn capture_loop(
     node: &StreamNode,
     spec: &CameraStreamSpec,
@@ -239,15 +281,29 @@ fn capture_loop(
     source_retry: RetrySettings,
     args: &SourceArgs,
     index: usize,
+    gate: Option<CaptureGate>,
 ) -> anyhow::Result<CaptureLoop> {
     // The source first: a missing camera fails before shared memory is set up.
     let seed = args.seed + index as u64;
-    let source = match (&args.source, configured) {
-        (Some(spec), _) => source::open(spec, &camera.model, configured, source_retry, None, seed)?,
+    let name = match (&args.source, configured) {
+        (Some(name), _) => name.as_str(),
+        (None, Some(_)) => "",
+        (None, None) => "synthetic",
+    };
+    let mut source = match (&args.source, configured) {
         (None, Some(settings)) => source::open_device(settings, &camera.model, None)
             .with_context(|| format!("camera `{}`", camera.name))?,
-        (None, None) => source::open("synthetic", &camera.model, None, source_retry, None, seed)?,
+        _ => source::open(name, &camera.model, configured, source_retry, None, seed)?,
     };
+    if name.starts_with("synthetic") {
+        source = Box::new(MemoryLoop::new(source, SYNTHETIC_LOOP_FRAMES));
+    }
+    if gate.is_some() && source.is_live() {
+        bail!(
+            "camera `{}`: --every-frame is for recordings and the synthetic camera; a live camera does not wait for the worker",
+            camera.name
+        );
+    }
     let publishers = node
         .capture_publishers(spec)
         .with_context(|| format!("camera `{}`", camera.name))?;
@@ -265,6 +321,7 @@ fn capture_loop(
         repeat: args.repeat,
         max_frames: args.frames,
         source_retry,
+        gate,
     })
 }
 
@@ -274,6 +331,7 @@ fn inference_worker(
     camera: &RigCamera,
     config: &Config,
     max_frames: Option<u64>,
+    gate: Option<WorkerGate>,
 ) -> anyhow::Result<InferenceWorker> {
     let publishers = node
         .depth_publishers(spec)
@@ -290,5 +348,6 @@ fn inference_worker(
         cloud: publishers.cloud,
         cloud_stride: config.cloud_stride,
         max_frames,
+        gate,
     })
 }

@@ -301,6 +301,12 @@ impl DepthEstimator {
         self.runner.as_ref()
     }
 
+    /// The runner itself, e.g. to time it bare on the input of the last frame (`bench
+    /// --reference`).
+    pub fn runner_mut(&mut self) -> &mut dyn DepthRunner {
+        self.runner.as_mut()
+    }
+
     /// The camera as the network sees it (resized or cropped intrinsics).
     pub fn network_camera(&self) -> &KannalaBrandt {
         self.preprocessor.network_camera()

@@ -1,8 +1,11 @@
 //! The daemon's threads: per camera a capture loop (source -> loaned frame sample -> send) and an
 //! inference worker (newest frame -> depth written into a loaned depth sample -> cloud written
 //! into a loaned cloud sample -> send). Capture never waits for inference: the worker always
-//! takes the newest frame and the skipped ones are counted.
+//! takes the newest frame and the skipped ones are counted. The exception is lock-step
+//! ([`lock_step`]), for benchmarks and replays where every frame is wanted: there the capture
+//! loop sends a frame only when the worker asks for one.
 
+mod lock_step;
 mod stats;
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -21,6 +24,7 @@ use crate::publish::{
     CalibrationPublisher, CloudPublisher, DepthPublisher, FramePublisher, StreamNode,
 };
 
+pub use lock_step::{lock_step, CaptureGate, WorkerGate};
 pub use stats::{LatencyWindow, StageStats};
 
 /// How the capture loop paces a source that is not a live camera.
@@ -36,6 +40,13 @@ pub enum Pacing {
 pub const STATS_INTERVAL: Duration = Duration::from_secs(5);
 /// How long the worker waits for a frame before checking whether to stop.
 const WORKER_WAIT: Duration = Duration::from_millis(100);
+
+/// Runtime threads for each of `workers` inference workers sharing a budget of `threads`
+/// (`model.threads`): the cameras' workers run side by side, so each gets its share and together
+/// they do not oversubscribe the cores (at least one each).
+pub fn threads_per_worker(threads: usize, workers: usize) -> usize {
+    (threads / workers.max(1)).max(1)
+}
 
 /// CLOCK_MONOTONIC in nanoseconds: system-wide, so latencies hold across processes.
 pub fn monotonic_ns() -> u64 {
@@ -95,6 +106,9 @@ pub struct CaptureLoop {
     pub max_frames: Option<u64>,
     /// The waits after a failure (`[capture]` retry); frames flowing again start it over.
     pub source_retry: RetrySettings,
+    /// Lock-step with the worker: each frame is sent only when the worker asks for it (`None`:
+    /// frames go out as the source and pacing give them).
+    pub gate: Option<CaptureGate>,
 }
 
 /// What one capture step did.
@@ -110,6 +124,8 @@ pub enum CaptureStep {
     Reconnecting,
     /// The source has no more frames.
     Ended,
+    /// Lock-step: the worker is gone, so no frame will be wanted again.
+    Unwanted,
 }
 
 /// What the capture loop keeps between steps.
@@ -138,7 +154,7 @@ impl CaptureLoop {
                 CaptureStep::Rewound if rewound_without_frame => break,
                 CaptureStep::Rewound => rewound_without_frame = true,
                 CaptureStep::Reconnecting => {}
-                CaptureStep::Ended => break,
+                CaptureStep::Ended | CaptureStep::Unwanted => break,
             }
         }
         state.report
@@ -177,8 +193,8 @@ impl CaptureLoop {
         CaptureStep::Failed { retry_in }
     }
 
-    /// One frame: loan a sample, let the source write the pixels straight into it, stamp the
-    /// header, pace, send.
+    /// One frame: loan a sample, let the source write the pixels straight into it, pace (and
+    /// under lock-step wait until the worker asks), stamp the header, send.
     pub fn step(&mut self, state: &mut CaptureState) -> CaptureStep {
         let mut loan = match self.frames.loan() {
             Ok(loan) => loan,
@@ -211,6 +227,10 @@ impl CaptureLoop {
                 std::thread::sleep(wait);
             }
         }
+        // The frame is ready; it is stamped when it goes, so the wait is not counted as latency.
+        if self.gate.as_ref().is_some_and(|gate| !gate.wait_until_wanted()) {
+            return CaptureStep::Unwanted;
+        }
         *loan.header_mut() = FrameHeader {
             // A live device stamps the frame at capture (same clock); others are stamped now.
             capture_timestamp_monotonic_ns: if live {
@@ -228,6 +248,9 @@ impl CaptureLoop {
         };
         if let Err(error) = loan.send() {
             return self.failed(state, "cannot send a frame", &error);
+        }
+        if let Some(gate) = &self.gate {
+            gate.released();
         }
         // Late subscribers get the calibration from the history on the next connection update.
         if let Err(error) = self.calibration.deliver_history() {
@@ -271,6 +294,9 @@ pub struct InferenceWorker {
     pub cloud_stride: u32,
     /// Stop after this many depth maps (`None`: until `stop`).
     pub max_frames: Option<u64>,
+    /// Lock-step with the capture loop: the worker asks for each frame and takes every frame in
+    /// order (`None`: it takes the newest and counts the skipped ones).
+    pub gate: Option<WorkerGate>,
 }
 
 /// What one worker step did.
@@ -327,6 +353,9 @@ impl InferenceWorker {
         }
         let stats = frames.stats();
         report.skipped = stats.skipped + stats.lost;
+        if let Some(gate) = &self.gate {
+            gate.close();
+        }
         report
     }
 
@@ -337,16 +366,28 @@ impl InferenceWorker {
         self.node.frame_subscriber(&self.camera)
     }
 
-    /// Waits up to `wait` for the newest frame, turns it into depth and a cloud written straight
-    /// into loaned samples, and sends them.
+    /// Waits up to `wait` for the newest frame (under lock-step: asks for the next one and takes
+    /// it), turns it into depth and a cloud written straight into loaned samples, and sends them.
     pub fn step(
         &mut self,
         frames: &mut fisheye_depth_client::FrameSubscriber,
         wait: Duration,
         report: &mut WorkerReport,
     ) -> WorkerStep {
-        let frame = match frames.recv_latest(wait) {
-            Ok(Some(frame)) => frame,
+        let received = match &self.gate {
+            Some(gate) => {
+                gate.want_next();
+                frames.recv(wait)
+            }
+            None => frames.recv_latest(wait),
+        };
+        let frame = match received {
+            Ok(Some(frame)) => {
+                if let Some(gate) = &self.gate {
+                    gate.took();
+                }
+                frame
+            }
             Ok(None) => return WorkerStep::Idle,
             Err(error) => {
                 report.errors += 1;

@@ -1,9 +1,34 @@
-//! `bench --json` on a short synthetic run: every field is there with a plausible value. No
-//! assertion on speed: timing is what the command reports, not what tests check.
+//! `bench --json` on short synthetic runs: every field is there with a plausible value, every
+//! frame becomes a depth map (lock-step), the bare runtime is timed beside the service, and a
+//! stereo config reports each camera. No assertion on speed: timing is what the command
+//! reports, not what tests check.
 
+use std::path::Path;
 use std::process::Command;
 
-use crate::common::repo_path;
+use crate::common::{repo_path, tiny_model};
+
+/// Runs `bench` with the tiny student and `args`, returning the table and the JSON report.
+fn bench(args: &[&str], json: &Path) -> (String, serde_json::Value) {
+    let output = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"))
+        .arg("bench")
+        .args(args)
+        .arg("--model")
+        .arg(tiny_model())
+        .arg("--json")
+        .arg(json)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("bench runs");
+    assert!(
+        output.status.success(),
+        "bench failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let report =
+        serde_json::from_str(&std::fs::read_to_string(json).expect("json written")).expect("json");
+    (String::from_utf8_lossy(&output.stdout).into_owned(), report)
+}
 
 #[test]
 fn bench_json_holds_every_field_with_plausible_values() {
@@ -39,6 +64,16 @@ fn bench_json_holds_every_field_with_plausible_values() {
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("json written")).expect("json");
     assert_eq!(report["frames"], 4);
+    // Rendered before timing, then replayed in lock-step: no frame rendered only to be skipped.
+    assert_eq!(report["preloaded_frames"], 5);
+    assert_eq!(report["lock_step"], true);
+    assert_eq!(report["frames_skipped"], 0);
+    assert_eq!(report["per_camera"][0]["frames"], 4);
+    assert!(report["reference"].is_null(), "no --reference, no bare timing");
+    let share = report["outside_model"]["share_of_end_to_end"]
+        .as_f64()
+        .expect("outside_model.share_of_end_to_end");
+    assert!((0.0..=1.0).contains(&share), "share {share}");
     assert_eq!(report["deliveries_expected"], 8);
     assert_eq!(
         report["deliveries_received"], 8,
@@ -88,5 +123,64 @@ fn bench_json_holds_every_field_with_plausible_values() {
     assert!(
         report["stages"]["end_to_end"]["p50_ms"].as_f64()
             >= report["stages"]["inference"]["p50_ms"].as_f64()
+    );
+}
+
+#[test]
+fn bench_reference_times_the_bare_runtime_in_the_same_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (table, report) = bench(
+        &["--frames", "3", "--warmup", "1", "--reference"],
+        &dir.path().join("bench.json"),
+    );
+    assert!(table.contains("service/bare"), "{table}");
+    let reference = &report["reference"];
+    assert_eq!(reference["samples"], 3, "{reference}");
+    let bare_ms = reference["p50_ms"].as_f64().expect("reference.p50_ms");
+    assert!(bare_ms > 0.0 && bare_ms.is_finite(), "{bare_ms}");
+    for ratio in ["end_to_end", "inference", "frame_time"] {
+        let value = reference["service_over_bare"][ratio]
+            .as_f64()
+            .unwrap_or_else(|| panic!("service_over_bare.{ratio}: {reference}"));
+        assert!(value > 0.0 && value.is_finite(), "{ratio} = {value}");
+    }
+}
+
+#[test]
+fn bench_on_a_stereo_config_reports_every_camera() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = repo_path("configs/glasses.toml");
+    let (table, report) = bench(
+        &[
+            "--config",
+            config.to_str().expect("utf-8 path"),
+            "--frames",
+            "3",
+            "--warmup",
+            "1",
+        ],
+        &dir.path().join("bench.json"),
+    );
+    assert_eq!(report["cameras"], 2);
+    assert_eq!(report["frames"], 6);
+    assert_eq!(report["frames_skipped"], 0);
+    // Two workers share the two default runtime threads instead of taking two each.
+    assert_eq!(report["threads"], 2);
+    assert_eq!(report["threads_per_worker"], 1);
+    let cameras = report["per_camera"].as_array().expect("per_camera");
+    let names: Vec<&str> = cameras
+        .iter()
+        .map(|camera| camera["camera"].as_str().expect("name"))
+        .collect();
+    assert_eq!(names, ["cam0", "cam1"]);
+    for camera in cameras {
+        assert_eq!(camera["frames"], 3, "{camera}");
+        assert_eq!(camera["deliveries_received"], 3, "{camera}");
+        let fps = camera["fps"].as_f64().expect("fps");
+        assert!(fps > 0.0 && fps.is_finite(), "{camera}");
+    }
+    assert!(
+        table.contains("camera cam0") && table.contains("camera cam1"),
+        "{table}"
     );
 }

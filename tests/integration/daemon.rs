@@ -350,3 +350,76 @@ fn a_late_subscriber_gets_the_calibration_at_once() {
         "calibration line: {text}"
     );
 }
+
+#[test]
+fn both_cameras_of_a_stereo_config_get_depth() {
+    let prefix = unique_prefix("daemon-stereo");
+    let client = Client::new(&prefix).expect("client");
+    let mut left = client.depth("cam0").expect("cam0 depth subscriber");
+    let mut right = client.depth("cam1").expect("cam1 depth subscriber");
+    let mut daemon = binary()
+        .args(["run", "--prefix", &prefix])
+        .arg("--config")
+        .arg(repo_path("configs/glasses.toml"))
+        .arg("--model")
+        .arg(tiny_model())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("daemon starts");
+    // Both workers share the cores; each camera keeps getting depth, not one starving the other.
+    for round in 0..2 {
+        for (name, depth) in [("cam0", &mut left), ("cam1", &mut right)] {
+            let sequences = receive_depth(depth, 2);
+            assert_eq!(sequences.len(), 2, "{name}: depth in round {round}");
+            assert_consecutive(name, &sequences);
+        }
+    }
+    signal(&daemon, "-TERM");
+    assert!(daemon.wait().expect("daemon exits").success());
+}
+
+#[test]
+fn every_frame_of_a_recording_becomes_depth_with_every_frame() {
+    const FRAMES: u64 = 12;
+    let prefix = unique_prefix("daemon-every-frame");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let recording = dir.path().join("cam0.y8");
+    let pixels: Vec<u8> = (0..FRAMES)
+        .flat_map(|frame| std::iter::repeat_n(40 + frame as u8 * 10, 640 * 400))
+        .collect();
+    std::fs::write(&recording, pixels).expect("raw recording");
+    let client = Client::new(&prefix).expect("client");
+    let mut depth = client.depth("cam0").expect("depth subscriber");
+    // As fast as the source gives frames, which would make a latest-wins worker skip most.
+    let daemon = binary()
+        .args(["run", "--prefix", &prefix, "--max-rate", "--every-frame"])
+        .arg("--source")
+        .arg(&recording)
+        .arg("--model")
+        .arg(tiny_model())
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("daemon starts");
+    let mut frame_sequences = Vec::new();
+    let started = Instant::now();
+    while started.elapsed() < DEADLINE && frame_sequences.last() != Some(&(FRAMES - 1)) {
+        if let Some(message) = depth.recv(Duration::from_millis(100)).expect("receive") {
+            frame_sequences.push(message.header().frame_sequence);
+        }
+    }
+    let output = daemon.wait_with_output().expect("daemon exits");
+    let log = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "daemon failed: {log}");
+    assert_consecutive("depth of the recording's frames", &frame_sequences);
+    assert_eq!(frame_sequences.last(), Some(&(FRAMES - 1)), "{log}");
+    let stopped = log
+        .lines()
+        .find(|line| line.contains("inference stopped"))
+        .unwrap_or_else(|| panic!("no `inference stopped` line: {log}"));
+    assert!(
+        stopped.contains(&format!("frames_out={FRAMES}")) && stopped.contains("skipped=0"),
+        "{stopped}"
+    );
+}
