@@ -10,15 +10,15 @@ use std::time::Duration;
 
 use fisheye_depth::allocations::{thread_counts, AllocationCounts, CountingAllocator};
 use fisheye_depth::camera::RayTable;
-use fisheye_depth::capture::retry::RetrySettings;
 use fisheye_depth::capture::memory::MemoryLoop;
+use fisheye_depth::capture::retry::RetrySettings;
 use fisheye_depth::capture::synthetic::SyntheticSource;
 use fisheye_depth::capture::FrameSource;
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::{AllocationCountedRunner, DepthEstimator, TractRunner};
 use fisheye_depth::pipeline::{
-    calibration_message, lock_step, CaptureGate, CaptureLoop, CaptureStep, InferenceWorker,
-    Pacing, WorkerReport, WorkerStep,
+    calibration_message, lock_step, CaptureGate, CaptureLoop, CaptureStep, InferenceWorker, Pacing,
+    WorkerReport, WorkerStep,
 };
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode, StreamSettings};
 use fisheye_depth::synth::{Condition, SynthSettings};

@@ -142,7 +142,9 @@ impl FrameSource for MemoryLoop {
             return Ok(Next::EndOfStream);
         }
         let index = self.next;
-        pixels.copy_from_slice(&self.pixels[index * self.frame_bytes..(index + 1) * self.frame_bytes]);
+        pixels.copy_from_slice(
+            &self.pixels[index * self.frame_bytes..(index + 1) * self.frame_bytes],
+        );
         let (sequence_span, duration_ns) = self.loop_span();
         let stored = self.metas[index];
         let meta = FrameMeta {
@@ -214,7 +216,12 @@ mod tests {
         }
     }
 
-    fn source(count: u64) -> (Box<dyn FrameSource>, std::sync::Arc<std::sync::atomic::AtomicU64>) {
+    fn source(
+        count: u64,
+    ) -> (
+        Box<dyn FrameSource>,
+        std::sync::Arc<std::sync::atomic::AtomicU64>,
+    ) {
         let reads = std::sync::Arc::default();
         let source = Counting {
             count,

@@ -195,7 +195,11 @@ fn bench_source(
         .fill()
         .with_context(|| format!("camera `{}`: cannot preload the source", camera.name))?;
     if stored == 0 {
-        bail!("camera `{}`: the source `{}` has no frames", camera.name, args.source);
+        bail!(
+            "camera `{}`: the source `{}` has no frames",
+            camera.name,
+            args.source
+        );
     }
     tracing::info!(
         camera = %camera.name,

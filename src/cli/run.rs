@@ -18,8 +18,8 @@ use fisheye_depth::capture::v4l2::V4l2Settings;
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{
-    calibration_message, lock_step, threads_per_worker, CaptureGate, CaptureLoop,
-    InferenceWorker, Pacing, WorkerGate,
+    calibration_message, lock_step, threads_per_worker, CaptureGate, CaptureLoop, InferenceWorker,
+    Pacing, WorkerGate,
 };
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode};
 
@@ -237,8 +237,7 @@ fn serve(
             );
         }
         if let Some((_, max_frames)) = model {
-            let worker =
-                inference_worker(&node, &spec, camera, &config, max_frames, worker_gate)?;
+            let worker = inference_worker(&node, &spec, camera, &config, max_frames, worker_gate)?;
             let (stop, name) = (Arc::clone(&stop), spec.camera.clone());
             threads.push(
                 std::thread::Builder::new()

@@ -228,7 +228,11 @@ impl CaptureLoop {
             }
         }
         // The frame is ready; it is stamped when it goes, so the wait is not counted as latency.
-        if self.gate.as_ref().is_some_and(|gate| !gate.wait_until_wanted()) {
+        if self
+            .gate
+            .as_ref()
+            .is_some_and(|gate| !gate.wait_until_wanted())
+        {
             return CaptureStep::Unwanted;
         }
         *loan.header_mut() = FrameHeader {

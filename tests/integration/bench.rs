@@ -69,7 +69,10 @@ fn bench_json_holds_every_field_with_plausible_values() {
     assert_eq!(report["lock_step"], true);
     assert_eq!(report["frames_skipped"], 0);
     assert_eq!(report["per_camera"][0]["frames"], 4);
-    assert!(report["reference"].is_null(), "no --reference, no bare timing");
+    assert!(
+        report["reference"].is_null(),
+        "no --reference, no bare timing"
+    );
     let share = report["outside_model"]["share_of_end_to_end"]
         .as_f64()
         .expect("outside_model.share_of_end_to_end");

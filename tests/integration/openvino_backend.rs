@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use fisheye_depth::camera::{KannalaBrandt, RayTable};
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::{
-    input_size_of, load_runner, Backend, DepthEstimator, DepthRunner, InputChannels, ModelError, OpenvinoRunner,
-    OpenvinoSettings, OrtRunner, OrtSettings,
+    input_size_of, load_runner, Backend, DepthEstimator, DepthRunner, InputChannels, ModelError,
+    OpenvinoRunner, OpenvinoSettings, OrtRunner, OrtSettings,
 };
 
 use crate::common::{repo_path, SeededRng};
