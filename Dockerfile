@@ -5,12 +5,12 @@ FROM rust:1.89-bookworm AS build
 RUN apt-get update && apt-get install -y --no-install-recommends libclang-dev && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
-RUN cargo build --release --locked --bin fisheye-depth
+RUN cargo build --profile dist --locked --bin fisheye-depth
 
 FROM debian:bookworm-slim
 RUN apt-get update && apt-get install -y --no-install-recommends ca-certificates && rm -rf /var/lib/apt/lists/* \
     && useradd --system --create-home --groups video fisheye
-COPY --from=build /src/target/release/fisheye-depth /usr/local/bin/fisheye-depth
+COPY --from=build /src/target/dist/fisheye-depth /usr/local/bin/fisheye-depth
 COPY configs /etc/fisheye-depth/configs
 COPY models /opt/fisheye-depth/models
 USER fisheye

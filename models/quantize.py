@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Static int8 quantization of a depth student (QDQ, per-channel), calibrated on synthetic frames.
 
-    python models/quantize.py --model models/student-r18-synthetic.onnx \
-        --out models/student-r18-synthetic.int8.onnx --frames CAL/normal CAL/low-light ...
+    python models/quantize.py --model models/student-r18-320x192.onnx \
+        --out models/student-r18-320x192.int8.onnx --frames CAL/normal CAL/low-light ...
 
 Each `--frames` item is a `fisheye-depth synth` output folder (its `mav0/cam*/data/*.png` are
 read and its `dataset.toml` names the condition), a folder of 8-bit PNGs, or one PNG. Instead of

@@ -12,8 +12,9 @@
 # Environment:
 #   BIN        a built fisheye-depth (default: `cargo build --release` with every feature of
 #              Cargo.toml among ort and openvino, binary from $CARGO_TARGET_DIR)
-#   MODEL_640  the 640x384 student (default models/student-r18-synthetic.onnx)
-#   MODEL_320  the 320x192 student (default models/student-r18-synthetic-320x192.onnx)
+#   MODEL_640  a 640x384 student (default models/student-r18-untrained.onnx, which setup.sh
+#              generates: the same network and cost as a trained one)
+#   MODEL_320  the 320x192 student (default models/student-r18-320x192.onnx, the shipped one)
 #   MODEL_<W>x<H>_INT8  a separate int8 model for that size, where precision = "int8" does not
 #              derive it from the fp32 path itself
 #   BACKENDS, PRECISIONS, SIZES  space-separated subsets (defaults: all of the above)
@@ -51,8 +52,8 @@ if [ -z "${BIN:-}" ]; then
         --bin fisheye-depth >&2
     BIN="$CARGO_TARGET_DIR/release/fisheye-depth"
 fi
-model_640="$(realpath -m "${MODEL_640:-models/student-r18-synthetic.onnx}")"
-model_320="$(realpath -m "${MODEL_320:-models/student-r18-synthetic-320x192.onnx}")"
+model_640="$(realpath -m "${MODEL_640:-models/student-r18-untrained.onnx}")"
+model_320="$(realpath -m "${MODEL_320:-models/student-r18-320x192.onnx}")"
 backends="${BACKENDS:-auto tract ort openvino}"
 precisions="${PRECISIONS:-fp32 int8}"
 sizes="${SIZES:-640x384 320x192}"

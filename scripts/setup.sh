@@ -1,8 +1,17 @@
 #!/usr/bin/env bash
-# Installs what the build, the tests and the main command need on a fresh Debian machine, and
-# nothing twice: system packages, the Python environment of the reference scripts, the models.
+# Installs what the build and the main command need on a fresh Debian machine, and nothing twice:
+# system packages, the Python environment of the reference scripts and runtimes, the models.
+#   scripts/setup.sh              what `cargo run --release -- run` needs
+#   scripts/setup.sh --training   also PyTorch (training and its tests; scripts/test.sh asks for it)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+training=0
+for arg in "$@"; do
+    case "$arg" in
+        --training) training=1 ;;
+        *) echo "setup.sh: unknown argument $arg (expected --training)" >&2; exit 2 ;;
+    esac
+done
 
 cache="${FISHEYE_DEPTH_CACHE:-$HOME/.cache/fisheye-depth}"
 mkdir -p "$cache"
@@ -29,8 +38,9 @@ if ! cmp -s scripts/requirements.txt "$venv/requirements.installed"; then
     "$venv/bin/pip" install -q --disable-pip-version-check -r scripts/requirements.txt
     cp scripts/requirements.txt "$venv/requirements.installed"
 fi
-# Training (PyTorch, large: see training/requirements.txt), installed once into the same venv.
-if ! cmp -s training/requirements.txt "$venv/training-requirements.installed"; then
+# Training (PyTorch, large: see training/requirements.txt), installed once into the same venv,
+# only when asked for.
+if ((training)) && ! cmp -s training/requirements.txt "$venv/training-requirements.installed"; then
     "$venv/bin/pip" install -q --disable-pip-version-check -r training/requirements.txt
     cp training/requirements.txt "$venv/training-requirements.installed"
 fi

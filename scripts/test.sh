@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/fisheye-depth/target}"
-./scripts/setup.sh
+./scripts/setup.sh --training
 cargo test --workspace --locked "$@"
 # The training package's tests (CPU, one thread).
 "${FISHEYE_DEPTH_CACHE:-$HOME/.cache/fisheye-depth}/venv/bin/python" -m pytest -q training/tests

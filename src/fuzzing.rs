@@ -108,20 +108,30 @@ fn replay_twice(source: &mut dyn FrameSource, pixels: &mut [u8]) {
     }
 }
 
-/// Text as a calibration file under each name that selects a format family (YAML by content,
-/// JSON, project TOML): detection and parsing give an error or cameras with a valid range.
+/// Text as a calibration file under names of every format family: the format comes from the
+/// content alone, so every name detects the same one; parsing gives an error or cameras with a
+/// valid range.
 ///
 /// # Panics
-/// When a parsed camera has no valid range of incidence angles.
+/// When two names detect different formats, or a parsed camera has no valid range of
+/// incidence angles.
 pub fn calibration_yaml(data: &[u8]) {
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };
-    for name in ["sensor.yaml", "calibration.json", "calibration.toml"] {
-        let path = fuzz_path(name);
-        let Ok(format) = crate::calibration::detect(&path, text) else {
-            continue;
-        };
+    let names = [
+        "sensor.yaml",
+        "calibration.json",
+        "calibration.TOML",
+        "calibration",
+    ];
+    let detected = names.map(|name| crate::calibration::detect(&fuzz_path(name), text).ok());
+    assert!(
+        detected.iter().all(|format| *format == detected[0]),
+        "the file name changed the detected format: {detected:?}"
+    );
+    let path = fuzz_path(names[0]);
+    if let Some(format) = detected[0] {
         if let Ok(rig) = crate::calibration::parse(&path, text, format) {
             assert!(!rig.cameras.is_empty());
             for camera in rig.cameras {

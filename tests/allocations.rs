@@ -18,7 +18,7 @@ use fisheye_depth::config::Config;
 use fisheye_depth::infer::{AllocationCountedRunner, DepthEstimator, TractRunner};
 use fisheye_depth::pipeline::{
     calibration_message, lock_step, CaptureGate, CaptureLoop, CaptureStep, InferenceWorker, Pacing,
-    WorkerReport, WorkerStep,
+    Progress, WorkerReport, WorkerStep,
 };
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode, StreamSettings};
 use fisheye_depth::synth::{Condition, SynthSettings};
@@ -79,6 +79,7 @@ fn capture_loop(
         max_frames: None,
         source_retry: RetrySettings::default(),
         gate,
+        progress: Progress::default(),
     }
 }
 
@@ -161,7 +162,9 @@ fn depth_and_cloud_path(test: &str, source: Box<dyn FrameSource>, lock_stepped: 
     let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures/models/tiny-student.onnx");
     let mut settings = config.model.clone();
-    settings.path = model.clone();
+    settings.path.clone_from(&model);
+    // The tiny student runs at the paper's 640x384, the size the runner below is loaded at.
+    (settings.network_width, settings.network_height) = (640, 384);
     settings.threads = 1;
     // tract allocates its intermediate tensors on every run: counted apart.
     let runner = TractRunner::load(&model, 640, 384, None, 1).expect("tiny model");
@@ -179,6 +182,7 @@ fn depth_and_cloud_path(test: &str, source: Box<dyn FrameSource>, lock_stepped: 
         cloud_stride: 1,
         max_frames: None,
         gate: worker_gate,
+        progress: Progress::default(),
     };
     let mut frames = worker.subscribe().expect("frame subscriber");
     let client = Client::new(&prefix).expect("client");

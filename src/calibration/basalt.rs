@@ -2,7 +2,7 @@
 //! [...], ...}}` with `kb4` cameras, named `cam0`, `cam1`, ... in order.
 
 use glam::{DAffine3, DVec3};
-use serde_yaml::Value;
+use yaml_serde::Value;
 
 use super::fields::{join, Fields};
 use super::{CalibrationError, RigCamera};

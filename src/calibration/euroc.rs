@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use serde_yaml::Value;
+use yaml_serde::Value;
 
 use super::fields::Fields;
 use super::{CalibrationError, RigCamera};

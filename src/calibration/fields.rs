@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use glam::{DAffine3, DMat3, DQuat, DVec3};
-use serde_yaml::Value;
+use yaml_serde::Value;
 
 use super::{is_kannala_brandt_name, CalibrationError, RigCamera};
 use crate::camera::{KannalaBrandt, KannalaBrandtParams};
@@ -132,7 +132,7 @@ impl<'a> Fields<'a> {
             .ok_or_else(|| self.bad(field, "a string", describe(value)))
     }
 
-    /// A finite number. YAML 1.1 spellings of NaN and infinity that `serde_yaml` (YAML 1.2) reads
+    /// A finite number. YAML 1.1 spellings of NaN and infinity that `yaml_serde` (YAML 1.2) reads
     /// as strings, such as OpenCV's `.Nan`, are reported as the non-finite numbers they mean.
     pub fn number(&self, value: &Value, field: &str) -> Result<f64, CalibrationError> {
         const EXPECTED: &str = "a finite number";
@@ -376,7 +376,7 @@ mod tests {
     use super::*;
 
     fn yaml(text: &str) -> Value {
-        serde_yaml::from_str(text).expect("test YAML parses")
+        yaml_serde::from_str(text).expect("test YAML parses")
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! resolution, T_cn_cnm1, T_cam_imu, ...}`, one map per camera.
 
 use glam::DAffine3;
-use serde_yaml::Value;
+use yaml_serde::Value;
 
 use super::fields::{join, Fields};
 use super::{CalibrationError, RigCamera};
@@ -168,7 +168,7 @@ mod tests {
             )
             .expect("writing to a String cannot fail");
         }
-        let document: Value = serde_yaml::from_str(&text).expect("test YAML parses");
+        let document: Value = yaml_serde::from_str(&text).expect("test YAML parses");
         let cameras = read(&document, Fields::new(std::path::Path::new("c.yaml"))).expect("reads");
         let names: Vec<_> = cameras.iter().map(|c| c.name.clone()).collect();
         let expected: Vec<_> = (0..=10).map(|i| format!("cam{i}")).collect();

@@ -1,13 +1,15 @@
-//! Calibration files: the project's own TOML config and the formats headset teams already have
-//! (Kalibr camchain / EuRoC sensor.yaml, OpenCV FileStorage YAML, ROS camera_info YAML, Basalt
-//! JSON), all read into one [`Rig`] of Kannala-Brandt cameras.
+//! Calibration files in the formats headset teams already have (Kalibr camchain / EuRoC
+//! sensor.yaml, OpenCV FileStorage YAML, ROS camera_info YAML, Basalt JSON), all read into one
+//! [`Rig`] of Kannala-Brandt cameras. The format is recognised by the content, never by the
+//! file's name. This module reads calibration formats only: the project's TOML config is read by
+//! `config` (which names calibration files), never from here, so no file can make the two load
+//! each other.
 
 mod basalt;
 mod euroc;
 mod fields;
 mod kalibr;
 mod opencv;
-mod project;
 pub mod report;
 mod ros;
 
@@ -16,10 +18,9 @@ use std::path::{Path, PathBuf};
 
 use glam::DAffine3;
 
-use serde_yaml::Value;
+use yaml_serde::Value;
 
 use crate::camera::{CameraError, KannalaBrandt};
-use crate::config::ConfigError;
 use fields::Fields;
 
 /// One camera read from a calibration file.
@@ -43,8 +44,6 @@ pub struct Rig {
 /// The file formats that calibrations are read from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CalibrationFormat {
-    /// The project's own TOML config (its `[[camera]]` sections).
-    ProjectToml,
     /// A Kalibr camchain YAML (`cam0: {camera_model, intrinsics, ...}`).
     KalibrCamchain,
     /// A EuRoC / ASL `sensor.yaml` of one camera.
@@ -60,7 +59,6 @@ pub enum CalibrationFormat {
 impl CalibrationFormat {
     pub fn name(self) -> &'static str {
         match self {
-            Self::ProjectToml => "fisheye-depth TOML",
             Self::KalibrCamchain => "Kalibr camchain YAML",
             Self::EurocSensor => "EuRoC sensor.yaml",
             Self::OpencvYaml => "OpenCV FileStorage YAML",
@@ -91,6 +89,14 @@ pub enum CalibrationError {
     },
     #[error("{path}: not a calibration format this tool reads ({reason})")]
     UnknownFormat { path: PathBuf, reason: String },
+    #[error(
+        "{path}: a fisheye-depth config (TOML), not a calibration file: expected {expected} \
+         (`config check` reads configs)"
+    )]
+    IsConfig {
+        path: PathBuf,
+        expected: &'static str,
+    },
     #[error("{path}: missing field `{field}` (expected {expected})")]
     MissingField {
         path: PathBuf,
@@ -120,9 +126,6 @@ pub enum CalibrationError {
     },
     #[error("{path}: holds no camera")]
     NoCamera { path: PathBuf },
-    /// The project's own TOML config was refused; its error names the file and field.
-    #[error("{0}")]
-    Config(Box<ConfigError>),
     #[error("{path}: camera `{camera}`: {error}")]
     InvalidCamera {
         path: PathBuf,
@@ -149,10 +152,10 @@ pub fn is_kannala_brandt_name(name: &str) -> bool {
 }
 
 /// What every format reader is told when a file is empty or unknown.
-const FORMATS_READ: &str = "a fisheye-depth TOML, Kalibr camchain, EuRoC sensor.yaml, OpenCV \
-                            FileStorage YAML, ROS camera_info YAML or Basalt JSON file";
+const FORMATS_READ: &str = "a Kalibr camchain, EuRoC sensor.yaml, OpenCV FileStorage YAML, ROS \
+                            camera_info YAML or Basalt JSON file";
 
-/// Reads any supported calibration file, detecting its format from the extension and content.
+/// Reads any supported calibration file, detecting its format from its content.
 pub fn load(path: &Path) -> Result<Rig, CalibrationError> {
     let text = read_text(path)?;
     let format = detect(path, &text)?;
@@ -165,12 +168,10 @@ pub fn load_with_format(path: &Path, format: CalibrationFormat) -> Result<Rig, C
     parse(path, &text, format)
 }
 
-/// Parses calibration text of a known format; `path` names it in errors (and anchors the
-/// relative paths of a TOML config).
+/// Parses calibration text of a known format; `path` names it in errors.
 pub fn parse(path: &Path, text: &str, format: CalibrationFormat) -> Result<Rig, CalibrationError> {
     let fields = Fields::new(path);
     let cameras = match format {
-        CalibrationFormat::ProjectToml => project::read(path, text)?,
         CalibrationFormat::BasaltJson => basalt::read(&parse_json(path, text)?, fields)?,
         CalibrationFormat::KalibrCamchain => kalibr::read(&parse_yaml(path, text)?, fields)?,
         CalibrationFormat::EurocSensor => euroc::read(&parse_yaml(path, text)?, fields)?,
@@ -224,21 +225,18 @@ fn read_text(path: &Path) -> Result<String, CalibrationError> {
     }
 }
 
-/// The format of a file: by extension for TOML and JSON, else by the YAML document's content.
+/// The format of a file, from its content alone (a name such as `rig.TOML` or a `.yaml` holding
+/// JSON changes nothing): JSON is Basalt's; a YAML document is told apart by its keys.
 pub fn detect(path: &Path, text: &str) -> Result<CalibrationFormat, CalibrationError> {
-    let extension = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
-    match extension.as_deref() {
-        Some("toml") => return Ok(CalibrationFormat::ProjectToml),
-        Some("json") => return Ok(CalibrationFormat::BasaltJson),
-        _ => {}
+    let body = text.trim_start_matches('\u{feff}').trim_start();
+    if body.starts_with('{') {
+        return Ok(CalibrationFormat::BasaltJson);
     }
-    // serde_yaml drops `!!` tags on maps, so OpenCV's `!!opencv-matrix` is only seen in the text.
-    let first_line = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
-    if first_line.starts_with("%YAML:") || text.contains("!!opencv-matrix") {
-        return Ok(CalibrationFormat::OpencvYaml);
+    if looks_like_toml_config(text) {
+        return Err(CalibrationError::IsConfig {
+            path: path.to_owned(),
+            expected: FORMATS_READ,
+        });
     }
     let document = parse_yaml(path, text)?;
     let unknown = |reason: String| CalibrationError::UnknownFormat {
@@ -252,8 +250,13 @@ pub fn detect(path: &Path, text: &str) -> Result<CalibrationFormat, CalibrationE
         )));
     };
     let has = |key: &str| map.contains_key(key);
+    // By keys first: a EuRoC sensor.yaml often starts with OpenCV's `%YAML:1.0` line too.
     if has("sensor_type") || has("T_BS") {
         return Ok(CalibrationFormat::EurocSensor);
+    }
+    // yaml_serde drops `!!` tags on maps, so OpenCV's `!!opencv-matrix` is only seen in the text.
+    if text.contains("!!opencv-matrix") {
+        return Ok(CalibrationFormat::OpencvYaml);
     }
     // A Basalt calibration saved under a YAML name (JSON is YAML).
     if has("value0") {
@@ -285,6 +288,15 @@ pub fn detect(path: &Path, text: &str) -> Result<CalibrationFormat, CalibrationE
     )))
 }
 
+/// Whether the text is the project's config: a TOML document with `[[camera]]` tables or one of
+/// its sections. Only the TOML syntax is checked; configs are read by `config`.
+fn looks_like_toml_config(text: &str) -> bool {
+    text.lines().map(str::trim).any(|line| {
+        line.starts_with("[[camera]]")
+            || ["[model]", "[streams]", "[capture]", "[camera.source]"].contains(&line)
+    }) && toml::from_str::<toml::Table>(text).is_ok()
+}
+
 /// Parses YAML, first turning a `%YAML` directive into a comment: OpenCV writes `%YAML:1.0`,
 /// which is not valid YAML, and blanking the line keeps the parser's line numbers right.
 fn parse_yaml(path: &Path, text: &str) -> Result<Value, CalibrationError> {
@@ -293,7 +305,7 @@ fn parse_yaml(path: &Path, text: &str) -> Result<Value, CalibrationError> {
         .map(|line| if line.starts_with("%YAML") { "#" } else { line })
         .collect::<Vec<_>>()
         .join("\n");
-    serde_yaml::from_str(&cleaned).map_err(|error| CalibrationError::Syntax {
+    yaml_serde::from_str(&cleaned).map_err(|error| CalibrationError::Syntax {
         path: path.to_owned(),
         format: "YAML",
         message: error.to_string(),
@@ -309,5 +321,5 @@ fn parse_json(path: &Path, text: &str) -> Result<Value, CalibrationError> {
     };
     let json: serde_json::Value =
         serde_json::from_str(text).map_err(|error| syntax(error.to_string()))?;
-    serde_yaml::to_value(json).map_err(|error| syntax(error.to_string()))
+    yaml_serde::to_value(json).map_err(|error| syntax(error.to_string()))
 }

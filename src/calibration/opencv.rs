@@ -1,7 +1,7 @@
 //! OpenCV FileStorage YAML as written after `cv::fisheye::calibrate`: `K` (or `camera_matrix`),
 //! `D` (or `distortion_coefficients`) as `!!opencv-matrix` maps, and the image size.
 
-use serde_yaml::Value;
+use yaml_serde::Value;
 
 use super::fields::Fields;
 use super::{CalibrationError, RigCamera};

@@ -1,6 +1,6 @@
 //! ROS `camera_info` YAML (as `camera_calibration` writes it) with the `equidistant` model.
 
-use serde_yaml::Value;
+use yaml_serde::Value;
 
 use super::fields::Fields;
 use super::opencv::pinhole_from_k;

@@ -39,6 +39,24 @@ const FOLD_SCAN_STEPS: usize = 1 << 14;
 /// Newton stops once a step is below this many radians (relative to 1 + theta).
 const NEWTON_TOLERANCE: f64 = 1e-15;
 const NEWTON_MAX_ITERATIONS: usize = 100;
+/// The largest image side a camera may have (pixels): 16384 is above any headset or machine-vision
+/// sensor, and bounds the per-pixel work (ray tables, reports) before it starts.
+pub const MAX_IMAGE_SIDE: u32 = 16_384;
+
+/// An image size is non-empty and at most [`MAX_IMAGE_SIDE`] on each side.
+fn check_image_size(width: u32, height: u32) -> Result<(), CameraError> {
+    if width == 0 || height == 0 {
+        return Err(CameraError::EmptyImage { width, height });
+    }
+    if width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
+        return Err(CameraError::ImageTooLarge {
+            width,
+            height,
+            max: MAX_IMAGE_SIDE,
+        });
+    }
+    Ok(())
+}
 
 impl KannalaBrandt {
     /// Validates the parameters and computes the valid range.
@@ -72,9 +90,7 @@ impl KannalaBrandt {
                 return Err(CameraError::NonPositiveFocalLength { field, value });
             }
         }
-        if width == 0 || height == 0 {
-            return Err(CameraError::EmptyImage { width, height });
-        }
+        check_image_size(width, height)?;
         if !(0.0..=f64::from(width)).contains(&cx) || !(0.0..=f64::from(height)).contains(&cy) {
             return Err(CameraError::PrincipalPointOutsideImage {
                 cx,
@@ -260,9 +276,7 @@ impl KannalaBrandt {
     /// The same lens seen through an image resized to `width` x `height` (as bilinear resizing
     /// does it: pixel centres map as u' = (u + 0.5) s - 0.5).
     pub fn resized(&self, width: u32, height: u32) -> Result<Self, CameraError> {
-        if width == 0 || height == 0 {
-            return Err(CameraError::EmptyImage { width, height });
-        }
+        check_image_size(width, height)?;
         let p = &self.params;
         let sx = f64::from(width) / f64::from(p.width);
         let sy = f64::from(height) / f64::from(p.height);
@@ -367,6 +381,34 @@ mod tests {
             height: 400,
         })
         .expect("valid lens")
+    }
+
+    #[test]
+    fn an_image_beyond_the_size_limit_is_refused_before_any_work() {
+        let params = KannalaBrandtParams {
+            width: 4_000_000_000,
+            cx: 2e9,
+            ..*strong_lens().params()
+        };
+        let error = KannalaBrandt::new(params).expect_err("too large");
+        assert!(
+            matches!(
+                error,
+                CameraError::ImageTooLarge {
+                    width: 4_000_000_000,
+                    ..
+                }
+            ),
+            "{error}"
+        );
+        assert!(error.to_string().contains("16384"), "{error}");
+        let at_limit = KannalaBrandtParams {
+            width: MAX_IMAGE_SIDE,
+            cx: f64::from(MAX_IMAGE_SIDE) / 2.0,
+            ..*strong_lens().params()
+        };
+        assert!(KannalaBrandt::new(at_limit).is_ok());
+        assert!(strong_lens().resized(MAX_IMAGE_SIDE + 1, 400).is_err());
     }
 
     #[test]

@@ -4,7 +4,7 @@
 mod kannala_brandt;
 mod ray_table;
 
-pub use kannala_brandt::{FieldOfView, KannalaBrandt, KannalaBrandtParams};
+pub use kannala_brandt::{FieldOfView, KannalaBrandt, KannalaBrandtParams, MAX_IMAGE_SIDE};
 pub use ray_table::RayTable;
 
 /// Why a set of camera parameters is not a usable camera.
@@ -17,6 +17,10 @@ pub enum CameraError {
     NonPositiveFocalLength { field: &'static str, value: f64 },
     #[error("image size must be non-empty, found {width}x{height}")]
     EmptyImage { width: u32, height: u32 },
+    #[error(
+        "image size {width}x{height} is beyond the limit of {max}x{max} pixels (expected a camera image)"
+    )]
+    ImageTooLarge { width: u32, height: u32, max: u32 },
     #[error(
         "principal point ({cx}, {cy}) lies outside the {width}x{height} image (expected cx in 0..={width}, cy in 0..={height})"
     )]

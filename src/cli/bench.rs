@@ -25,7 +25,7 @@ use fisheye_depth::capture::FrameSource;
 use fisheye_depth::infer::{load_runner, AllocationCountedRunner, DepthEstimator};
 use fisheye_depth::pipeline::{
     calibration_message, lock_step, monotonic_ns, threads_per_worker, CaptureLoop, CaptureReport,
-    CaptureStep, InferenceWorker, Pacing, WorkerReport, WorkerStep,
+    CaptureStep, InferenceWorker, Pacing, Progress, WorkerReport, WorkerStep,
 };
 use fisheye_depth::publish::{CameraStreamSpec, SharedMemoryBudget, StreamNode};
 use fisheye_depth_client::Client;
@@ -311,6 +311,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             cloud_stride: config.cloud_stride,
             max_frames: None,
             gate: worker_gate,
+            progress: Progress::default(),
         };
         let capture = CaptureLoop {
             camera: camera.name.clone(),
@@ -326,6 +327,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             source_retry: config.source_retry,
             max_frames: None,
             gate: capture_gate,
+            progress: Progress::default(),
         };
         // Subscribers first, so that they see every depth map.
         for subscriber in 0..args.subscribers {

@@ -4,20 +4,28 @@ use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use fisheye_depth::calibration::{self, report::CameraReport, RigCamera};
+use fisheye_depth::calibration::{self, report::CameraReport, CalibrationError, RigCamera};
 use fisheye_depth::config::Config;
 
 /// A round trip worse than this means the model does not invert itself: report it as a failure.
 const ROUND_TRIP_LIMIT_PX: f64 = 1e-6;
 
+/// `calib check`: a calibration file, or the cameras of a config.
 pub fn check(file: &Path, json: bool) -> anyhow::Result<ExitCode> {
-    let rig = calibration::load(file)?;
-    print_cameras(&rig.cameras, rig.format.name(), file, json)
+    match calibration::load(file) {
+        Ok(rig) => print_cameras(&rig.cameras, rig.format.name(), file, json),
+        Err(CalibrationError::IsConfig { .. }) => config_cameras(file, json),
+        Err(error) => Err(error.into()),
+    }
 }
 
 pub fn check_config(file: &Path) -> anyhow::Result<ExitCode> {
+    config_cameras(file, false)
+}
+
+fn config_cameras(file: &Path, json: bool) -> anyhow::Result<ExitCode> {
     let config = Config::load(file).context("invalid config")?;
-    print_cameras(&config.cameras, "fisheye-depth TOML", file, false)
+    print_cameras(&config.cameras, "fisheye-depth config", file, json)
 }
 
 fn print_cameras(

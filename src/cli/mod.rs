@@ -16,6 +16,7 @@ mod record;
 mod run;
 mod source;
 mod synth;
+mod systemd;
 
 #[derive(Debug, Parser)]
 #[command(

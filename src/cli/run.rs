@@ -19,12 +19,13 @@ use fisheye_depth::config::Config;
 use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{
     calibration_message, lock_step, threads_per_worker, CaptureGate, CaptureLoop, InferenceWorker,
-    Pacing, WorkerGate,
+    Pacing, Progress, WorkerGate,
 };
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode};
 
 use super::infer::{load_config, warn_about_model, BackendFlag, PrecisionFlag};
 use super::source;
+use super::systemd::{Notifier, Watchdog};
 
 /// What every process of the daemon shares.
 #[derive(Debug, Args)]
@@ -193,6 +194,7 @@ fn serve(
     }
     config.model.threads = worker_threads;
     let mut threads = Vec::new();
+    let mut watched = Vec::new();
     for (index, camera) in config.cameras.iter().enumerate() {
         let spec = CameraStreamSpec {
             camera: camera.name.clone(),
@@ -209,6 +211,11 @@ fn serve(
         } else {
             (None, None)
         };
+        // The watchdog watches what this process makes: depth where it runs the model, else frames.
+        let capture_progress = Progress::default();
+        if model.is_none() {
+            watched.push(capture_progress.clone());
+        }
         if let Some(source_args) = source {
             let configured = config.sources.get(index).and_then(Option::as_ref);
             let capture = capture_loop(
@@ -220,6 +227,7 @@ fn serve(
                 source_args,
                 index,
                 capture_gate,
+                capture_progress.clone(),
             )?;
             let (stop, done, name) = (
                 Arc::clone(&stop),
@@ -237,7 +245,17 @@ fn serve(
             );
         }
         if let Some((_, max_frames)) = model {
-            let worker = inference_worker(&node, &spec, camera, &config, max_frames, worker_gate)?;
+            let progress = Progress::default();
+            watched.push(progress.clone());
+            let worker = inference_worker(
+                &node,
+                &spec,
+                camera,
+                &config,
+                max_frames,
+                worker_gate,
+                progress,
+            )?;
             let (stop, name) = (Arc::clone(&stop), spec.camera.clone());
             threads.push(
                 std::thread::Builder::new()
@@ -262,10 +280,45 @@ fn serve(
         prefix = %config.streams.service_prefix,
         "fisheye-depth running; SIGINT or SIGTERM stops it"
     );
-    for thread in threads {
-        if thread.join().is_err() {
-            tracing::error!("a pipeline thread panicked");
+    // Under systemd (Type=notify): ready now, and the watchdog is fed only while every camera's
+    // output moves on.
+    let notifier = Notifier::from_env();
+    let mut watchdog = Watchdog::from_env(watched);
+    if let Some(notifier) = &notifier {
+        notifier.notify("READY=1");
+    }
+    // Threads are joined as they finish (not in order), so a panic in any of them stops the rest
+    // at once: a daemon missing a camera or its depth must not go on looking healthy.
+    let mut panicked = Vec::new();
+    let mut running = threads;
+    while !running.is_empty() {
+        if let (Some(notifier), Some(watchdog)) = (&notifier, &mut watchdog) {
+            if watchdog.due() {
+                notifier.notify("WATCHDOG=1");
+            }
         }
+        let (finished, still): (Vec<_>, Vec<_>) = running
+            .into_iter()
+            .partition(std::thread::JoinHandle::is_finished);
+        running = still;
+        for thread in finished {
+            let name = thread.thread().name().unwrap_or("pipeline").to_owned();
+            if thread.join().is_err() {
+                tracing::error!(thread = %name, "a pipeline thread panicked; stopping");
+                stop.store(true, Ordering::Relaxed);
+                panicked.push(name);
+            }
+        }
+        if !running.is_empty() {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    if let Some(notifier) = &notifier {
+        notifier.notify("STOPPING=1");
+    }
+    if !panicked.is_empty() {
+        // A non-zero exit, so that a supervisor (systemd's Restart=on-failure) acts.
+        anyhow::bail!("pipeline thread(s) panicked: {}", panicked.join(", "));
     }
     if stop.load(Ordering::Relaxed) {
         tracing::info!("stopped by signal");
@@ -286,6 +339,7 @@ fn capture_loop(
     args: &SourceArgs,
     index: usize,
     gate: Option<CaptureGate>,
+    progress: Progress,
 ) -> anyhow::Result<CaptureLoop> {
     // The source first: a missing camera fails before shared memory is set up.
     let seed = args.seed + index as u64;
@@ -326,6 +380,7 @@ fn capture_loop(
         max_frames: args.frames,
         source_retry,
         gate,
+        progress,
     })
 }
 
@@ -336,6 +391,7 @@ fn inference_worker(
     config: &Config,
     max_frames: Option<u64>,
     gate: Option<WorkerGate>,
+    progress: Progress,
 ) -> anyhow::Result<InferenceWorker> {
     let publishers = node
         .depth_publishers(spec)
@@ -353,5 +409,6 @@ fn inference_worker(
         cloud_stride: config.cloud_stride,
         max_frames,
         gate,
+        progress,
     })
 }

@@ -461,11 +461,12 @@ fn validate_streams(raw: &RawStreams, path: &Path) -> Result<StreamSettings, Con
     }
     for (field, value, range, expected) in [
         ("max-subscribers", raw.max_subscribers, 1..=64, "1 to 64"),
+        // Up to 2 s of frames at 30 Hz, for recorders and tests that must lose nothing.
         (
             "subscriber-buffer-size",
             raw.subscriber_buffer_size,
-            1..=16,
-            "1 to 16",
+            1..=64,
+            "1 to 64",
         ),
         (
             "subscriber-max-borrowed-samples",
@@ -619,14 +620,8 @@ fn camera_from_file(
         camera: raw.name.clone(),
         error: Box::new(error),
     };
-    if resolved.extension().is_some_and(|e| e == "toml") {
-        return Err(ConfigError::BadField {
-            path: path.to_owned(),
-            field: format!("camera[{index}].calibration-file"),
-            expected: "a Kalibr, EuRoC, OpenCV, ROS or Basalt calibration (not another config)",
-            found: resolved.display().to_string(),
-        });
-    }
+    // A config here (itself or another) is refused by content in `calibration`, which reads
+    // calibration formats only: configs cannot load one another.
     let rig = calibration::load(&resolved).map_err(calibration_error)?;
     let chosen = match &raw.calibration_camera {
         Some(name) => rig.cameras.iter().find(|c| &c.name == name),
@@ -654,6 +649,40 @@ fn camera_from_file(
                 .unwrap_or(DAffine3::IDENTITY),
         ),
     })
+}
+
+/// `input-width` and `input-height`: both (a size in 1..=8192) or neither (the model's own).
+fn configured_input_size(raw: &RawModel, path: &Path) -> Result<Option<(u32, u32)>, ConfigError> {
+    let bad = |name: &str, expected: &'static str, found: String| ConfigError::BadField {
+        path: path.to_owned(),
+        field: format!("model.{name}"),
+        expected,
+        found,
+    };
+    let size = match (raw.input_width, raw.input_height) {
+        (Some(width), Some(height)) => (width, height),
+        (None, None) => return Ok(None),
+        (Some(_), None) => {
+            return Err(bad(
+                "input-height",
+                "a size in pixels beside input-width (or neither)",
+                "nothing".to_owned(),
+            ))
+        }
+        (None, Some(_)) => {
+            return Err(bad(
+                "input-width",
+                "a size in pixels beside input-height (or neither)",
+                "nothing".to_owned(),
+            ))
+        }
+    };
+    for (name, value) in [("input-width", size.0), ("input-height", size.1)] {
+        if value == 0 || value > 8192 {
+            return Err(bad(name, "a size in pixels, 1..=8192", value.to_string()));
+        }
+    }
+    Ok(Some(size))
 }
 
 fn validate_model(
@@ -689,31 +718,7 @@ fn validate_model(
         "range" => DepthKind::Range,
         other => return Err(bad("depth-kind", "`z` or `range`", format!("{other:?}"))),
     };
-    let configured_size = match (raw.input_width, raw.input_height) {
-        (Some(width), Some(height)) => Some((width, height)),
-        (None, None) => None,
-        (Some(_), None) => {
-            return Err(bad(
-                "input-height",
-                "a size in pixels beside input-width (or neither)",
-                "nothing".to_owned(),
-            ))
-        }
-        (None, Some(_)) => {
-            return Err(bad(
-                "input-width",
-                "a size in pixels beside input-height (or neither)",
-                "nothing".to_owned(),
-            ))
-        }
-    };
-    if let Some((width, height)) = configured_size {
-        for (name, value) in [("input-width", width), ("input-height", height)] {
-            if value == 0 || value > 8192 {
-                return Err(bad(name, "a size in pixels, 1..=8192", value.to_string()));
-            }
-        }
-    }
+    let configured_size = configured_input_size(raw, path)?;
     let (min, max) = (raw.min_depth_m, raw.max_depth_m);
     if !(min.is_finite() && min > 0.0) {
         return Err(bad(

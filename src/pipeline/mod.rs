@@ -8,7 +8,7 @@
 mod lock_step;
 mod stats;
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -34,6 +34,22 @@ pub enum Pacing {
     Realtime,
     /// As fast as the source gives frames.
     Max,
+}
+
+/// How many frames a pipeline thread has got through (capture: frames sent; worker: depth maps
+/// sent), shared with a supervisor that watches the pipeline move while it runs (systemd's
+/// watchdog in `run`). Clones count together.
+#[derive(Clone, Debug, Default)]
+pub struct Progress(Arc<AtomicU64>);
+
+impl Progress {
+    pub fn tick(&self) {
+        self.0.fetch_add(1, Ordering::Relaxed);
+    }
+
+    pub fn count(&self) -> u64 {
+        self.0.load(Ordering::Relaxed)
+    }
 }
 
 /// How often the stats line is logged.
@@ -109,6 +125,8 @@ pub struct CaptureLoop {
     /// Lock-step with the worker: each frame is sent only when the worker asks for it (`None`:
     /// frames go out as the source and pacing give them).
     pub gate: Option<CaptureGate>,
+    /// Counts the frames sent.
+    pub progress: Progress,
 }
 
 /// What one capture step did.
@@ -261,6 +279,7 @@ impl CaptureLoop {
             tracing::debug!(camera = %self.camera, %error, "calibration history not delivered");
         }
         state.report.frames += 1;
+        self.progress.tick();
         state.retry.reset();
         CaptureStep::Sent
     }
@@ -301,6 +320,8 @@ pub struct InferenceWorker {
     /// Lock-step with the capture loop: the worker asks for each frame and takes every frame in
     /// order (`None`: it takes the newest and counts the skipped ones).
     pub gate: Option<WorkerGate>,
+    /// Counts the depth maps sent.
+    pub progress: Progress,
 }
 
 /// What one worker step did.
@@ -410,6 +431,7 @@ impl InferenceWorker {
         ) {
             Ok(()) => {
                 report.frames_out += 1;
+                self.progress.tick();
                 let end_to_end =
                     monotonic_ns().saturating_sub(header.capture_timestamp_monotonic_ns);
                 report.stages.end_to_end.push_ns(end_to_end);

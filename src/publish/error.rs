@@ -82,6 +82,12 @@ pub enum PublishError {
         #[source]
         source: NotifierCreateError,
     },
+    #[error("{service:?}: a payload of {found} elements, expected the stream's {expected}")]
+    PayloadLength {
+        service: String,
+        expected: usize,
+        found: usize,
+    },
     #[error("cannot loan a sample from {service:?}")]
     Loan {
         service: String,

@@ -123,12 +123,18 @@ where
 
     /// Copies `payload` into a loan with `header` and sends it (tests and tools; the pipeline
     /// fills loans in place).
+    /// A payload of another length than the stream's is refused, not cut or padded.
     pub fn send_copy(&self, header: &H, payload: &[T]) -> Result<u64, PublishError> {
+        if payload.len() != self.payload_len {
+            return Err(PublishError::PayloadLength {
+                service: self.service_name.clone(),
+                expected: self.payload_len,
+                found: payload.len(),
+            });
+        }
         let mut loan = self.loan()?;
         *loan.header_mut() = *header;
-        let destination = loan.payload_mut();
-        let len = destination.len().min(payload.len());
-        destination[..len].copy_from_slice(&payload[..len]);
+        loan.payload_mut().copy_from_slice(payload);
         loan.send()
     }
 }

@@ -91,7 +91,14 @@ fn bench_json_holds_every_field_with_plausible_values() {
     };
     positive("fps");
     positive("cpu_ms_per_frame");
-    positive("allocs_per_frame");
+    // A count, reported whatever it is; zero is the goal, not an error.
+    let allocs = report["allocs_per_frame"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("allocs_per_frame: {report}"));
+    assert!(
+        allocs >= 0.0 && allocs.is_finite(),
+        "allocs_per_frame = {allocs}"
+    );
     assert!(
         positive("peak_rss_bytes") > 10e6,
         "peak RSS below 10 MB is not this process"

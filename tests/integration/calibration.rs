@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use approx::assert_abs_diff_eq;
 use fisheye_depth::calibration::{self, CalibrationError, CalibrationFormat, Rig, RigCamera};
 use fisheye_depth::camera::{CameraError, KannalaBrandtParams};
+use fisheye_depth::config::Config;
 use glam::{DAffine3, DQuat, DVec3};
 
 /// Poses built from a quaternion and from a matrix of the same rotation agree to this.
@@ -239,12 +240,74 @@ fn basalt_json_reads_kb4_cameras_and_quaternion_poses() {
     assert_abs_diff_eq!(baseline.length(), 0.1012, epsilon = 1e-3);
 }
 
+/// The glasses rig of the config fixture, read the way configs are read.
+fn config_cameras(name: &str) -> Vec<RigCamera> {
+    Config::load(&fixture(name))
+        .unwrap_or_else(|e| panic!("{name}: {e}"))
+        .cameras
+}
+
 #[test]
-fn project_toml_reads_the_config_cameras() {
-    let rig = load("glasses.toml");
-    assert_eq!(rig.format, CalibrationFormat::ProjectToml);
-    assert_eq!(*rig.cameras[0].model.params(), glasses_cam0());
-    assert_pose_eq(pose(&rig.cameras[1]), glasses_body_from_camera(1.0), 1e-15);
+fn a_config_is_not_a_calibration_whatever_its_name() {
+    assert_eq!(
+        *config_cameras("glasses.toml")[0].model.params(),
+        glasses_cam0()
+    );
+    let text = fixture_text("glasses.toml");
+    for name in ["rig.toml", "rig.TOML", "rig.yaml", "rig"] {
+        let (error, message, _) = reject(name, &text);
+        assert!(
+            matches!(error, CalibrationError::IsConfig { .. }),
+            "{name}: {error:?}"
+        );
+        assert_mentions(&message, &["config", "Kalibr"]);
+    }
+}
+
+#[test]
+fn a_config_naming_itself_or_a_cycle_of_configs_is_refused_not_followed() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let camera = "[[camera]]\nname = \"cam0\"\ncalibration-file = \"{}\"\n";
+    // Itself, under an upper-case extension (once a stack overflow), and two that name each other.
+    let own = dir.path().join("rig.TOML");
+    std::fs::write(&own, camera.replace("{}", "rig.TOML")).expect("write");
+    let a = dir.path().join("a.toml");
+    let b = dir.path().join("b.cfg");
+    std::fs::write(&a, camera.replace("{}", "b.cfg")).expect("write");
+    std::fs::write(&b, camera.replace("{}", "a.toml")).expect("write");
+    for path in [&own, &a] {
+        let message = Config::load(path).expect_err("refused").to_string();
+        assert_mentions(&message, &["calibration-file", "not a calibration file"]);
+    }
+}
+
+#[test]
+fn euroc_sensor_yaml_with_the_opencv_yaml_header_is_read_by_its_keys() {
+    let text = fixture_text("tum-vi/mav0/cam0/sensor.yaml");
+    assert!(
+        !text.starts_with("%YAML"),
+        "the fixture has no header of its own"
+    );
+    let dir = tempfile::tempdir().expect("temp dir");
+    let folder = dir.path().join("mav0/cam0");
+    std::fs::create_dir_all(&folder).expect("mkdir");
+    let path = folder.join("sensor.yaml");
+    std::fs::write(&path, format!("%YAML:1.0\n---\n{text}")).expect("write");
+    let rig = calibration::load(&path).expect("loads");
+    assert_eq!(rig.format, CalibrationFormat::EurocSensor);
+    assert_eq!(*rig.cameras[0].model.params(), tum_vi_cam0());
+}
+
+#[test]
+fn json_is_recognised_by_its_content_under_any_name() {
+    let text = fixture_text("basalt_tumvi.json");
+    let dir = tempfile::tempdir().expect("temp dir");
+    for name in ["calib.JSON", "calib.yaml", "calib"] {
+        let path = dir.path().join(name);
+        std::fs::write(&path, &text).expect("write");
+        let rig = calibration::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(rig.format, CalibrationFormat::BasaltJson, "{name}");
+    }
 }
 
 #[test]
@@ -270,7 +333,7 @@ fn load_with_format_skips_detection() {
 
 #[test]
 fn same_glasses_camera_is_equal_in_every_format() {
-    let reference = load("glasses.toml").cameras[0].clone();
+    let reference = config_cameras("glasses.toml")[0].clone();
     for name in [
         "kalibr_camchain.yaml",
         "opencv_fisheye.yaml",
@@ -281,7 +344,7 @@ fn same_glasses_camera_is_equal_in_every_format() {
         assert_eq!(camera.model, reference.model, "{name}");
     }
     let kalibr = &load("kalibr_camchain.yaml").cameras;
-    let toml = &load("glasses.toml").cameras;
+    let toml = &config_cameras("glasses.toml");
     for (k, t) in kalibr.iter().zip(toml) {
         assert_eq!(k.model, t.model);
         assert_pose_eq(pose(k), pose(t), 1e-15);
@@ -676,14 +739,6 @@ fn a_file_of_no_known_format_is_refused() {
         matches!(error, CalibrationError::UnknownFormat { .. }),
         "{error:?}"
     );
-}
-
-#[test]
-fn project_toml_errors_keep_the_config_message() {
-    let text = fixture_text("glasses.toml").replacen("fx-px = 281.36\n", "", 1);
-    let (error, message, _) = reject("rig.toml", &text);
-    assert!(matches!(error, CalibrationError::Config(_)), "{error:?}");
-    assert_mentions(&message, &["camera[0].fx-px"]);
 }
 
 #[test]

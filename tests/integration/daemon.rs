@@ -12,8 +12,13 @@ use crate::common::{
 };
 
 fn spawn_daemon(prefix: &str, frames: u32) -> Child {
+    spawn_daemon_with(prefix, frames, &[])
+}
+
+fn spawn_daemon_with(prefix: &str, frames: u32, extra: &[&std::ffi::OsStr]) -> Child {
     binary()
         .args(["run", "--prefix", prefix, "--frames", &frames.to_string()])
+        .args(extra)
         .arg("--model")
         .arg(tiny_model())
         .stdout(Stdio::null())
@@ -111,6 +116,9 @@ fn assert_consecutive(who: &str, sequences: &[u64]) {
 #[test]
 fn every_subscriber_receives_every_depth_in_order() {
     let prefix = unique_prefix("daemon-order");
+    // Every subscriber may queue all 45 depth maps (tests/fixtures/buffered-streams.toml), so
+    // none loses one however the machine schedules it.
+    let config = repo_path("tests/fixtures/buffered-streams.toml");
     // Subscribers first: they connect as soon as the daemon creates the services.
     let echoes = [
         spawn_echo(&prefix, "depth", &["--idle-timeout-s", "4"]),
@@ -119,7 +127,7 @@ fn every_subscriber_receives_every_depth_in_order() {
     let python = spawn_python_subscriber(&prefix);
     let client = Client::new(&prefix).expect("client");
     let mut depth = client.depth("cam0").expect("depth subscriber");
-    let mut daemon = spawn_daemon(&prefix, 45);
+    let mut daemon = spawn_daemon_with(&prefix, 45, &["--config".as_ref(), config.as_os_str()]);
     let started = Instant::now();
     let mut sdk_sequences = Vec::new();
     let mut last_message = Instant::now();
@@ -421,5 +429,84 @@ fn every_frame_of_a_recording_becomes_depth_with_every_frame() {
     assert!(
         stopped.contains(&format!("frames_out={FRAMES}")) && stopped.contains("skipped=0"),
         "{stopped}"
+    );
+}
+
+/// What a service manager received on its notification socket, one datagram per state.
+fn notifications(socket: &std::os::unix::net::UnixDatagram, until: &str) -> Vec<String> {
+    let mut states = Vec::new();
+    let started = Instant::now();
+    let mut buffer = [0u8; 256];
+    while started.elapsed() < DEADLINE && !states.iter().any(|s| s == until) {
+        if let Ok(n) = socket.recv(&mut buffer) {
+            states.push(String::from_utf8_lossy(&buffer[..n]).into_owned());
+        }
+    }
+    states
+}
+
+#[test]
+fn under_systemd_the_daemon_says_ready_and_feeds_the_watchdog_while_depth_flows() {
+    let prefix = unique_prefix("notify");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("notify.sock");
+    let socket = std::os::unix::net::UnixDatagram::bind(&path).expect("bind");
+    socket
+        .set_read_timeout(Some(Duration::from_millis(200)))
+        .expect("timeout");
+    // A 0.4 s watchdog: a ping is due every 0.2 s while depth maps keep coming; 45 frames at the
+    // camera's 30 Hz run for 1.5 s.
+    let mut daemon = binary()
+        .args(["run", "--prefix", &prefix, "--frames", "45"])
+        .arg("--model")
+        .arg(tiny_model())
+        .env("NOTIFY_SOCKET", &path)
+        .env("WATCHDOG_USEC", "400000")
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("daemon starts");
+    let states = notifications(&socket, "STOPPING=1");
+    assert!(daemon.wait().expect("exit").success());
+    let ready = states.iter().position(|s| s == "READY=1");
+    let ping = states.iter().position(|s| s == "WATCHDOG=1");
+    let stopping = states.iter().position(|s| s == "STOPPING=1");
+    assert!(
+        ready.is_some() && ping.is_some() && stopping.is_some(),
+        "{states:?}"
+    );
+    assert!(ready < ping && ping < stopping, "{states:?}");
+}
+
+#[test]
+fn the_shipped_systemd_unit_is_valid() {
+    let unit = std::fs::read_to_string(repo_path("deploy/fisheye-depth.service")).expect("unit");
+    for line in ["Type=notify", "Restart=on-failure", "WatchdogSec="] {
+        assert!(unit.lines().any(|l| l.starts_with(line)), "{line} missing");
+    }
+    let Ok(output) = Command::new("systemd-analyze").arg("--version").output() else {
+        eprintln!("systemd-analyze is not installed: only the unit's keys were checked");
+        return;
+    };
+    assert!(output.status.success());
+    // The unit as installed, with the binary and config of this checkout.
+    let dir = tempfile::tempdir().expect("temp dir");
+    let copy = dir.path().join("fisheye-depth.service");
+    let exe = env!("CARGO_BIN_EXE_fisheye-depth");
+    let config = repo_path("configs/glasses.toml");
+    let text = unit.replace("/usr/local/bin/fisheye-depth", exe).replace(
+        "/etc/fisheye-depth/configs/glasses.toml",
+        &config.display().to_string(),
+    );
+    std::fs::write(&copy, text).expect("write");
+    let output = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&copy)
+        .output()
+        .expect("systemd-analyze runs");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        output.status.success() && !stderr.contains("fisheye-depth.service"),
+        "systemd-analyze verify: {stderr}"
     );
 }

@@ -29,15 +29,35 @@ fn stderr_of(mut child: Child) -> (std::process::ExitStatus, String) {
     (child.wait().expect("exit"), text)
 }
 
+/// Streams whose subscribers may each queue up to `buffer` messages.
+fn buffered_streams_config(dir: &std::path::Path, buffer: usize) -> std::path::PathBuf {
+    let path = dir.join("buffered.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "[streams]\nmax-subscribers = 4\nsubscriber-buffer-size = {buffer}\ncloud-stride = 2\n"
+        ),
+    )
+    .expect("config");
+    path
+}
+
 #[test]
 fn a_slow_subscriber_sees_counted_drops_and_the_fast_one_everything() {
+    // The fast subscriber's buffer holds every depth map of the run, so it loses nothing however
+    // the machine schedules it; the slow one queues a single message and sleeps.
+    const FRAMES: usize = 30;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = buffered_streams_config(dir.path(), FRAMES + 2);
     let prefix = unique_prefix("fault-slow");
     let client = Client::new(&prefix).expect("client");
     let mut fast = client.depth("cam0").expect("fast subscriber");
     let slow_prefix = prefix.clone();
     let slow = std::thread::spawn(move || {
         let client = Client::new(&slow_prefix).expect("client");
-        let mut slow = client.depth("cam0").expect("slow subscriber");
+        let mut slow = client
+            .subscribe_with_buffer::<fisheye_depth_client::DepthStream>("cam0", 1)
+            .expect("slow subscriber");
         let mut sequences = Vec::new();
         let mut last_message = Instant::now();
         while last_message.elapsed() < Duration::from_secs(4) {
@@ -52,7 +72,9 @@ fn a_slow_subscriber_sees_counted_drops_and_the_fast_one_everything() {
         (sequences, slow.stats())
     });
     let mut child = daemon(&prefix)
-        .args(["--frames", "90", "--max-rate"])
+        .arg("--config")
+        .arg(&config)
+        .args(["--frames", &FRAMES.to_string(), "--max-rate"])
         .stderr(Stdio::inherit())
         .spawn()
         .expect("daemon");

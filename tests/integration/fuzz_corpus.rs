@@ -436,6 +436,26 @@ fn a_config_naming_an_endless_calibration_file_is_refused_after_a_bounded_read()
     }
 }
 
+#[test]
+fn configs_naming_themselves_each_other_or_a_config_are_refused_by_content() {
+    use fisheye_depth::calibration::CalibrationError;
+    use fisheye_depth::config::{Config, ConfigError};
+
+    for name in ["names_itself.TOML", "cycle_a.toml", "names_a_config.toml"] {
+        let path = repo_path(&format!("tests/fixtures/fuzz/config_toml/{name}"));
+        let text = std::fs::read_to_string(&path).expect("fixture");
+        // As the fuzz target parses it: relative paths from fuzz/.
+        let error = Config::parse(&text, &repo_path("fuzz/config.toml")).expect_err(name);
+        match error {
+            ConfigError::Calibration { error, .. } => assert!(
+                matches!(*error, CalibrationError::IsConfig { .. }),
+                "{name}: {error}"
+            ),
+            other => panic!("{name}: {other}"),
+        }
+    }
+}
+
 /// The generated seeds are inputs the parsers accept, so the fuzzer starts from deep paths.
 #[test]
 fn generated_seeds_are_accepted_by_their_parsers() {

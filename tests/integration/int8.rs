@@ -135,7 +135,7 @@ fn a_float16_student_is_quantized_reproducibly_and_runs_as_int8_beside_the_fp32_
         .collect();
 
     let mut config = Config::synthetic_default();
-    config.model.path.clone_from(&model);
+    config.model.set_model(&model);
     config.model.precision = Precision::Int8;
     let error = load_runner(&config.model).err().expect("not quantized yet");
     assert!(matches!(error, ModelError::Int8Missing { .. }), "{error}");

@@ -136,7 +136,7 @@ fn frame(camera: &KannalaBrandt) -> Vec<u8> {
 fn the_config_selects_openvino_for_the_whole_depth_path_and_auto_picks_it_first() {
     let mut config = Config::synthetic_default();
     assert_eq!(config.model.backend, Backend::Auto, "auto is the default");
-    config.model.path = fixture("tiny-student.onnx");
+    config.model.set_model(&fixture("tiny-student.onnx"));
     let camera: &KannalaBrandt = &config.cameras[0].model;
     let rays = RayTable::new(camera);
     let frame = frame(camera);
@@ -168,7 +168,7 @@ fn the_config_selects_openvino_for_the_whole_depth_path_and_auto_picks_it_first(
 fn auto_skips_runtimes_whose_library_is_missing_and_says_why_when_none_is_left() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut config = Config::synthetic_default();
-    config.model.path = fixture("tiny-student.onnx");
+    config.model.set_model(&fixture("tiny-student.onnx"));
     config.model.openvino.library = Some(dir.path().join("libopenvino_c.so.2641"));
     let runner = load_runner(&config.model).expect("ort is there");
     assert_eq!(runner.backend(), "ort");
@@ -176,7 +176,7 @@ fn auto_skips_runtimes_whose_library_is_missing_and_says_why_when_none_is_left()
     let runner = load_runner(&config.model).expect("tract is always there");
     assert_eq!(runner.backend(), "tract");
     // A model every runtime would refuse stops `auto` at once, with the model's own error.
-    config.model.path = fixture("wrong-output-shape.onnx");
+    config.model.set_model(&fixture("wrong-output-shape.onnx"));
     let error = load_runner(&config.model).err().expect("refused");
     assert!(matches!(error, ModelError::Contract { .. }), "{error}");
 }

@@ -84,7 +84,7 @@ fn ort_matches_tract_on_the_tiny_models() {
 #[test]
 fn the_config_selects_ort_for_the_whole_depth_path() {
     let mut config = Config::synthetic_default();
-    config.model.path = fixture("tiny-student.onnx");
+    config.model.set_model(&fixture("tiny-student.onnx"));
     let camera: &KannalaBrandt = &config.cameras[0].model;
     let rays = RayTable::new(camera);
     let frame: Vec<u8> = (0..camera.width() as usize * camera.height() as usize)

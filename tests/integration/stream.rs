@@ -5,7 +5,9 @@
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use fisheye_depth::publish::{CameraPublishers, CameraStreamSpec, StreamNode, StreamSettings};
+use fisheye_depth::publish::{
+    CameraPublishers, CameraStreamSpec, PublishError, StreamNode, StreamSettings,
+};
 use fisheye_depth_client::wire::{Calibration, DepthKind, WireError};
 use fisheye_depth_client::{Client, ClientError};
 
@@ -263,6 +265,38 @@ fn a_header_whose_sizes_disagree_with_the_payload_is_refused() {
     let valid = depth.recv(DEADLINE).expect("recv").expect("the valid one");
     assert_eq!(valid.header().sequence, 1);
     assert_eq!(depth.stats().invalid, 1);
+}
+
+#[test]
+fn send_copy_refuses_a_payload_of_the_wrong_length_and_sends_nothing() {
+    let prefix = unique_prefix("copy-length");
+    let node = StreamNode::new(settings(&prefix)).expect("node");
+    let publishers = node.camera(&spec()).expect("camera");
+    let client = Client::new(&prefix).expect("client");
+    let mut frame = client.frames(CAMERA).expect("subscriber");
+    let len = publishers.frame.payload_len();
+    let header = *publishers.frame.loan().expect("loan").header();
+    for wrong in [len - 1, len + 1, 0] {
+        let error = publishers
+            .frame
+            .send_copy(&header, &vec![7u8; wrong])
+            .expect_err("wrong length");
+        assert!(
+            matches!(error, PublishError::PayloadLength { expected, found, .. }
+                if expected == len && found == wrong),
+            "{error:?}"
+        );
+    }
+    publishers
+        .frame
+        .send_copy(&header, &vec![9u8; len])
+        .expect("right length");
+    let message = frame.recv(DEADLINE).expect("recv").expect("the one sent");
+    assert!(message.data().iter().all(|&v| v == 9));
+    assert!(
+        frame.try_recv().expect("recv").is_none(),
+        "only one was sent"
+    );
 }
 
 #[test]

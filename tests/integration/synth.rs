@@ -236,8 +236,8 @@ fn the_synth_command_writes_a_complete_stereo_sequence() {
                 assert!(array.data.iter().any(|v| v.is_finite()));
             }
         }
-        let yaml: serde_yaml::Value =
-            serde_yaml::from_str(&std::fs::read_to_string(dir.join("sensor.yaml")).expect("yaml"))
+        let yaml: yaml_serde::Value =
+            yaml_serde::from_str(&std::fs::read_to_string(dir.join("sensor.yaml")).expect("yaml"))
                 .expect("valid YAML");
         assert_eq!(yaml["sensor_type"].as_str(), Some("camera"));
         assert_eq!(yaml["distortion_model"].as_str(), Some("equidistant"));
@@ -246,8 +246,8 @@ fn the_synth_command_writes_a_complete_stereo_sequence() {
         assert_eq!(yaml["intrinsics"].as_sequence().map(Vec::len), Some(4));
     }
     // cam1 of glasses.toml sits 3.2 cm right of the body centre.
-    let yaml: serde_yaml::Value =
-        serde_yaml::from_str(&std::fs::read_to_string(mav.join("cam1/sensor.yaml")).expect("yaml"))
+    let yaml: yaml_serde::Value =
+        yaml_serde::from_str(&std::fs::read_to_string(mav.join("cam1/sensor.yaml")).expect("yaml"))
             .expect("valid YAML");
     assert!((yaml["T_BS"]["data"][3].as_f64().expect("tx") - 0.032).abs() < 1e-12);
     let groundtruth =

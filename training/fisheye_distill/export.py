@@ -1,6 +1,6 @@
 """Export a trained student to ONNX with the runner's contract (models/README.md).
 
-  python -m fisheye_distill.export runs/full/student.pt --out models/student-r18-synthetic.onnx
+  python -m fisheye_distill.export runs/full/student.pt --out models/student-r18-320x192.onnx
 
 The graph is written with models/make_student.py's GraphBuilder, node for node the graph of the
 untrained student (same operators, opset, initialiser names, input `image` float32

@@ -1,7 +1,7 @@
 """Parity of one student across PyTorch, onnxruntime and the service's runner.
 
   python -m fisheye_distill.parity --checkpoint runs/full/student.pt \
-      --onnx models/student-r18-synthetic.onnx --binary target/release/fisheye-depth
+      --onnx models/student-r18-320x192.onnx --binary target/release/fisheye-depth
 
 Runs `fisheye-depth infer --dump-tensors` on one synthetic frame, then feeds the exact input
 tensor the service built to PyTorch and to onnxruntime, and compares the three sigmoid outputs

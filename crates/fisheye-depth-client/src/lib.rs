@@ -91,7 +91,19 @@ impl Client {
     /// connects on a later `recv`.
     pub fn subscribe<K: StreamKind>(&self, camera: &str) -> Result<Subscriber<K>, ClientError> {
         let service_name = wire::service_name_with_prefix(&self.prefix, camera, K::STREAM.name());
-        Subscriber::new(Arc::clone(&self.node), service_name)
+        Subscriber::new(Arc::clone(&self.node), service_name, None)
+    }
+
+    /// A subscriber that queues at most `buffer_size` messages (at least 1, at most the service's
+    /// `[streams] subscriber-buffer-size`) before it loses the oldest; [`Client::subscribe`]
+    /// takes the service's maximum.
+    pub fn subscribe_with_buffer<K: StreamKind>(
+        &self,
+        camera: &str,
+        buffer_size: usize,
+    ) -> Result<Subscriber<K>, ClientError> {
+        let service_name = wire::service_name_with_prefix(&self.prefix, camera, K::STREAM.name());
+        Subscriber::new(Arc::clone(&self.node), service_name, Some(buffer_size))
     }
 }
 

@@ -99,10 +99,17 @@ pub struct Subscriber<K: StreamKind> {
     last_origin: Option<u128>,
     ever_connected: bool,
     stats: SubscriberStats,
+    /// Messages this subscriber queues before the oldest is lost (`None`: the service's maximum,
+    /// `[streams] subscriber-buffer-size`).
+    buffer_size: Option<usize>,
 }
 
 impl<K: StreamKind> Subscriber<K> {
-    pub(crate) fn new(node: Arc<Node<Ipc>>, service_name: String) -> Result<Self, ClientError> {
+    pub(crate) fn new(
+        node: Arc<Node<Ipc>>,
+        service_name: String,
+        buffer_size: Option<usize>,
+    ) -> Result<Self, ClientError> {
         let name = ServiceName::new(&service_name).map_err(|_| ClientError::InvalidName {
             what: "service",
             name: service_name.clone(),
@@ -120,6 +127,7 @@ impl<K: StreamKind> Subscriber<K> {
             last_origin: None,
             ever_connected: false,
             stats: SubscriberStats::default(),
+            buffer_size,
         };
         subscriber.connection = subscriber.connect()?;
         Ok(subscriber)
@@ -348,14 +356,19 @@ impl<K: StreamKind> Subscriber<K> {
                     service: self.service_name.clone(),
                     source,
                 })?;
-        let subscriber =
-            service
-                .subscriber_builder()
-                .create()
-                .map_err(|source| ClientError::Subscriber {
-                    service: self.service_name.clone(),
-                    source,
-                })?;
+        // Never more than the service allows (iceoryx2 refuses that).
+        let service_max = service.static_config().subscriber_max_buffer_size();
+        let buffer_size = self
+            .buffer_size
+            .map_or(service_max, |n| n.clamp(1, service_max));
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(buffer_size)
+            .create()
+            .map_err(|source| ClientError::Subscriber {
+                service: self.service_name.clone(),
+                source,
+            })?;
         let max_borrowed = service.static_config().subscriber_max_borrowed_samples();
         if self.ever_connected {
             self.stats.reconnects += 1;
