@@ -133,6 +133,20 @@ def synthesize(binary: str, out: Path, frames: int, seed: int) -> list[Path]:
     return folders
 
 
+def float_nodes(model, keep: str) -> list[str]:
+    """The nodes that stay float32: with `ends`, the first Conv (it sees the raw image) and the
+    output head (the last Conv and what follows it: the sigmoid), where int8 rounding costs the
+    most depth accuracy for the least time (together ~3 % of the student's MACs)."""
+    if keep == "none":
+        return []
+    nodes = list(model.graph.node)
+    convs = [i for i, n in enumerate(nodes) if n.op_type == "Conv"]
+    if not convs:
+        return []
+    head = [n.name for n in nodes[convs[-1]:]]
+    return [nodes[convs[0]].name] + head
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--model", type=Path, required=True, help="the fp32 ONNX student")
@@ -142,6 +156,19 @@ def main(argv: list[str] | None = None) -> int:
     source.add_argument("--synth", metavar="BINARY", help="render the frames with `BINARY synth`")
     parser.add_argument("--frames-per-condition", type=int, default=4, help="with --synth (4)")
     parser.add_argument("--seed", type=int, default=1000, help="with --synth: first seed (1000)")
+    parser.add_argument(
+        "--keep-float",
+        choices=["ends", "none"],
+        default="ends",
+        help="ends (default): the first conv and the output head (the last conv and the sigmoid) "
+        "stay float32; none: quantize every conv",
+    )
+    parser.add_argument(
+        "--method",
+        choices=["minmax", "percentile", "entropy"],
+        default="minmax",
+        help="activation calibration (minmax)",
+    )
     parser.add_argument(
         "--any-conditions",
         action="store_true",
@@ -194,6 +221,12 @@ def main(argv: list[str] | None = None) -> int:
         prepared = tmp / "prepared.onnx"
         quant_pre_process(str(folded_path), str(prepared), skip_symbolic_shape=True)
         args.out.parent.mkdir(parents=True, exist_ok=True)
+        excluded = float_nodes(onnx.load(str(prepared)), args.keep_float)
+        method = {
+            "minmax": CalibrationMethod.MinMax,
+            "percentile": CalibrationMethod.Percentile,
+            "entropy": CalibrationMethod.Entropy,
+        }[args.method]
         quantize_static(
             str(prepared),
             str(args.out),
@@ -202,13 +235,16 @@ def main(argv: list[str] | None = None) -> int:
             per_channel=True,
             activation_type=QuantType.QUInt8,
             weight_type=QuantType.QInt8,
-            calibrate_method=CalibrationMethod.MinMax,
+            calibrate_method=method,
+            nodes_to_exclude=excluded,
+            extra_options={"CalibPercentile": 99.999} if args.method == "percentile" else {},
             # Not `CalibMaxIntermediateOutputs`: onnxruntime 1.31 drops the collected outputs
             # without reducing them when that count is reached, so only the last frames count.
         )
     digest = hashlib.sha256(args.out.read_bytes()).hexdigest()
     print(
-        f"{args.out}: int8 QDQ per-channel, input {channels}x{height}x{width}, "
+        f"{args.out}: int8 QDQ per-channel, input {channels}x{height}x{width}, {args.method} "
+        f"calibration, {len(excluded)} node(s) kept float ({', '.join(excluded) or 'none'}), "
         f"{len(files)} calibration frames ({', '.join(sorted(conditions)) or 'no condition named'}), "
         f"{folded} float16 casts folded, {args.out.stat().st_size} bytes, sha256 {digest}"
     )

@@ -246,9 +246,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         Arc::new(StreamNode::new(settings.clone()).context("cannot start the iceoryx2 node")?);
 
     let cameras = config.cameras.len();
-    // The cameras' workers share the runtime's thread budget, as in the daemon.
+    // The cameras' workers get their runtime threads as in the daemon.
     let mut model_settings = config.model.clone();
-    model_settings.threads = threads_per_worker(config.model.threads, cameras);
+    model_settings.threads =
+        threads_per_worker(config.model.threads, cameras, model_settings.backend);
     let stop = Arc::new(AtomicBool::new(false));
     // Set when warm-up is over: the threads count their own allocations from then on.
     let measuring = Arc::new(AtomicBool::new(false));

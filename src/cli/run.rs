@@ -181,15 +181,19 @@ fn serve(
     let mut settings = config.streams.clone();
     settings.node_name = format!("fisheye-depth-{role}-{}", std::process::id());
     let node = Arc::new(StreamNode::new(settings).context("cannot start the iceoryx2 node")?);
-    // The cameras' workers run side by side and share the runtime's thread budget, so that
-    // together they do not oversubscribe the cores.
-    let worker_threads = threads_per_worker(config.model.threads, config.cameras.len());
+    // The cameras' workers run side by side; `threads_per_worker` says how many runtime threads
+    // each gets (a share of the budget, or all of it on OpenVINO).
+    let worker_threads = threads_per_worker(
+        config.model.threads,
+        config.cameras.len(),
+        config.model.backend,
+    );
     if model.is_some() && config.cameras.len() > 1 {
         tracing::info!(
             cameras = config.cameras.len(),
             threads = config.model.threads,
             threads_per_worker = worker_threads,
-            "the cameras' workers share the runtime threads"
+            "the cameras' workers run side by side"
         );
     }
     config.model.threads = worker_threads;

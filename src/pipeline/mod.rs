@@ -19,7 +19,7 @@ use crate::camera::RayTable;
 use crate::capture::retry::{Backoff, RetrySettings};
 use crate::capture::{FrameSource, Next};
 use crate::cloud::unproject_depth;
-use crate::infer::DepthEstimator;
+use crate::infer::{Backend, DepthEstimator};
 use crate::publish::{
     CalibrationPublisher, CloudPublisher, DepthPublisher, FramePublisher, StreamNode,
 };
@@ -57,11 +57,18 @@ pub const STATS_INTERVAL: Duration = Duration::from_secs(5);
 /// How long the worker waits for a frame before checking whether to stop.
 const WORKER_WAIT: Duration = Duration::from_millis(100);
 
-/// Runtime threads for each of `workers` inference workers sharing a budget of `threads`
-/// (`model.threads`): the cameras' workers run side by side, so each gets its share and together
-/// they do not oversubscribe the cores (at least one each).
-pub fn threads_per_worker(threads: usize, workers: usize) -> usize {
-    (threads / workers.max(1)).max(1)
+/// Runtime threads for each of `workers` inference workers running side by side with a budget
+/// of `threads` (`model.threads`) on `backend`. ONNX Runtime and tract get a share each (at
+/// least one), so together they do not oversubscribe the cores. OpenVINO (and `auto`, which
+/// takes it first) gets the whole budget per worker: its CPU plugin shares the cores between
+/// two sessions far better than one thread each runs (measured on 2 cores, two cameras, the
+/// 320x192 student: 7.0 against 4.1 depth maps per second per camera in fp32, 11.2 against 8.4
+/// in int8; ONNX Runtime 11.7 against 13.2 in all, so it keeps the split; docs/PERFORMANCE.md).
+pub fn threads_per_worker(threads: usize, workers: usize, backend: Backend) -> usize {
+    match backend {
+        Backend::Openvino | Backend::Auto => threads.max(1),
+        Backend::Ort | Backend::Tract => (threads / workers.max(1)).max(1),
+    }
 }
 
 /// CLOCK_MONOTONIC in nanoseconds: system-wide, so latencies hold across processes.
