@@ -6,6 +6,7 @@ pub mod allocations;
 pub mod calibration;
 pub mod camera;
 pub mod capture;
+pub mod clock;
 pub mod cloud;
 pub mod config;
 pub mod eval;

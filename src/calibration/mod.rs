@@ -23,6 +23,8 @@ use yaml_serde::Value;
 use crate::camera::{CameraError, KannalaBrandt};
 use fields::Fields;
 
+pub use euroc::sensor_yaml as euroc_sensor_yaml;
+
 /// One camera read from a calibration file.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RigCamera {

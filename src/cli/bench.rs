@@ -22,10 +22,11 @@ use fisheye_depth::allocations::{self, thread_counts, AllocationCounts};
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::memory::MemoryLoop;
 use fisheye_depth::capture::FrameSource;
+use fisheye_depth::clock::process_cpu_ns;
 use fisheye_depth::infer::{load_runner, AllocationCountedRunner, DepthEstimator};
 use fisheye_depth::pipeline::{
-    calibration_message, lock_step, monotonic_ns, threads_per_worker, CaptureLoop, CaptureReport,
-    CaptureStep, InferenceWorker, Pacing, Progress, WorkerReport, WorkerStep,
+    calibration_message, lock_step, monotonic_ns, quantile_index, threads_per_worker, CaptureLoop,
+    CaptureReport, CaptureStep, InferenceWorker, Pacing, Progress, WorkerReport, WorkerStep,
 };
 use fisheye_depth::publish::{CameraStreamSpec, SharedMemoryBudget, StreamNode};
 use fisheye_depth_client::Client;
@@ -130,22 +131,13 @@ fn percentiles(mut samples_ns: Vec<u64>) -> Option<Percentiles> {
         return None;
     }
     samples_ns.sort_unstable();
-    let at = |q: f64| {
-        let index = ((samples_ns.len() - 1) as f64 * q).round() as usize;
-        samples_ns[index] as f64 / 1e6
-    };
+    let at = |q: f64| samples_ns[quantile_index(samples_ns.len(), q)] as f64 / 1e6;
     Some(Percentiles {
         p50_ms: at(0.50),
         p95_ms: at(0.95),
         p99_ms: at(0.99),
         samples: samples_ns.len(),
     })
-}
-
-/// The process's CPU time (all threads), from CLOCK_PROCESS_CPUTIME_ID.
-fn process_cpu_ns() -> u64 {
-    let now = rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime);
-    now.tv_sec as u64 * 1_000_000_000 + now.tv_nsec as u64
 }
 
 /// Peak resident set size (VmHWM of /proc/self/status), `None` where there is no procfs.

@@ -4,28 +4,23 @@ use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use fisheye_depth::calibration::{self, report::CameraReport, CalibrationError, RigCamera};
+use fisheye_depth::calibration::{report::CameraReport, RigCamera};
 use fisheye_depth::config::Config;
+
+use super::common::cameras_of;
 
 /// A round trip worse than this means the model does not invert itself: report it as a failure.
 const ROUND_TRIP_LIMIT_PX: f64 = 1e-6;
 
 /// `calib check`: a calibration file, or the cameras of a config.
 pub fn check(file: &Path, json: bool) -> anyhow::Result<ExitCode> {
-    match calibration::load(file) {
-        Ok(rig) => print_cameras(&rig.cameras, rig.format.name(), file, json),
-        Err(CalibrationError::IsConfig { .. }) => config_cameras(file, json),
-        Err(error) => Err(error.into()),
-    }
+    let (cameras, format) = cameras_of(file)?;
+    print_cameras(&cameras, format, file, json)
 }
 
 pub fn check_config(file: &Path) -> anyhow::Result<ExitCode> {
-    config_cameras(file, false)
-}
-
-fn config_cameras(file: &Path, json: bool) -> anyhow::Result<ExitCode> {
     let config = Config::load(file).context("invalid config")?;
-    print_cameras(&config.cameras, "fisheye-depth config", file, json)
+    print_cameras(&config.cameras, "fisheye-depth config", file, false)
 }
 
 fn print_cameras(

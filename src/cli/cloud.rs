@@ -4,12 +4,14 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
-use clap::{Args, ValueEnum};
-use fisheye_depth::calibration;
+use clap::builder::TypedValueParser as _;
+use clap::Args;
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::cloud::{cloud_size, unproject_depth};
 use fisheye_depth::infer::DepthKind;
 use fisheye_depth::{npy, output};
+
+use super::common::cameras_of;
 
 #[derive(Debug, Args)]
 pub struct CloudArgs {
@@ -23,8 +25,8 @@ pub struct CloudArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// What the depth measures.
-    #[arg(long, value_enum, default_value_t = DepthKindArg::Z)]
-    pub depth_kind: DepthKindArg,
+    #[arg(long, default_value = "z", value_parser = depth_kind_parser())]
+    pub depth_kind: DepthKind,
     /// Keep every N-th pixel in each direction.
     #[arg(long, default_value_t = 1)]
     pub stride: u32,
@@ -33,22 +35,20 @@ pub struct CloudArgs {
     pub camera: Option<String>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum DepthKindArg {
-    Z,
-    Range,
+/// `z` or `range`: the names of `DepthKind` itself, so they are defined once.
+fn depth_kind_parser() -> impl clap::builder::TypedValueParser<Value = DepthKind> {
+    clap::builder::PossibleValuesParser::new(DepthKind::ALL.map(DepthKind::name))
+        .map(|name| DepthKind::from_name(&name).unwrap_or_default())
 }
 
 pub fn run(args: &CloudArgs) -> anyhow::Result<ExitCode> {
-    let rig = calibration::load(&args.calib)?;
+    let (cameras, _) = cameras_of(&args.calib)?;
     let camera = match &args.camera {
-        Some(name) => rig
-            .cameras
+        Some(name) => cameras
             .iter()
             .find(|c| &c.name == name)
             .with_context(|| format!("{}: no camera `{name}`", args.calib.display()))?,
-        None => rig
-            .cameras
+        None => cameras
             .first()
             .with_context(|| format!("{}: holds no camera", args.calib.display()))?,
     };
@@ -68,10 +68,7 @@ pub fn run(args: &CloudArgs) -> anyhow::Result<ExitCode> {
         bail!("--stride must be at least 1");
     }
     let rays = RayTable::new(&camera.model);
-    let kind = match args.depth_kind {
-        DepthKindArg::Z => DepthKind::Z,
-        DepthKindArg::Range => DepthKind::Range,
-    };
+    let kind = args.depth_kind;
     let (columns, rows) = cloud_size(width, height, args.stride);
     let mut points = vec![0.0f32; 3 * columns as usize * rows as usize];
     let valid = unproject_depth(&depth.data, &rays, kind, args.stride, &mut points)?;

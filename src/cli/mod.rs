@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 mod bench;
 mod calib;
 mod cloud;
+mod common;
 mod devices;
 mod echo;
 mod eval;

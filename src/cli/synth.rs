@@ -7,9 +7,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context as _};
-use clap::ValueEnum;
 use glam::{DAffine3, DQuat, DVec3};
 
+use fisheye_depth::calibration;
 use fisheye_depth::camera::KannalaBrandt;
 use fisheye_depth::config::Config;
 use fisheye_depth::npy;
@@ -20,25 +20,6 @@ use fisheye_depth::synth::{
 
 /// Baseline of the stereo pair when the config has a single camera (metres).
 const DEFAULT_BASELINE_M: f64 = 0.064;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ConditionArg {
-    Normal,
-    LowLight,
-    OverExposed,
-    Textureless,
-}
-
-impl From<ConditionArg> for Condition {
-    fn from(value: ConditionArg) -> Self {
-        match value {
-            ConditionArg::Normal => Condition::Normal,
-            ConditionArg::LowLight => Condition::LowLight,
-            ConditionArg::OverExposed => Condition::OverExposed,
-            ConditionArg::Textureless => Condition::Textureless,
-        }
-    }
-}
 
 #[derive(Debug, clap::Args)]
 pub struct SynthArgs {
@@ -55,8 +36,8 @@ pub struct SynthArgs {
     /// Seeds the trajectory, the noise and the teacher stand-in.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    #[arg(long, value_enum, default_value_t = ConditionArg::Normal)]
-    pub condition: ConditionArg,
+    #[arg(long, value_enum, default_value_t = Condition::Normal)]
+    pub condition: Condition,
     /// Seeds the room layout (default: the seed).
     #[arg(long)]
     pub room: Option<u64>,
@@ -86,7 +67,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
     let settings = SynthSettings {
         seed: args.seed,
         room: args.room.unwrap_or(args.seed),
-        condition: args.condition.into(),
+        condition: args.condition,
         supersample: args.supersample,
     };
     let mav = args.out.join("mav0");
@@ -98,7 +79,17 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
         }
         write_text(
             &dir.join("sensor.yaml"),
-            &sensor_yaml(name, model, body_from_camera, &settings),
+            &calibration::euroc_sensor_yaml(
+                model,
+                body_from_camera,
+                FRAME_RATE_HZ,
+                &format!(
+                    "synthetic fisheye camera {name} (fisheye-depth synth, room {}, seed {}, condition {})",
+                    settings.room,
+                    settings.seed,
+                    settings.condition.name()
+                ),
+            ),
         )?;
         outputs.push(OutputCamera {
             name: name.clone(),
@@ -282,60 +273,6 @@ fn dataset_toml(settings: &SynthSettings, args: &SynthArgs, outputs: &[OutputCam
             settings.supersample,
             names.join(", ")
         )
-}
-
-fn sensor_yaml(
-    name: &str,
-    model: &KannalaBrandt,
-    body_from_camera: &DAffine3,
-    settings: &SynthSettings,
-) -> String {
-    let p = model.params();
-    let m = body_from_camera.matrix3;
-    let t = body_from_camera.translation;
-    let rows = [
-        [m.x_axis.x, m.y_axis.x, m.z_axis.x, t.x],
-        [m.x_axis.y, m.y_axis.y, m.z_axis.y, t.y],
-        [m.x_axis.z, m.y_axis.z, m.z_axis.z, t.z],
-        [0.0, 0.0, 0.0, 1.0],
-    ];
-    let data: Vec<String> = rows
-        .iter()
-        .map(|row| {
-            row.iter()
-                .map(|v| format!("{v:?}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        })
-        .collect();
-    format!(
-        "# General sensor definitions.\n\
-         sensor_type: camera\n\
-         comment: synthetic fisheye camera {name} (fisheye-depth synth, room {}, seed {}, condition {})\n\n\
-         # Sensor extrinsics wrt. the body-frame.\n\
-         T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n\n\
-         # Camera specific definitions.\n\
-         rate_hz: {FRAME_RATE_HZ}\n\
-         resolution: [{}, {}]\n\
-         camera_model: pinhole\n\
-         intrinsics: [{:?}, {:?}, {:?}, {:?}]\n\
-         distortion_model: equidistant\n\
-         distortion_coefficients: [{:?}, {:?}, {:?}, {:?}]\n",
-        settings.room,
-        settings.seed,
-        settings.condition.name(),
-        data.join(",\n         "),
-        p.width,
-        p.height,
-        p.fx,
-        p.fy,
-        p.cx,
-        p.cy,
-        p.k[0],
-        p.k[1],
-        p.k[2],
-        p.k[3],
-    )
 }
 
 fn create_dir(path: &Path) -> anyhow::Result<()> {

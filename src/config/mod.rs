@@ -713,11 +713,13 @@ fn validate_model(
         "crop" => FrameFit::Crop,
         other => return Err(bad("fit", "`resize` or `crop`", format!("{other:?}"))),
     };
-    let depth_kind = match raw.depth_kind.as_str() {
-        "z" => DepthKind::Z,
-        "range" => DepthKind::Range,
-        other => return Err(bad("depth-kind", "`z` or `range`", format!("{other:?}"))),
-    };
+    let depth_kind = DepthKind::from_name(&raw.depth_kind).ok_or_else(|| {
+        bad(
+            "depth-kind",
+            "`z` or `range`",
+            format!("{:?}", raw.depth_kind),
+        )
+    })?;
     let configured_size = configured_input_size(raw, path)?;
     let (min, max) = (raw.min_depth_m, raw.max_depth_m);
     if !(min.is_finite() && min > 0.0) {

@@ -24,8 +24,9 @@ use crate::publish::{
     CalibrationPublisher, CloudPublisher, DepthPublisher, FramePublisher, StreamNode,
 };
 
+pub use crate::clock::{monotonic_ns, realtime_ns};
 pub use lock_step::{lock_step, CaptureGate, WorkerGate};
-pub use stats::{LatencyWindow, StageStats};
+pub use stats::{quantile_index, LatencyWindow, StageStats};
 
 /// How the capture loop paces a source that is not a live camera.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -69,19 +70,6 @@ pub fn threads_per_worker(threads: usize, workers: usize, backend: Backend) -> u
         Backend::Openvino | Backend::Auto => threads.max(1),
         Backend::Ort | Backend::Tract => (threads / workers.max(1)).max(1),
     }
-}
-
-/// CLOCK_MONOTONIC in nanoseconds: system-wide, so latencies hold across processes.
-pub fn monotonic_ns() -> u64 {
-    let now = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
-    now.tv_sec as u64 * 1_000_000_000 + now.tv_nsec as u64
-}
-
-/// CLOCK_REALTIME in nanoseconds since the Unix epoch.
-pub fn realtime_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// The calibration message of a camera.

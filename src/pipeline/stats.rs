@@ -58,10 +58,16 @@ impl LatencyWindow {
         self.scratch.clear();
         self.scratch
             .extend_from_slice(&self.samples_ns[..self.filled]);
-        let index = ((self.filled - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize;
+        let index = quantile_index(self.filled, q);
         let (_, value, _) = self.scratch.select_nth_unstable(index);
         Some(*value as f64 / 1e6)
     }
+}
+
+/// Where the q-quantile (0..=1, clamped) of `len` sorted samples lies: the nearest rank of
+/// `(len - 1) q`, the one definition every percentile in the service uses. `len` must be > 0.
+pub fn quantile_index(len: usize, q: f64) -> usize {
+    ((len.saturating_sub(1)) as f64 * q.clamp(0.0, 1.0)).round() as usize
 }
 
 /// Latency windows of every stage of the pipeline.

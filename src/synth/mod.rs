@@ -31,8 +31,9 @@ pub fn timestamp_ns(index: u64) -> u64 {
     index * 1_000_000_000 / FRAME_RATE_HZ
 }
 
-/// Imaging conditions of a synthetic sequence.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+/// Imaging conditions of a synthetic sequence: `synth --condition`, `synthetic:<condition>`
+/// sources and dataset files (one definition; clap's names are the ones `name` gives).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, clap::ValueEnum)]
 pub enum Condition {
     /// Well exposed, noise-free.
     #[default]
@@ -234,5 +235,24 @@ impl SyntheticRig {
             world_from_camera,
             world_from_body,
         })
+    }
+}
+
+#[cfg(test)]
+mod condition_tests {
+    use clap::ValueEnum;
+
+    use super::Condition;
+
+    #[test]
+    fn the_command_line_names_are_the_dataset_names() {
+        for condition in Condition::ALL {
+            let possible = condition
+                .to_possible_value()
+                .expect("every condition is a value");
+            assert_eq!(possible.get_name(), condition.name());
+            assert_eq!(Condition::from_name(condition.name()), Some(condition));
+        }
+        assert_eq!(Condition::value_variants(), Condition::ALL.as_slice());
     }
 }

@@ -748,3 +748,91 @@ fn missing_file_is_an_io_error_naming_it() {
     assert!(matches!(error, CalibrationError::Io { .. }), "{error:?}");
     assert!(error.to_string().contains("no-such-file.yaml"));
 }
+
+// ---- the commands that read calibrations ----
+
+fn run_binary(args: &[&std::ffi::OsStr]) -> (bool, String, String) {
+    let output = crate::common::binary()
+        .args(args)
+        .output()
+        .expect("fisheye-depth runs");
+    (
+        output.status.success(),
+        String::from_utf8_lossy(&output.stdout).into_owned(),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn calib_check_reads_calibrations_and_the_cameras_of_a_config() {
+    let config = crate::common::repo_path("configs/glasses.toml");
+    let (ok, stdout, stderr) =
+        run_binary(&["calib".as_ref(), "check".as_ref(), config.as_os_str()]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("fisheye-depth config, 2 camera(s)"),
+        "{stdout}"
+    );
+    let kalibr = fixture("kalibr_camchain.yaml");
+    let (ok, stdout, stderr) =
+        run_binary(&["calib".as_ref(), "check".as_ref(), kalibr.as_os_str()]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("Kalibr camchain YAML"), "{stdout}");
+}
+
+#[test]
+fn calib_check_refuses_a_four_billion_pixel_camera_at_once() {
+    let text = fixture_text("ros_camera_info.yaml");
+    assert!(
+        text.starts_with("image_width: 640\n"),
+        "the fixture's first line"
+    );
+    let huge = text.replacen("image_width: 640", "image_width: 4000000000", 1);
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("huge.yaml");
+    std::fs::write(&path, huge).expect("write");
+    let started = std::time::Instant::now();
+    let (ok, _, stderr) = run_binary(&["calib".as_ref(), "check".as_ref(), path.as_os_str()]);
+    assert!(!ok);
+    assert_mentions(&stderr, &["huge.yaml", "4000000000", "16384"]);
+    // No per-pixel work happened: a refusal, not minutes of it (a bound, not a timing).
+    assert!(started.elapsed() < std::time::Duration::from_secs(30));
+}
+
+#[test]
+fn cloud_takes_a_config_or_a_calibration_and_a_named_depth_kind() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let depth = dir.path().join("depth.npy");
+    fisheye_depth::npy::write_f32(&depth, &[400, 640], &vec![2.0f32; 640 * 400]).expect("npy");
+    let config = crate::common::repo_path("configs/synthetic.toml");
+    for kind in ["z", "range"] {
+        let out = dir.path().join(format!("{kind}.npy"));
+        let args: [&std::ffi::OsStr; 9] = [
+            "cloud".as_ref(),
+            "--calib".as_ref(),
+            config.as_os_str(),
+            "--depth".as_ref(),
+            depth.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--depth-kind".as_ref(),
+            kind.as_ref(),
+        ];
+        let (ok, _, stderr) = run_binary(&args);
+        assert!(ok, "{kind}: {stderr}");
+        assert!(out.exists());
+    }
+    let (ok, _, stderr) = run_binary(&[
+        "cloud".as_ref(),
+        "--calib".as_ref(),
+        config.as_os_str(),
+        "--depth".as_ref(),
+        depth.as_os_str(),
+        "--out".as_ref(),
+        dir.path().join("x.npy").as_os_str(),
+        "--depth-kind".as_ref(),
+        "depth".as_ref(),
+    ]);
+    assert!(!ok);
+    assert_mentions(&stderr, &["depth-kind", "z", "range"]);
+}

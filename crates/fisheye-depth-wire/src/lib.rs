@@ -81,11 +81,19 @@ pub enum DepthKind {
 }
 
 impl DepthKind {
+    pub const ALL: [DepthKind; 2] = [DepthKind::Z, DepthKind::Range];
+
+    /// The name in configs (`model.depth-kind`) and on the command line.
     pub fn name(self) -> &'static str {
         match self {
             Self::Z => "z",
             Self::Range => "range",
         }
+    }
+
+    /// The kind of a [`DepthKind::name`], `None` for another name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|kind| kind.name() == name)
     }
 
     /// The kind from its wire value, `None` for an unknown value.

@@ -229,7 +229,9 @@ impl FrameSource for V4l2Source {
         }
         let (interval_ns, exposure_us, gain) =
             (opened.interval_ns(), opened.exposure_us(), opened.gain());
-        let timestamp_ns = captured.timestamp_ns.unwrap_or_else(monotonic_now_ns);
+        let timestamp_ns = captured
+            .timestamp_ns
+            .unwrap_or_else(crate::clock::monotonic_ns);
         let step = match (self.resumed_after, self.last_timestamp_ns, interval_ns) {
             (Some(_), Some(previous_ns), Some(interval_ns)) => {
                 frames_across_gap(previous_ns, timestamp_ns, interval_ns)
@@ -265,12 +267,6 @@ impl FrameSource for V4l2Source {
     fn is_live(&self) -> bool {
         true
     }
-}
-
-/// CLOCK_MONOTONIC now, for drivers that do not stamp frames with it.
-fn monotonic_now_ns() -> u64 {
-    let now = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
-    now.tv_sec as u64 * 1_000_000_000 + now.tv_nsec as u64
 }
 
 #[cfg(test)]
