@@ -32,7 +32,7 @@ use fisheye_depth::publish::{CameraStreamSpec, SharedMemoryBudget, StreamNode};
 use fisheye_depth_client::Client;
 use serde_json::json;
 
-use super::infer::{load_config, warn_about_model, BackendFlag};
+use super::common::{load_config, warn_about_model, BackendFlag};
 use super::source;
 
 #[derive(Debug, Args)]

@@ -8,10 +8,10 @@ use clap::{Args, ValueEnum};
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::Next;
 use fisheye_depth::cloud::{cloud_size, unproject_depth};
-use fisheye_depth::config::Config;
-use fisheye_depth::infer::{contract, Backend, DepthEstimator, ModelSettings, Precision};
+use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::{npy, output};
 
+use super::common::{load_config, warn_about_model, BackendFlag, PrecisionFlag};
 use super::source;
 
 #[derive(Debug, Args)]
@@ -54,33 +54,6 @@ pub struct InferArgs {
     pub seed: u64,
 }
 
-/// `--backend auto|openvino|ort|tract`: flattened (`#[command(flatten)]`) into every command
-/// that runs the model.
-#[derive(Debug, Clone, Copy, Default, Args)]
-pub struct BackendFlag {
-    /// Runtime (overrides the config's `model.backend`; default `auto`: the fastest available,
-    /// OpenVINO, then ONNX Runtime, then tract).
-    #[arg(long, value_enum)]
-    pub backend: Option<Backend>,
-}
-
-/// `--precision fp32|int8`: flattened beside `BackendFlag`.
-#[derive(Debug, Clone, Copy, Default, Args)]
-pub struct PrecisionFlag {
-    /// Weights (overrides the config's `model.precision`): `int8` runs the quantized model made
-    /// by models/quantize.py.
-    #[arg(long, value_enum)]
-    pub precision: Option<Precision>,
-}
-
-impl PrecisionFlag {
-    pub fn apply(self, config: &mut Config) {
-        if let Some(precision) = self.precision {
-            config.model.precision = precision;
-        }
-    }
-}
-
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum SaveKind {
     Depth,
@@ -88,51 +61,6 @@ pub enum SaveKind {
     Png,
     SideBySide,
     Cloud,
-}
-
-/// Loads the config (or the defaults) with the command line's overrides applied.
-pub fn load_config(
-    config: Option<&Path>,
-    model: Option<&Path>,
-    backend: Option<Backend>,
-) -> anyhow::Result<Config> {
-    let mut config = match config {
-        Some(path) => Config::load(path)?,
-        None => Config::synthetic_default(),
-    };
-    if let Some(model) = model {
-        config.model.set_model(model);
-    }
-    if let Some(backend) = backend {
-        config.model.backend = backend;
-    }
-    Ok(config)
-}
-
-/// Says loudly when the model declares untrained weights, or was trained at another input size
-/// than the config runs it at.
-pub fn warn_about_model(settings: &ModelSettings) {
-    let Ok(signature) = contract::ModelSignature::read(&settings.path) else {
-        return; // the runner reports an unreadable model
-    };
-    if signature.declares_untrained() {
-        tracing::warn!(
-            model = %settings.path.display(),
-            "the model's weights are UNTRAINED: its output is not depth; use it for timing and plumbing only"
-        );
-    }
-    if let Some((width, height)) =
-        signature.trained_elsewhere(settings.network_width, settings.network_height)
-    {
-        tracing::warn!(
-            model = %settings.path.display(),
-            trained = %format!("{width}x{height}"),
-            configured = %format!("{}x{}", settings.network_width, settings.network_height),
-            "the model was trained at another input size than model.input-width x input-height: \
-             its depth is much worse away from its training size; use a student trained at this size \
-             or set the input size it was trained at"
-        );
-    }
 }
 
 // One straight sequence: set up, then the per-frame loop and its outputs.

@@ -23,7 +23,7 @@ use fisheye_depth::pipeline::{
 };
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode};
 
-use super::infer::{load_config, warn_about_model, BackendFlag, PrecisionFlag};
+use super::common::{load_config, warn_about_model, BackendFlag, PrecisionFlag};
 use super::source;
 use super::systemd::{Notifier, Watchdog};
 
