@@ -9,6 +9,7 @@ pub mod capture;
 pub mod clock;
 pub mod cloud;
 pub mod config;
+pub mod errors;
 pub mod eval;
 pub mod fuzzing;
 pub mod infer;

@@ -70,15 +70,15 @@ impl CalibrationFormat {
     }
 }
 
-/// Why a calibration file could not be read. Every variant names the file. Each message is
-/// complete in itself (it includes the underlying error), so the underlying error is a plain field
-/// rather than `source()`: printing the chain would otherwise say everything twice.
+/// Why a calibration file could not be read. Every variant names the file; an underlying error is
+/// the `source()` (print the whole chain with [`crate::errors::chain`]).
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum CalibrationError {
-    #[error("{path}: cannot read: {error}")]
+    #[error("{path}: cannot read")]
     Io {
         path: PathBuf,
+        #[source]
         error: std::io::Error,
     },
     #[error("{path}: more than {max_bytes} bytes, expected a calibration file (a few KiB)")]
@@ -128,10 +128,11 @@ pub enum CalibrationError {
     },
     #[error("{path}: holds no camera")]
     NoCamera { path: PathBuf },
-    #[error("{path}: camera `{camera}`: {error}")]
+    #[error("{path}: camera `{camera}`")]
     InvalidCamera {
         path: PathBuf,
         camera: String,
+        #[source]
         error: CameraError,
     },
 }

@@ -13,7 +13,11 @@ pub fn run() -> ExitCode {
     for listing in &listings {
         match &listing.info {
             Ok(info) => print_device(info),
-            Err(error) => println!("{}: {error}", listing.path.display()),
+            Err(error) => println!(
+                "{}: {}",
+                listing.path.display(),
+                fisheye_depth::errors::chain(error)
+            ),
         }
     }
     ExitCode::SUCCESS

@@ -23,7 +23,7 @@ impl Notifier {
         match Self::connect(&target) {
             Ok(notifier) => Some(notifier),
             Err(error) => {
-                tracing::warn!(socket = %target, %error, "cannot use NOTIFY_SOCKET");
+                tracing::warn!(socket = %target, error = %fisheye_depth::errors::chain(&error), "cannot use NOTIFY_SOCKET");
                 None
             }
         }
@@ -46,7 +46,7 @@ impl Notifier {
     /// Sends one state line; a failure is logged, never fatal.
     pub fn notify(&self, state: &str) {
         if let Err(error) = self.socket.send_to_addr(state.as_bytes(), &self.address) {
-            tracing::warn!(%error, state, "cannot notify the service manager");
+            tracing::warn!(error = %fisheye_depth::errors::chain(&error), state, "cannot notify the service manager");
         }
     }
 }

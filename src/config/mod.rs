@@ -76,9 +76,10 @@ pub struct Config {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ConfigError {
-    #[error("{path}: cannot read: {error}")]
+    #[error("{path}: cannot read")]
     Io {
         path: PathBuf,
+        #[source]
         error: std::io::Error,
     },
     #[error("{path}: {message}")]
@@ -96,16 +97,18 @@ pub enum ConfigError {
         expected: &'static str,
         found: String,
     },
-    #[error("{path}: camera `{camera}`: {error}")]
+    #[error("{path}: camera `{camera}`")]
     InvalidCamera {
         path: PathBuf,
         camera: String,
+        #[source]
         error: crate::camera::CameraError,
     },
-    #[error("{path}: camera `{camera}`: calibration-file: {error}")]
+    #[error("{path}: camera `{camera}`: calibration-file")]
     Calibration {
         path: PathBuf,
         camera: String,
+        #[source]
         error: Box<CalibrationError>,
     },
 }
@@ -283,9 +286,10 @@ mod tests {
     fn invalid_camera_names_camera_and_field() {
         let mut raw = RawConfig::default();
         raw.cameras[0].fx_px = Some(f64::NAN);
-        let message = Config::validate(&raw, Some(Path::new("x.toml")))
-            .expect_err("must fail")
-            .to_string();
+        let error = Config::validate(&raw, Some(Path::new("x.toml"))).expect_err("must fail");
+        // The camera at this level, the field in the cause.
+        assert!(error.to_string().contains("cam0"), "{error}");
+        let message = crate::errors::chain(&error).to_string();
         assert!(
             message.contains("cam0") && message.contains("fx"),
             "{message}"
@@ -452,7 +456,7 @@ mod tests {
             .expect_err("must fail")
             .to_string();
         assert!(
-            message.contains("model.ort-optimization") && message.contains("extended"),
+            message.contains("ort-optimization") && message.contains("extended"),
             "{message}"
         );
     }

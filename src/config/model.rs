@@ -33,7 +33,7 @@ pub struct RawModel {
     /// `auto` (what the model declares), `3` (gray replicated) or `1`.
     pub input_channels: String,
     /// `resize` the whole frame to the input (the paper) or `crop` its centre.
-    pub fit: String,
+    pub fit: FrameFit,
     /// Depth bounds of D = 1 / (a s + b).
     pub min_depth_m: f32,
     pub max_depth_m: f32,
@@ -46,7 +46,7 @@ pub struct RawModel {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ort_library: Option<PathBuf>,
     /// ONNX Runtime's graph optimisation: `disable`, `basic`, `extended` or `all`.
-    pub ort_optimization: String,
+    pub ort_optimization: OrtOptimization,
     /// Where ONNX Runtime writes the optimised graph at load (optional).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ort_save_optimized: Option<PathBuf>,
@@ -66,13 +66,13 @@ impl Default for RawModel {
             input_width: None,
             input_height: None,
             input_channels: "auto".to_owned(),
-            fit: "resize".to_owned(),
+            fit: FrameFit::Resize,
             min_depth_m: 0.1,
             max_depth_m: 100.0,
             depth_kind: "z".to_owned(),
             threads: 2,
             ort_library: None,
-            ort_optimization: "all".to_owned(),
+            ort_optimization: OrtOptimization::All,
             ort_save_optimized: None,
             openvino_library: None,
         }
@@ -136,11 +136,6 @@ pub(super) fn validate_model(
             ))
         }
     };
-    let fit = match raw.fit.as_str() {
-        "resize" => FrameFit::Resize,
-        "crop" => FrameFit::Crop,
-        other => return Err(bad("fit", "`resize` or `crop`", format!("{other:?}"))),
-    };
     let depth_kind = DepthKind::from_name(&raw.depth_kind).ok_or_else(|| {
         bad(
             "depth-kind",
@@ -167,19 +162,6 @@ pub(super) fn validate_model(
     if raw.threads == 0 || raw.threads > 256 {
         return Err(bad("threads", "1..=256", raw.threads.to_string()));
     }
-    let optimization = match raw.ort_optimization.as_str() {
-        "disable" => OrtOptimization::Disable,
-        "basic" => OrtOptimization::Basic,
-        "extended" => OrtOptimization::Extended,
-        "all" => OrtOptimization::All,
-        other => {
-            return Err(bad(
-                "ort-optimization",
-                "`disable`, `basic`, `extended` or `all`",
-                format!("{other:?}"),
-            ))
-        }
-    };
     let model_path = base_dir.join(&raw.path);
     let (network_width, network_height) =
         configured_size.unwrap_or_else(|| input_size_of(&model_path));
@@ -192,14 +174,14 @@ pub(super) fn validate_model(
         network_height,
         input_size_from_model: configured_size.is_none(),
         channels,
-        fit,
+        fit: raw.fit,
         min_depth_m: min,
         max_depth_m: max,
         depth_kind,
         threads: raw.threads,
         ort: OrtSettings {
             library: raw.ort_library.as_ref().map(|p| base_dir.join(p)),
-            optimization,
+            optimization: raw.ort_optimization,
             save_optimized: raw.ort_save_optimized.as_ref().map(|p| base_dir.join(p)),
         },
         openvino: OpenvinoSettings {

@@ -139,7 +139,7 @@ pub fn read_labels(
     let image = image::open(path).map_err(|error| EvalError::Labels {
         path: path.to_owned(),
         expected: "a 16-bit gray PNG",
-        found: error.to_string(),
+        found: crate::errors::chain(&error).to_string(),
     })?;
     let (found, labels) = match image {
         image::DynamicImage::ImageLuma16(buffer) => (

@@ -27,14 +27,14 @@ pub use metrics::DepthMetrics;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum EvalError {
-    #[error("{path}: {source}")]
+    #[error("{path}: cannot read")]
     Io {
         path: PathBuf,
         source: std::io::Error,
     },
     #[error(transparent)]
     Npy(#[from] NpyError),
-    #[error("{0}")]
+    #[error(transparent)]
     Calibration(Box<CalibrationError>),
     #[error("{path}: missing; expected {expected}")]
     MissingFolder {

@@ -52,8 +52,9 @@ pub trait DepthRunner: Send {
     fn last_output(&self) -> &[f32];
 }
 
-/// How the sensor frame is fitted to the network input.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+/// How the sensor frame is fitted to the network input: `model.fit` in the config.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum FrameFit {
     /// Resize the whole frame (the paper: 640x400 to 640x384).
     #[default]
@@ -127,8 +128,10 @@ impl Precision {
     }
 }
 
-/// How much ONNX Runtime rewrites the graph at load (its GraphOptimizationLevel).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+/// How much ONNX Runtime rewrites the graph at load (its GraphOptimizationLevel):
+/// `model.ort-optimization` in the config.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum OrtOptimization {
     Disable,
     Basic,
@@ -281,10 +284,11 @@ pub enum ModelError {
         stage: &'static str,
         message: String,
     },
-    #[error("the {network_width}x{network_height} network input does not fit the camera: {error}")]
+    #[error("the {network_width}x{network_height} network input does not fit the camera")]
     NetworkCamera {
         network_width: u32,
         network_height: u32,
+        #[source]
         error: CameraError,
     },
     #[error(
@@ -344,7 +348,7 @@ pub enum ModelError {
 fn join_reasons(tried: &[(Backend, ModelError)]) -> String {
     tried
         .iter()
-        .map(|(backend, error)| format!("{}: {error}", backend.name()))
+        .map(|(backend, error)| format!("{}: {}", backend.name(), crate::errors::chain(error)))
         .collect::<Vec<_>>()
         .join("; ")
 }

@@ -14,9 +14,10 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum OutputError {
-    #[error("{path}: cannot write: {error}")]
+    #[error("{path}: cannot write")]
     Io {
         path: PathBuf,
+        #[source]
         error: std::io::Error,
     },
     #[error("{path}: cannot encode PNG: {message}")]
@@ -103,7 +104,7 @@ fn save_png(path: &Path, image: &image::DynamicImage) -> Result<(), OutputError>
             },
             other => OutputError::Png {
                 path: path.to_owned(),
-                message: other.to_string(),
+                message: crate::errors::chain(&other).to_string(),
             },
         })
 }

@@ -59,9 +59,10 @@ pub fn write_ply(
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum PlyError {
-    #[error("{path}: cannot read: {error}")]
+    #[error("{path}: cannot read")]
     Io {
         path: PathBuf,
+        #[source]
         error: std::io::Error,
     },
     #[error("{path}: not a binary little-endian xyz PLY: {problem}")]

@@ -176,7 +176,7 @@ impl CaptureLoop {
     /// Publishes the calibration and returns the loop's state.
     pub fn start(&mut self) -> CaptureState {
         if let Err(error) = self.calibration.publish(&self.calibration_message) {
-            tracing::error!(camera = %self.camera, %error, "cannot publish the calibration");
+            tracing::error!(camera = %self.camera, error = %crate::errors::chain(&error), "cannot publish the calibration");
         }
         CaptureState {
             report: CaptureReport::default(),
@@ -193,13 +193,13 @@ impl CaptureLoop {
         &self,
         state: &mut CaptureState,
         what: &str,
-        error: &dyn std::fmt::Display,
+        error: &dyn std::error::Error,
     ) -> CaptureStep {
         state.report.source_errors += 1;
         let retry_in = state.retry.next_delay();
         tracing::warn!(
             camera = %self.camera,
-            %error,
+            error = %crate::errors::chain(error),
             retry_in_ms = retry_in.as_millis() as u64,
             "{what}"
         );
@@ -271,7 +271,7 @@ impl CaptureLoop {
         }
         // Late subscribers get the calibration from the history on the next connection update.
         if let Err(error) = self.calibration.deliver_history() {
-            tracing::debug!(camera = %self.camera, %error, "calibration history not delivered");
+            tracing::debug!(camera = %self.camera, error = %crate::errors::chain(&error), "calibration history not delivered");
         }
         state.report.frames += 1;
         self.progress.tick();
@@ -338,7 +338,7 @@ impl InferenceWorker {
         let mut frames = match self.subscribe() {
             Ok(frames) => frames,
             Err(error) => {
-                tracing::error!(camera = %self.camera, %error, "cannot subscribe to frames");
+                tracing::error!(camera = %self.camera, error = %crate::errors::chain(&error), "cannot subscribe to frames");
                 report.errors += 1;
                 return report;
             }
@@ -411,7 +411,7 @@ impl InferenceWorker {
             Ok(None) => return WorkerStep::Idle,
             Err(error) => {
                 report.errors += 1;
-                tracing::warn!(camera = %self.camera, %error, "frame receive failed");
+                tracing::warn!(camera = %self.camera, error = %crate::errors::chain(&error), "frame receive failed");
                 return WorkerStep::Failed;
             }
         };
@@ -437,7 +437,7 @@ impl InferenceWorker {
             }
             Err(error) => {
                 report.errors += 1;
-                tracing::warn!(camera = %self.camera, frame = header.sequence, %error, "frame dropped");
+                tracing::warn!(camera = %self.camera, frame = header.sequence, error = %crate::errors::chain(&error), "frame dropped");
                 WorkerStep::Failed
             }
         }

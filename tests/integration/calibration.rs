@@ -276,7 +276,8 @@ fn a_config_naming_itself_or_a_cycle_of_configs_is_refused_not_followed() {
     std::fs::write(&a, camera.replace("{}", "b.cfg")).expect("write");
     std::fs::write(&b, camera.replace("{}", "a.toml")).expect("write");
     for path in [&own, &a] {
-        let message = Config::load(path).expect_err("refused").to_string();
+        let error = Config::load(path).expect_err("refused");
+        let message = fisheye_depth::errors::chain(&error).to_string();
         assert_mentions(&message, &["calibration-file", "not a calibration file"]);
     }
 }
@@ -370,7 +371,8 @@ fn reject(name: &str, text: &str) -> (CalibrationError, String, PathBuf) {
         Ok(rig) => panic!("{name} loaded {} camera(s)", rig.cameras.len()),
         Err(error) => error,
     };
-    let message = error.to_string();
+    // The whole chain: the file at the top, the camera's own problem in the cause.
+    let message = fisheye_depth::errors::chain(&error).to_string();
     assert!(
         message.contains(&path.display().to_string()),
         "message does not name the file: {message}"
@@ -529,8 +531,10 @@ fn non_positive_focal_length_is_an_invalid_camera() {
         "{error:?}"
     );
     assert_mentions(&message, &["camera `cam0`", "fx"]);
-    // The message is complete; no source chain would repeat it when printed with `{:#}`.
-    assert!(std::error::Error::source(&error).is_none());
+    // The camera's problem is the cause, said once: the top message names the file and camera.
+    let cause = std::error::Error::source(&error).expect("the camera error as the source");
+    assert!(cause.to_string().contains("fx"), "{cause}");
+    assert!(!error.to_string().contains(&cause.to_string()), "{error}");
 }
 
 #[test]

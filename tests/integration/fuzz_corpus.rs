@@ -608,5 +608,6 @@ fn an_mcap_chunk_shorter_than_declared_is_refused_not_spun_on() {
         matches!(&error, ReplayError::Mcap { path: found, .. } if found == &path),
         "{error}"
     );
-    assert!(error.to_string().contains("zstd chunk"), "{error}");
+    let message = fisheye_depth::errors::chain(&error).to_string();
+    assert!(message.contains("zstd chunk"), "{message}");
 }

@@ -13,7 +13,7 @@ use super::image_message::ImageMessageError;
 pub enum ReplayError {
     #[error("{path}: does not exist")]
     NotFound { path: PathBuf },
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read")]
     Io {
         path: PathBuf,
         source: std::io::Error,
@@ -41,7 +41,7 @@ pub enum ReplayError {
         line: usize,
         image_path: PathBuf,
     },
-    #[error("{path}: cannot decode the image: {source}")]
+    #[error("{path}: cannot decode the image")]
     ImageDecode {
         path: PathBuf,
         source: image::ImageError,
@@ -78,7 +78,7 @@ pub enum ReplayError {
         width: u32,
         height: u32,
     },
-    #[error("{path}: MCAP: {source}")]
+    #[error("{path}: MCAP")]
     Mcap {
         path: PathBuf,
         source: mcap::McapError,
@@ -106,14 +106,14 @@ pub enum ReplayError {
         topic: String,
         schema: String,
     },
-    #[error("{path}: topic `{topic}`: message at log time {log_time_ns} ns: {source}")]
+    #[error("{path}: topic `{topic}`: message at log time {log_time_ns} ns")]
     BadMessage {
         path: PathBuf,
         topic: String,
         log_time_ns: u64,
         source: ImageMessageError,
     },
-    #[error("{path}: calibration: {source}")]
+    #[error("{path}: calibration")]
     Calibration {
         path: PathBuf,
         source: Box<CalibrationError>,

@@ -236,7 +236,7 @@ fn first_dimensions(
         match decoder.dimensions(&entry.path) {
             Ok(size) => return Ok(size),
             Err(error) if options.skip_bad_frames => {
-                tracing::warn!(error = %error, "cannot read an image's size; trying the next");
+                tracing::warn!(error = %crate::errors::chain(&error), "cannot read an image's size; trying the next");
                 last_error = Some(error);
             }
             Err(error) => return Err(error),

@@ -455,7 +455,7 @@ impl McapSource {
                             if !self.skip_bad_frames {
                                 return Err(error);
                             }
-                            tracing::warn!(error = %error, "cannot read an image message's size; trying the next");
+                            tracing::warn!(error = %crate::errors::chain(&error), "cannot read an image message's size; trying the next");
                         }
                     }
                 }

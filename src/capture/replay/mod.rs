@@ -296,7 +296,7 @@ impl TimestampMonitor {
 /// Records a skipped bad frame (the caller has decided to skip it).
 pub(crate) fn report_skipped(error: &ReplayError, counters: &ReplayCounters) {
     let count = counters.frames_skipped.fetch_add(1, Ordering::Relaxed) + 1;
-    tracing::warn!(error = %error, skipped = count, "skipping a bad frame");
+    tracing::warn!(error = %crate::errors::chain(&error), skipped = count, "skipping a bad frame");
 }
 
 /// Counts a color frame and warns once per source.

@@ -92,7 +92,11 @@ fn resolve(selector: &DeviceSelector) -> Result<PathBuf, V4l2Error> {
         let identity = match open_node(&path).and_then(|device| identify(&device, &path)) {
             Ok(identity) => identity,
             Err(error) => {
-                found.push(format!("{} ({error})", path.display()));
+                found.push(format!(
+                    "{} ({})",
+                    path.display(),
+                    crate::errors::chain(&error)
+                ));
                 continue;
             }
         };
@@ -521,7 +525,7 @@ impl Drop for Opened {
             Ok(()) => drop(stream),
             Err(error) if error.raw_os_error() == Some(ENODEV) => drop(stream),
             Err(error) => {
-                tracing::warn!(device = %self.path.display(), %error, "VIDIOC_STREAMOFF failed; the device's buffers are left mapped");
+                tracing::warn!(device = %self.path.display(), error = %crate::errors::chain(&error), "VIDIOC_STREAMOFF failed; the device's buffers are left mapped");
                 std::mem::forget(stream);
             }
         }

@@ -68,14 +68,14 @@ pub enum V4l2Error {
         chosen_hz: f64,
         offered: String,
     },
-    #[error("{path}: control `{control}` = {value}: {source}")]
+    #[error("{path}: control `{control}` = {value}")]
     Control {
         path: PathBuf,
         control: &'static str,
         value: i64,
         source: io::Error,
     },
-    #[error("{path}: {operation}: {source}")]
+    #[error("{path}: {operation}")]
     Io {
         path: PathBuf,
         operation: &'static str,
@@ -91,8 +91,12 @@ pub enum V4l2Error {
     Timeout { path: PathBuf, timeout_ms: u64 },
     #[error("{path}: the driver marked frame {driver_sequence} as corrupted")]
     CorruptFrame { path: PathBuf, driver_sequence: u32 },
-    #[error("{path}: {error}")]
-    Frame { path: PathBuf, error: ConvertError },
+    #[error("{path}: cannot convert the frame")]
+    Frame {
+        path: PathBuf,
+        #[source]
+        error: ConvertError,
+    },
 }
 
 impl V4l2Error {

@@ -143,7 +143,7 @@ impl V4l2Source {
         self.lost_at = Some(now);
         self.next_try = now + self.backoff.next_delay();
         self.last_driver_sequence = None;
-        tracing::warn!(device = %self.device_name(), %error, "V4L2 device lost; reconnecting");
+        tracing::warn!(device = %self.device_name(), error = %crate::errors::chain(&error), "V4L2 device lost; reconnecting");
     }
 
     /// While the device is away: waits (a bounded slice) for the next try, then tries.
@@ -167,9 +167,9 @@ impl V4l2Source {
                 let delay = self.backoff.next_delay();
                 self.next_try = Instant::now() + delay;
                 if error.is_device_lost() {
-                    tracing::debug!(device = %self.device_name(), %error, "V4L2 device still away");
+                    tracing::debug!(device = %self.device_name(), error = %crate::errors::chain(&error), "V4L2 device still away");
                 } else {
-                    tracing::warn!(device = %self.device_name(), %error, retry_in_ms = delay.as_millis() as u64, "V4L2 device is back but cannot be opened");
+                    tracing::warn!(device = %self.device_name(), error = %crate::errors::chain(&error), retry_in_ms = delay.as_millis() as u64, "V4L2 device is back but cannot be opened");
                 }
                 Err(self.disconnected())
             }
