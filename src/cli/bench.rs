@@ -70,6 +70,8 @@ pub struct BenchArgs {
     /// Seed of the synthetic source.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    #[command(flatten)]
+    pub replay: source::ReplayFlags,
     /// Frames per camera rendered or decoded into memory before timing and replayed from
     /// there in a loop (default: warm-up + measured frames, at most 128 MiB per camera); 0: the
     /// source renders or decodes during the run. Live cameras are never preloaded.
@@ -169,6 +171,7 @@ fn bench_source(
     let source = source::open(
         &args.source,
         &camera.model,
+        &args.replay,
         configured,
         retry,
         None,

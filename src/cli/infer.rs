@@ -52,6 +52,8 @@ pub struct InferArgs {
     /// Seed of the synthetic source.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    #[command(flatten)]
+    pub replay: source::ReplayFlags,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -99,6 +101,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
             source::open(
                 spec,
                 &camera.model,
+                &args.replay,
                 configured,
                 config.source_retry,
                 args.frames,
@@ -114,6 +117,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
             source::open(
                 "synthetic",
                 &camera.model,
+                &args.replay,
                 None,
                 config.source_retry,
                 args.frames,

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 
 mod bench;
+mod bridge;
 mod calib;
 mod cloud;
 mod common;
@@ -62,6 +63,9 @@ pub enum Command {
     /// The inference half of the daemon alone: depth and clouds from the frames a `capture`
     /// process publishes.
     InferWorker(run::InferWorkerArgs),
+    /// Serve the daemon's streams over the Foxglove WebSocket protocol (frames, depth, point
+    /// clouds, calibration and transforms) for Foxglove's Image and 3D panels.
+    Bridge(bridge::BridgeArgs),
     /// Print a line per message of one stream (frame, depth, cloud, calibration) of a camera.
     Echo(echo::EchoArgs),
     /// Benchmark the whole pipeline on a replay or the synthetic camera: fps, per-stage
@@ -128,6 +132,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Run(args) => run::run(&args),
         Command::Capture(args) => run::capture(&args),
         Command::InferWorker(args) => run::infer_worker(&args),
+        Command::Bridge(args) => bridge::run(&args),
         Command::Echo(args) => echo::run(&args),
         Command::Record(args) => record::run(&args),
         Command::Bench(args) => bench::run(&args),

@@ -58,6 +58,8 @@ pub struct SourceArgs {
     /// Seed of the synthetic source.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    #[command(flatten)]
+    pub replay: source::ReplayFlags,
 }
 
 /// The depth model and what is published from it.
@@ -291,16 +293,40 @@ fn serve(
     if let Some(notifier) = &notifier {
         notifier.notify("READY=1");
     }
-    // Threads are joined as they finish (not in order), so a panic in any of them stops the rest
-    // at once: a daemon missing a camera or its depth must not go on looking healthy.
-    let mut panicked = Vec::new();
-    let mut running = threads;
-    while !running.is_empty() {
+    let panicked = supervise(threads, &stop, || {
         if let (Some(notifier), Some(watchdog)) = (&notifier, &mut watchdog) {
             if watchdog.due() {
                 notifier.notify("WATCHDOG=1");
             }
         }
+    });
+    if let Some(notifier) = &notifier {
+        notifier.notify("STOPPING=1");
+    }
+    if !panicked.is_empty() {
+        // A non-zero exit, so that a supervisor (systemd's Restart=on-failure) acts.
+        anyhow::bail!("pipeline thread(s) panicked: {}", panicked.join(", "));
+    }
+    if stop.load(Ordering::Relaxed) {
+        tracing::info!("stopped by signal");
+    }
+    // Give subscribers a moment to take the last samples before the services go.
+    std::thread::sleep(Duration::from_millis(50));
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Joins the pipeline threads as they finish (not in order), calling `tick` about every 50 ms
+/// meanwhile. A panic in any of them sets `stop`, so the rest end at once: a daemon missing a
+/// camera or its depth must not go on looking healthy. Returns the names of those that panicked.
+fn supervise(
+    threads: Vec<std::thread::JoinHandle<()>>,
+    stop: &AtomicBool,
+    mut tick: impl FnMut(),
+) -> Vec<String> {
+    let mut panicked = Vec::new();
+    let mut running = threads;
+    while !running.is_empty() {
+        tick();
         let (finished, still): (Vec<_>, Vec<_>) = running
             .into_iter()
             .partition(std::thread::JoinHandle::is_finished);
@@ -317,19 +343,7 @@ fn serve(
             std::thread::sleep(Duration::from_millis(50));
         }
     }
-    if let Some(notifier) = &notifier {
-        notifier.notify("STOPPING=1");
-    }
-    if !panicked.is_empty() {
-        // A non-zero exit, so that a supervisor (systemd's Restart=on-failure) acts.
-        anyhow::bail!("pipeline thread(s) panicked: {}", panicked.join(", "));
-    }
-    if stop.load(Ordering::Relaxed) {
-        tracing::info!("stopped by signal");
-    }
-    // Give subscribers a moment to take the last samples before the services go.
-    std::thread::sleep(Duration::from_millis(50));
-    Ok(ExitCode::SUCCESS)
+    panicked
 }
 
 // The camera's whole set-up, each piece named.
@@ -355,7 +369,15 @@ fn capture_loop(
     let mut source = match (&args.source, configured) {
         (None, Some(settings)) => source::open_device(settings, &camera.model, None)
             .with_context(|| format!("camera `{}`", camera.name))?,
-        _ => source::open(name, &camera.model, configured, source_retry, None, seed)?,
+        _ => source::open(
+            name,
+            &camera.model,
+            &args.replay,
+            configured,
+            source_retry,
+            None,
+            seed,
+        )?,
     };
     if name.starts_with("synthetic") {
         source = Box::new(MemoryLoop::new(source, SYNTHETIC_LOOP_FRAMES));
@@ -415,4 +437,46 @@ fn inference_worker(
         gate,
         progress,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spawn(name: &str, body: impl FnOnce() + Send + 'static) -> std::thread::JoinHandle<()> {
+        std::thread::Builder::new()
+            .name(name.to_owned())
+            .spawn(body)
+            .expect("spawn")
+    }
+
+    #[test]
+    fn a_panicking_thread_stops_the_others_and_is_named() {
+        let stop = Arc::new(AtomicBool::new(false));
+        let waiting = {
+            let stop = Arc::clone(&stop);
+            // Stands for a capture loop: runs until told to stop (or fails the test after 60 s).
+            spawn("capture-cam0", move || {
+                let started = std::time::Instant::now();
+                while !stop.load(Ordering::Relaxed) {
+                    assert!(started.elapsed() < Duration::from_secs(60), "never stopped");
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+            })
+        };
+        let failing = spawn("infer-cam0", || panic!("a worker broke"));
+        let mut ticks = 0;
+        let panicked = supervise(vec![waiting, failing], &stop, || ticks += 1);
+        assert_eq!(panicked, ["infer-cam0"]);
+        assert!(stop.load(Ordering::Relaxed));
+        assert!(ticks >= 1);
+    }
+
+    #[test]
+    fn threads_that_end_normally_report_nothing() {
+        let stop = AtomicBool::new(false);
+        let threads = vec![spawn("a", || {}), spawn("b", || {})];
+        assert!(supervise(threads, &stop, || {}).is_empty());
+        assert!(!stop.load(Ordering::Relaxed));
+    }
 }

@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use clap::Args;
 use fisheye_depth::camera::KannalaBrandt;
 use fisheye_depth::capture::replay::{open_replay, ReplayOptions};
 use fisheye_depth::capture::retry::RetrySettings;
@@ -11,13 +12,59 @@ use fisheye_depth::capture::v4l2::{is_device_path, DeviceSelector, V4l2Settings,
 use fisheye_depth::capture::FrameSource;
 use fisheye_depth::synth::{Condition, SynthSettings};
 
+/// How a recording is read: the options of [`ReplayOptions`] a command line can set.
+#[derive(Clone, Debug, Default, Args)]
+pub struct ReplayFlags {
+    /// MCAP recordings: the image topic to read (default: the file's only image topic).
+    #[arg(long)]
+    pub topic: Option<String>,
+    /// ASL / EuRoC folders: the camera folder to read (`cam0`, `cam1`, ...; default `cam0`).
+    #[arg(long, value_parser = parse_camera_folder)]
+    pub asl_camera: Option<usize>,
+    /// Recordings without timestamps (image folders, raw streams): frames per second
+    /// (default 30).
+    #[arg(long)]
+    pub rate_hz: Option<f64>,
+    /// Log and skip a frame that cannot be read or decoded instead of stopping the replay.
+    #[arg(long)]
+    pub skip_bad_frames: bool,
+}
+
+/// `camN` (or `N`) to N.
+fn parse_camera_folder(text: &str) -> Result<usize, String> {
+    let digits = text.strip_prefix("cam").unwrap_or(text);
+    digits
+        .parse::<usize>()
+        .ok()
+        .filter(|n| *n < 64)
+        .ok_or_else(|| format!("expected a camera folder `cam0` .. `cam63`, found `{text}`"))
+}
+
+impl ReplayFlags {
+    /// The replay options for a camera of `size` pixels.
+    fn options(&self, size: (u32, u32)) -> ReplayOptions {
+        let defaults = ReplayOptions::default();
+        ReplayOptions {
+            frame_size: Some(size),
+            topic: self.topic.clone(),
+            camera_index: self.asl_camera.unwrap_or(defaults.camera_index),
+            rate_hz: self.rate_hz.unwrap_or(defaults.rate_hz),
+            skip_bad_frames: self.skip_bad_frames,
+            ..defaults
+        }
+    }
+}
+
 /// Opens `spec`: `synthetic` (optionally `synthetic:<condition>`, e.g. `synthetic:low-light`),
 /// a V4L2 device (`/dev/video2`, `/dev/v4l/by-id/...`) or a recording path. A device is read
 /// with `configured` (the camera's `[camera.source]`, its device replaced by `spec`) or the
-/// defaults with the config's `retry`. `frames` limits an endless source.
+/// defaults with the config's `retry`; a recording with `replay`. `frames` limits an endless
+/// source.
+#[allow(clippy::too_many_arguments)]
 pub fn open(
     spec: &str,
     camera: &KannalaBrandt,
+    replay: &ReplayFlags,
     configured: Option<&V4l2Settings>,
     retry: RetrySettings,
     frames: Option<u64>,
@@ -55,10 +102,7 @@ pub fn open(
         };
         return Ok(Box::new(SyntheticSource::new(camera, settings, frames)));
     }
-    let options = ReplayOptions {
-        frame_size: Some((camera.width(), camera.height())),
-        ..ReplayOptions::default()
-    };
+    let options = replay.options((camera.width(), camera.height()));
     let source = open_replay(Path::new(spec), &options)
         .with_context(|| format!("cannot open the recording `{spec}`"))?;
     Ok(source)
@@ -73,4 +117,42 @@ pub fn open_device(
     let source = V4l2Source::open(settings.clone(), camera.width(), camera.height(), frames)
         .context("cannot start V4L2 capture")?;
     Ok(Box::new(source))
+}
+
+#[cfg(test)]
+#[allow(clippy::float_cmp)] // the rates compared are copied through, not computed
+mod tests {
+    use super::*;
+
+    #[test]
+    fn camera_folders_are_read_with_or_without_their_prefix() {
+        assert_eq!(parse_camera_folder("cam1"), Ok(1));
+        assert_eq!(parse_camera_folder("2"), Ok(2));
+        for bad in ["cam", "camx", "-1", "cam64", ""] {
+            assert!(parse_camera_folder(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn flags_reach_the_replay_options() {
+        let flags = ReplayFlags {
+            topic: Some("/cam1/image_raw".to_owned()),
+            asl_camera: Some(1),
+            rate_hz: Some(10.0),
+            skip_bad_frames: true,
+        };
+        let options = flags.options((640, 400));
+        assert_eq!(options.topic.as_deref(), Some("/cam1/image_raw"));
+        assert_eq!(
+            (
+                options.camera_index,
+                options.rate_hz,
+                options.skip_bad_frames
+            ),
+            (1, 10.0, true)
+        );
+        assert_eq!(options.frame_size, Some((640, 400)));
+        let defaults = ReplayFlags::default().options((1, 1));
+        assert_eq!(defaults.rate_hz, ReplayOptions::default().rate_hz);
+    }
 }

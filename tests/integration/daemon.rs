@@ -8,7 +8,8 @@ use std::time::{Duration, Instant};
 use fisheye_depth_client::Client;
 
 use crate::common::{
-    binary, receive_depth, repo_path, signal, tiny_model, unique_prefix, wait_for_depth, DEADLINE,
+    binary, receive_depth, repo_path, signal, tiny_model, unique_prefix, venv_python,
+    wait_for_depth, DEADLINE,
 };
 
 fn spawn_daemon(prefix: &str, frames: u32) -> Child {
@@ -25,24 +26,6 @@ fn spawn_daemon_with(prefix: &str, frames: u32, extra: &[&std::ffi::OsStr]) -> C
         .stderr(Stdio::inherit())
         .spawn()
         .expect("daemon starts")
-}
-
-/// The Python of the project's environment (scripts/setup.sh creates it).
-fn venv_python() -> std::path::PathBuf {
-    let cache = std::env::var_os("FISHEYE_DEPTH_CACHE").map_or_else(
-        || {
-            std::path::PathBuf::from(std::env::var_os("HOME").expect("HOME"))
-                .join(".cache/fisheye-depth")
-        },
-        std::path::PathBuf::from,
-    );
-    let python = cache.join("venv/bin/python");
-    assert!(
-        python.exists(),
-        "{} is missing: run ./scripts/setup.sh",
-        python.display()
-    );
-    python
 }
 
 fn spawn_python_subscriber(prefix: &str) -> Child {

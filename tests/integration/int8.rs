@@ -10,7 +10,7 @@ use std::process::Command;
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::{load_runner, Backend, ModelError, Precision};
 
-use crate::common::{binary, tiny_model};
+use crate::common::{binary, tiny_model, venv_python};
 
 /// OpenVINO against ONNX Runtime on the same graph (fp32 arithmetic on both).
 const SAME_GRAPH_TOLERANCE: f32 = 1e-4;
@@ -41,20 +41,6 @@ assert casts
 onnx.checker.check_model(model)
 onnx.save(model, sys.argv[2])
 "#;
-
-fn venv_python() -> PathBuf {
-    let cache = std::env::var_os("FISHEYE_DEPTH_CACHE").map_or_else(
-        || PathBuf::from(std::env::var_os("HOME").expect("HOME")).join(".cache/fisheye-depth"),
-        PathBuf::from,
-    );
-    let python = cache.join("venv/bin/python");
-    assert!(
-        python.exists(),
-        "{} is missing: run ./scripts/setup.sh",
-        python.display()
-    );
-    python
-}
 
 fn succeed(command: &mut Command) -> String {
     let output = command.output().expect("starts");

@@ -1,6 +1,7 @@
 //! Integration tests: one binary, helpers in `common`.
 
 mod bench;
+mod bridge;
 mod calibration;
 mod camera_golden;
 mod camera_roundtrip;

@@ -779,3 +779,51 @@ fn asl_folder_exposes_its_sensor_yaml_calibration() {
     assert_eq!(rig.cameras[0].model.width(), WIDTH);
     assert_eq!(rig.cameras[0].model.height(), HEIGHT);
 }
+
+#[test]
+fn replay_flags_on_the_command_line_pick_the_camera_folder_and_check_the_rate() {
+    let dir = tempfile::tempdir().unwrap();
+    let recording = dir.path().join("rec");
+    let binary = || crate::common::binary();
+    let status = binary()
+        .args(["synth", "--frames", "2", "--out"])
+        .arg(&recording)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    // A recording whose only camera folder is cam1 (the right camera of a stereo rig).
+    std::fs::rename(recording.join("mav0/cam0"), recording.join("mav0/cam1")).unwrap();
+    let infer = |out: &str, extra: &[&str]| {
+        binary()
+            .args(["infer", "--save", "depth", "--frames", "2", "--source"])
+            .arg(&recording)
+            .arg("--out")
+            .arg(dir.path().join(out))
+            .arg("--model")
+            .arg(crate::common::tiny_model())
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let output = infer("right", &["--asl-camera", "cam1"]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let written = std::fs::read_dir(dir.path().join("right/depth"))
+        .unwrap()
+        .count();
+    assert_eq!(written, 2);
+    // Without the flag the replay looks for cam0 and says so.
+    let output = infer("left", &[]);
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("cam0"), "{stderr}");
+    let output = infer("bad", &["--asl-camera", "left"]);
+    assert!(!output.status.success());
+    assert!(
+        String::from_utf8_lossy(&output.stderr).contains("cam0` .. `cam63"),
+        "a camera folder is named camN"
+    );
+}

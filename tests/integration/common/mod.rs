@@ -110,3 +110,21 @@ pub fn unique_prefix(test: &str) -> String {
         .map_or(0, |d| d.subsec_nanos());
     format!("fisheye-depth-test-{test}-{}-{nanos}", std::process::id())
 }
+
+/// The Python of the project's environment (scripts/setup.sh creates it).
+pub fn venv_python() -> std::path::PathBuf {
+    let cache = std::env::var_os("FISHEYE_DEPTH_CACHE").map_or_else(
+        || {
+            std::path::PathBuf::from(std::env::var_os("HOME").expect("HOME"))
+                .join(".cache/fisheye-depth")
+        },
+        std::path::PathBuf::from,
+    );
+    let python = cache.join("venv/bin/python");
+    assert!(
+        python.exists(),
+        "{} is missing: run ./scripts/setup.sh",
+        python.display()
+    );
+    python
+}

@@ -1,0 +1,168 @@
+//! `bridge` as a Foxglove user meets it: the daemon and the bridge in their own processes, and
+//! a WebSocket client (scripts/foxglove_check.py, Python `websockets` + `protobuf`) that speaks
+//! the Foxglove protocol, subscribes to every advertised channel and decodes each message with
+//! the schema the server advertised.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+
+use serde_json::{json, Value};
+
+use crate::common::{binary, repo_path, signal, tiny_model, unique_prefix, venv_python, DEADLINE};
+
+fn number(value: &Value, field: &str) -> f64 {
+    value[field]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{field} missing in {value}"))
+}
+
+fn count(value: &Value, field: &str) -> u64 {
+    value[field]
+        .as_u64()
+        .unwrap_or_else(|| panic!("{field} missing in {value}"))
+}
+
+#[test]
+fn a_foxglove_client_decodes_every_channel_of_a_camera() {
+    let prefix = unique_prefix("bridge");
+    let mut daemon = binary()
+        .args(["run", "--prefix", &prefix, "--frames", "100000", "--model"])
+        .arg(tiny_model())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("daemon starts");
+    let mut bridge = binary()
+        .args([
+            "bridge", "--port", "0", "--prefix", &prefix, "--camera", "cam0",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("bridge starts");
+    // The bridge prints its address first (with --port 0 the system picks the port).
+    let stdout = bridge.stdout.take().expect("bridge stdout");
+    let (sender, receiver) = mpsc::channel();
+    std::thread::spawn(move || {
+        let mut line = String::new();
+        let _ = BufReader::new(stdout).read_line(&mut line);
+        let _ = sender.send(line);
+    });
+    let line = receiver
+        .recv_timeout(DEADLINE)
+        .expect("bridge prints its address");
+    let url = line
+        .trim()
+        .rsplit(' ')
+        .next()
+        .expect("an address")
+        .to_owned();
+    assert!(url.starts_with("ws://127.0.0.1:"), "{line}");
+
+    let output = Command::new(venv_python())
+        .arg(repo_path("scripts/foxglove_check.py"))
+        .arg(&url)
+        .args(["--messages", "2", "--timeout-s", "60"])
+        .output()
+        .expect("client runs");
+    signal(&bridge, "-TERM");
+    let bridge_status = bridge.wait().expect("bridge exits");
+    signal(&daemon, "-TERM");
+    assert!(daemon.wait().expect("daemon exits").success());
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "client: {text}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(
+        bridge_status.success(),
+        "bridge after SIGTERM: {bridge_status}"
+    );
+    let report: Value = serde_json::from_str(&text).expect("client prints JSON");
+    assert_eq!(report["subprotocol"], "foxglove.sdk.v1");
+    assert_eq!(
+        report["topics"],
+        json!([
+            "/cam0/calibration",
+            "/cam0/depth",
+            "/cam0/depth_color",
+            "/cam0/image",
+            "/cam0/points",
+            "/cam0/tf"
+        ])
+    );
+    let messages = &report["messages"];
+    check_images(messages);
+    check_cloud(&messages["/cam0/points"]);
+    check_calibration(messages);
+}
+
+/// The frame, the depth and its colour map.
+fn check_images(messages: &Value) {
+    let image = &messages["/cam0/image"];
+    assert_eq!(image["schema"], "foxglove.RawImage");
+    assert_eq!(image["encoding"], "mono8");
+    assert_eq!(image["frame_id"], "cam0");
+    assert_eq!((count(image, "width"), count(image, "height")), (640, 400));
+    assert_eq!(count(image, "bytes"), 640 * 400);
+    assert!(count(image, "distinct") > 32, "a rendered room: {image}");
+    // Stamped with the capture's realtime clock (Unix time, after 2020), as the log time too.
+    assert!(
+        count(image, "stamp_ns") > 1_600_000_000_000_000_000,
+        "{image}"
+    );
+    assert_eq!(image["stamp_ns"], image["log_time_ns"]);
+
+    let depth = &messages["/cam0/depth"];
+    assert_eq!(depth["encoding"], "32FC1");
+    let pixels = count(depth, "width") * count(depth, "height");
+    assert_eq!(count(depth, "bytes"), pixels * 4);
+    assert_eq!(count(depth, "step"), count(depth, "width") * 4);
+    assert!(count(depth, "valid") > pixels / 2, "{depth}");
+    assert!(number(depth, "median") > 0.0, "{depth}");
+
+    let color = &messages["/cam0/depth_color"];
+    assert_eq!(color["encoding"], "rgb8");
+    assert_eq!(count(color, "bytes"), pixels * 3);
+    assert!(count(color, "distinct") > 8, "a colour map: {color}");
+}
+
+/// xyz + intensity, no NaN point, the intensity a gray value.
+fn check_cloud(points: &Value) {
+    assert_eq!(points["schema"], "foxglove.PointCloud");
+    assert_eq!(points["fields"], json!(["intensity", "x", "y", "z"]));
+    assert_eq!(count(points, "point_stride"), 16);
+    assert!(count(points, "points") > 100, "{points}");
+    assert_eq!(
+        points["points"], points["finite_points"],
+        "NaN points left out"
+    );
+    let (low, high) = (
+        number(points, "intensity_min"),
+        number(points, "intensity_max"),
+    );
+    assert!(
+        (0.0..=255.0).contains(&low) && high <= 255.0 && high > low,
+        "{points}"
+    );
+}
+
+/// OpenCV's fisheye model with the synthetic camera's intrinsics; body -> cam0.
+fn check_calibration(messages: &Value) {
+    let calibration = &messages["/cam0/calibration"];
+    assert_eq!(calibration["schema"], "foxglove.CameraCalibration");
+    assert_eq!(calibration["distortion_model"], "kannala_brandt");
+    assert_eq!(calibration["d"].as_array().map(Vec::len), Some(4));
+    let k = calibration["k"].as_array().expect("K");
+    assert_eq!(k.len(), 9);
+    assert_eq!(k[0], json!(294.0), "fx of the synthetic camera");
+    assert_eq!(k[8], json!(1.0));
+
+    let transform = &messages["/cam0/tf"];
+    assert_eq!(transform["schema"], "foxglove.FrameTransform");
+    assert_eq!(transform["parent"], "body");
+    assert_eq!(transform["child"], "cam0");
+    assert_eq!(transform["rotation"], json!([0.0, 0.0, 0.0, 1.0]));
+}
