@@ -25,6 +25,9 @@ pub struct EchoArgs {
     /// Exit when no message came for this many seconds (default: wait forever).
     #[arg(long)]
     pub idle_timeout_s: Option<f64>,
+    /// Print one JSON object per message (the same fields, for scripts) instead of a line of text.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -33,6 +36,15 @@ pub enum StreamArg {
     Depth,
     Cloud,
     Calibration,
+}
+
+/// A JSON number, or null for NaN (JSON has no NaN).
+fn finite_or_null(value: f32) -> serde_json::Value {
+    if value.is_finite() {
+        serde_json::Value::from(value)
+    } else {
+        serde_json::Value::Null
+    }
 }
 
 fn median_finite(values: &[f32], scratch: &mut Vec<f32>) -> (f32, f32) {
@@ -70,7 +82,9 @@ pub fn run(args: &EchoArgs) -> anyhow::Result<ExitCode> {
                 };
                 last_message = Instant::now();
                 received += 1;
-                let line = $line(&message, subscriber.stats().lost, &mut scratch);
+                let (text, json): (String, serde_json::Value) =
+                    $line(&message, subscriber.stats().lost, &mut scratch);
+                let line = if args.json { json.to_string() } else { text };
                 // A closed pipe (`| head`) ends the echo quietly.
                 if writeln!(out, "{line}").is_err() {
                     return Ok(ExitCode::SUCCESS);
@@ -78,75 +92,124 @@ pub fn run(args: &EchoArgs) -> anyhow::Result<ExitCode> {
             }
         }};
     }
-    let age_ms = |capture_ns: u64| monotonic_ns().saturating_sub(capture_ns) as f64 / 1e6;
     match args.stream {
-        StreamArg::Frame => pump!(
-            client.frames(&args.camera)?,
-            |m: &Message<FrameStream>, lost, _: &mut Vec<f32>| {
-                let h = m.header();
-                format!(
-                    "frame seq {} age {:.2} ms {}x{} {} bytes drops {lost}",
-                    h.sequence,
-                    age_ms(h.capture_timestamp_monotonic_ns),
-                    h.width,
-                    h.height,
-                    m.data().len()
-                )
-            }
-        ),
-        StreamArg::Depth => pump!(
-            client.depth(&args.camera)?,
-            |m: &Message<DepthStream>, lost, scratch: &mut Vec<f32>| {
-                let h = m.header();
-                let (min, median) = median_finite(m.data(), scratch);
-                format!(
-                "depth seq {} frame {} age {:.2} ms {}x{} min {min:.3} median {median:.3} model {} drops {lost}",
+        StreamArg::Frame => pump!(client.frames(&args.camera)?, frame_line),
+        StreamArg::Depth => pump!(client.depth(&args.camera)?, depth_line),
+        StreamArg::Cloud => pump!(client.cloud(&args.camera)?, cloud_line),
+        StreamArg::Calibration => pump!(client.calibration(&args.camera)?, calibration_line),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Milliseconds since a capture stamp.
+fn age_ms(capture_ns: u64) -> f64 {
+    monotonic_ns().saturating_sub(capture_ns) as f64 / 1e6
+}
+
+/// The text line and the JSON object of one frame message.
+fn frame_line(
+    m: &Message<FrameStream>,
+    lost: u64,
+    _scratch: &mut Vec<f32>,
+) -> (String, serde_json::Value) {
+    let h = m.header();
+    let age = age_ms(h.capture_timestamp_monotonic_ns);
+    let text = format!(
+        "frame seq {} age {age:.2} ms {}x{} {} bytes drops {lost}",
+        h.sequence,
+        h.width,
+        h.height,
+        m.data().len()
+    );
+    let json = serde_json::json!({
+        "stream": "frame", "sequence": h.sequence, "age_ms": age,
+        "capture_timestamp_monotonic_ns": h.capture_timestamp_monotonic_ns,
+        "capture_timestamp_realtime_ns": h.capture_timestamp_realtime_ns,
+        "width": h.width, "height": h.height, "bytes": m.data().len(),
+        "exposure_us": h.exposure_us, "lost": lost,
+    });
+    (text, json)
+}
+
+/// The text line and the JSON object of one depth message.
+fn depth_line(
+    m: &Message<DepthStream>,
+    lost: u64,
+    scratch: &mut Vec<f32>,
+) -> (String, serde_json::Value) {
+    let h = m.header();
+    let (min, median) = median_finite(m.data(), scratch);
+    let age = age_ms(h.capture_timestamp_monotonic_ns);
+    let text = format!(
+                "depth seq {} frame {} age {age:.2} ms {}x{} min {min:.3} median {median:.3} model {} drops {lost}",
                 h.sequence,
                 h.frame_sequence,
-                age_ms(h.capture_timestamp_monotonic_ns),
                 h.width,
                 h.height,
                 h.model_id()
-            )
-            }
-        ),
-        StreamArg::Cloud => pump!(
-            client.cloud(&args.camera)?,
-            |m: &Message<CloudStream>, lost, _: &mut Vec<f32>| {
-                let h = m.header();
-                let valid = m
-                    .data()
-                    .chunks_exact(3)
-                    .filter(|p| p[2].is_finite())
-                    .count();
-                format!(
-                    "cloud seq {} frame {} age {:.2} ms {}x{} points, {valid} valid, drops {lost}",
-                    h.sequence,
-                    h.frame_sequence,
-                    age_ms(h.capture_timestamp_monotonic_ns),
-                    h.columns,
-                    h.rows
-                )
-            }
-        ),
-        StreamArg::Calibration => pump!(
-            client.calibration(&args.camera)?,
-            |m: &Message<CalibrationStream>, _lost: u64, _: &mut Vec<f32>| {
-                let c = m.data();
-                format!(
-                "calibration {} {}x{} fx {:.3} fy {:.3} cx {:.3} cy {:.3} k {:?} theta_max {:.1} deg",
-                c.camera_name(),
-                c.width,
-                c.height,
-                c.fx_px,
-                c.fy_px,
-                c.cx_px,
-                c.cy_px,
-                c.k,
-                c.theta_max_rad.to_degrees()
-            )
-            }
-        ),
-    }
-    Ok(ExitCode::SUCCESS)
+            );
+    let json = serde_json::json!({
+        "stream": "depth", "sequence": h.sequence, "frame_sequence": h.frame_sequence,
+        "age_ms": age,
+        "capture_timestamp_monotonic_ns": h.capture_timestamp_monotonic_ns,
+        "capture_timestamp_realtime_ns": h.capture_timestamp_realtime_ns,
+        "width": h.width, "height": h.height,
+        "min": finite_or_null(min), "median": finite_or_null(median),
+        "model": h.model_id(), "inference_ns": h.inference_ns, "lost": lost,
+    });
+    (text, json)
+}
+
+/// The text line and the JSON object of one cloud message.
+fn cloud_line(
+    m: &Message<CloudStream>,
+    lost: u64,
+    _scratch: &mut Vec<f32>,
+) -> (String, serde_json::Value) {
+    let h = m.header();
+    let valid = m
+        .data()
+        .chunks_exact(3)
+        .filter(|p| p[2].is_finite())
+        .count();
+    let age = age_ms(h.capture_timestamp_monotonic_ns);
+    let text = format!(
+        "cloud seq {} frame {} age {age:.2} ms {}x{} points, {valid} valid, drops {lost}",
+        h.sequence, h.frame_sequence, h.columns, h.rows
+    );
+    let json = serde_json::json!({
+        "stream": "cloud", "sequence": h.sequence, "frame_sequence": h.frame_sequence,
+        "age_ms": age, "columns": h.columns, "rows": h.rows, "stride": h.stride,
+        "valid": valid, "lost": lost,
+    });
+    (text, json)
+}
+
+/// The text line and the JSON object of one calibration message.
+fn calibration_line(
+    m: &Message<CalibrationStream>,
+    _lost: u64,
+    _scratch: &mut Vec<f32>,
+) -> (String, serde_json::Value) {
+    let c = m.data();
+    let text = format!(
+        "calibration {} {}x{} fx {:.3} fy {:.3} cx {:.3} cy {:.3} k {:?} theta_max {:.1} deg",
+        c.camera_name(),
+        c.width,
+        c.height,
+        c.fx_px,
+        c.fy_px,
+        c.cx_px,
+        c.cy_px,
+        c.k,
+        c.theta_max_rad.to_degrees()
+    );
+    let json = serde_json::json!({
+        "stream": "calibration", "camera": c.camera_name(),
+        "width": c.width, "height": c.height,
+        "fx_px": c.fx_px, "fy_px": c.fy_px, "cx_px": c.cx_px, "cy_px": c.cy_px,
+        "k": c.k, "theta_max_rad": c.theta_max_rad,
+        "body_from_camera": c.body_from_camera,
+    });
+    (text, json)
 }

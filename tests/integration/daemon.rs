@@ -317,6 +317,48 @@ fn a_recording_replays_through_the_daemon() {
 }
 
 #[test]
+fn echo_json_prints_one_object_per_message() {
+    let prefix = unique_prefix("daemon-echo-json");
+    let mut daemon = spawn_daemon(&prefix, 100_000);
+    let depth = spawn_echo(
+        &prefix,
+        "depth",
+        &["--json", "--count", "3", "--idle-timeout-s", "30"],
+    );
+    let calibration = spawn_echo(
+        &prefix,
+        "calibration",
+        &["--json", "--count", "1", "--idle-timeout-s", "30"],
+    );
+    let depth = depth.wait_with_output().expect("echo output");
+    let calibration = calibration.wait_with_output().expect("echo output");
+    signal(&daemon, "-TERM");
+    assert!(daemon.wait().expect("daemon exits").success());
+    let objects: Vec<serde_json::Value> = String::from_utf8_lossy(&depth.stdout)
+        .lines()
+        .map(|line| serde_json::from_str(line).unwrap_or_else(|e| panic!("{line}: {e}")))
+        .collect();
+    assert_eq!(objects.len(), 3);
+    for object in &objects {
+        assert_eq!(object["stream"], "depth");
+        assert!(
+            object["median"].as_f64().is_some_and(|m| m > 0.0),
+            "{object}"
+        );
+        assert!(object["sequence"].is_u64() && object["frame_sequence"].is_u64());
+    }
+    let sequences: Vec<u64> = objects
+        .iter()
+        .filter_map(|o| o["sequence"].as_u64())
+        .collect();
+    assert!(sequences.windows(2).all(|w| w[1] > w[0]), "{sequences:?}");
+    let text = String::from_utf8_lossy(&calibration.stdout);
+    let object: serde_json::Value = serde_json::from_str(text.trim()).expect("one JSON object");
+    assert_eq!(object["camera"], "cam0");
+    assert_eq!(object["fx_px"].as_f64(), Some(294.0));
+}
+
+#[test]
 fn a_late_subscriber_gets_the_calibration_at_once() {
     let prefix = unique_prefix("daemon-calibration");
     let mut daemon = spawn_daemon(&prefix, 150);
