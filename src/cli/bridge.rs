@@ -30,6 +30,8 @@ use foxglove::schemas::{
 };
 use foxglove::{Channel, WebSocketServer};
 
+use super::common::capture_time_ns;
+
 #[derive(Debug, Args)]
 pub struct BridgeArgs {
     /// TCP port of the WebSocket server (0: any free port, printed at start).
@@ -420,15 +422,6 @@ impl Bridged for CalibrationStream {
         let now_ns = fisheye_depth::clock::realtime_ns();
         channels.send_calibration(now_ns, true);
         true
-    }
-}
-
-/// The capture time as Unix nanoseconds: the realtime stamp, else the monotonic one.
-fn capture_time_ns(realtime_ns: u64, monotonic_ns: u64) -> u64 {
-    if realtime_ns == 0 {
-        monotonic_ns
-    } else {
-        realtime_ns
     }
 }
 

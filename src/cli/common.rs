@@ -92,3 +92,13 @@ pub fn warn_about_model(settings: &ModelSettings) {
         );
     }
 }
+
+/// A message's capture time for recordings and viewers: the realtime stamp (Unix nanoseconds),
+/// else the monotonic one when the source had no realtime clock.
+pub fn capture_time_ns(realtime_ns: u64, monotonic_ns: u64) -> u64 {
+    if realtime_ns == 0 {
+        monotonic_ns
+    } else {
+        realtime_ns
+    }
+}

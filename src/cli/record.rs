@@ -15,6 +15,8 @@ use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+
+use super::common::capture_time_ns;
 use clap::{Args, ValueEnum};
 use fisheye_depth::capture::replay::image_message::encode::ros2_image_cdr_head_into;
 use fisheye_depth::capture::replay::STREAM_METADATA_KEY;
@@ -102,7 +104,7 @@ impl Recordable for FrameStream {
     const BYTES_PER_PIXEL: u32 = 1;
     fn stamp(message: &Message<Self>) -> (u64, u32, u32) {
         let h = message.header();
-        let timestamp = timestamp(
+        let timestamp = capture_time_ns(
             h.capture_timestamp_realtime_ns,
             h.capture_timestamp_monotonic_ns,
         );
@@ -121,7 +123,7 @@ impl Recordable for DepthStream {
     const BYTES_PER_PIXEL: u32 = 4;
     fn stamp(message: &Message<Self>) -> (u64, u32, u32) {
         let h = message.header();
-        let timestamp = timestamp(
+        let timestamp = capture_time_ns(
             h.capture_timestamp_realtime_ns,
             h.capture_timestamp_monotonic_ns,
         );
@@ -132,14 +134,6 @@ impl Recordable for DepthStream {
     }
     fn pixel_count(message: &Message<Self>) -> usize {
         message.data().len()
-    }
-}
-
-fn timestamp(realtime_ns: u64, monotonic_ns: u64) -> u64 {
-    if realtime_ns == 0 {
-        monotonic_ns
-    } else {
-        realtime_ns
     }
 }
 
