@@ -82,9 +82,7 @@ pub fn run(args: &EchoArgs) -> anyhow::Result<ExitCode> {
                 };
                 last_message = Instant::now();
                 received += 1;
-                let (text, json): (String, serde_json::Value) =
-                    $line(&message, subscriber.stats().lost, &mut scratch);
-                let line = if args.json { json.to_string() } else { text };
+                let line = $line(&message, subscriber.stats().lost, &mut scratch, args.json);
                 // A closed pipe (`| head`) ends the echo quietly.
                 if writeln!(out, "{line}").is_err() {
                     return Ok(ExitCode::SUCCESS);
@@ -106,66 +104,73 @@ fn age_ms(capture_ns: u64) -> f64 {
     monotonic_ns().saturating_sub(capture_ns) as f64 / 1e6
 }
 
-/// The text line and the JSON object of one frame message.
+/// The text line, or the JSON object, of one frame message.
 fn frame_line(
     m: &Message<FrameStream>,
     lost: u64,
     _scratch: &mut Vec<f32>,
-) -> (String, serde_json::Value) {
+    as_json: bool,
+) -> String {
     let h = m.header();
     let age = age_ms(h.capture_timestamp_monotonic_ns);
-    let text = format!(
+    if as_json {
+        return serde_json::json!({
+            "stream": "frame", "sequence": h.sequence, "age_ms": age,
+            "capture_timestamp_monotonic_ns": h.capture_timestamp_monotonic_ns,
+            "capture_timestamp_realtime_ns": h.capture_timestamp_realtime_ns,
+            "width": h.width, "height": h.height, "bytes": m.data().len(),
+            "exposure_us": h.exposure_us, "lost": lost,
+        })
+        .to_string();
+    }
+    format!(
         "frame seq {} age {age:.2} ms {}x{} {} bytes drops {lost}",
         h.sequence,
         h.width,
         h.height,
         m.data().len()
-    );
-    let json = serde_json::json!({
-        "stream": "frame", "sequence": h.sequence, "age_ms": age,
-        "capture_timestamp_monotonic_ns": h.capture_timestamp_monotonic_ns,
-        "capture_timestamp_realtime_ns": h.capture_timestamp_realtime_ns,
-        "width": h.width, "height": h.height, "bytes": m.data().len(),
-        "exposure_us": h.exposure_us, "lost": lost,
-    });
-    (text, json)
+    )
 }
 
-/// The text line and the JSON object of one depth message.
+/// The text line, or the JSON object, of one depth message.
 fn depth_line(
     m: &Message<DepthStream>,
     lost: u64,
     scratch: &mut Vec<f32>,
-) -> (String, serde_json::Value) {
+    as_json: bool,
+) -> String {
     let h = m.header();
     let (min, median) = median_finite(m.data(), scratch);
     let age = age_ms(h.capture_timestamp_monotonic_ns);
-    let text = format!(
+    if as_json {
+        return serde_json::json!({
+            "stream": "depth", "sequence": h.sequence, "frame_sequence": h.frame_sequence,
+            "age_ms": age,
+            "capture_timestamp_monotonic_ns": h.capture_timestamp_monotonic_ns,
+            "capture_timestamp_realtime_ns": h.capture_timestamp_realtime_ns,
+            "width": h.width, "height": h.height,
+            "min": finite_or_null(min), "median": finite_or_null(median),
+            "model": h.model_id(), "inference_ns": h.inference_ns, "lost": lost,
+        })
+        .to_string();
+    }
+    format!(
                 "depth seq {} frame {} age {age:.2} ms {}x{} min {min:.3} median {median:.3} model {} drops {lost}",
                 h.sequence,
                 h.frame_sequence,
                 h.width,
                 h.height,
                 h.model_id()
-            );
-    let json = serde_json::json!({
-        "stream": "depth", "sequence": h.sequence, "frame_sequence": h.frame_sequence,
-        "age_ms": age,
-        "capture_timestamp_monotonic_ns": h.capture_timestamp_monotonic_ns,
-        "capture_timestamp_realtime_ns": h.capture_timestamp_realtime_ns,
-        "width": h.width, "height": h.height,
-        "min": finite_or_null(min), "median": finite_or_null(median),
-        "model": h.model_id(), "inference_ns": h.inference_ns, "lost": lost,
-    });
-    (text, json)
+            )
 }
 
-/// The text line and the JSON object of one cloud message.
+/// The text line, or the JSON object, of one cloud message.
 fn cloud_line(
     m: &Message<CloudStream>,
     lost: u64,
     _scratch: &mut Vec<f32>,
-) -> (String, serde_json::Value) {
+    as_json: bool,
+) -> String {
     let h = m.header();
     let valid = m
         .data()
@@ -173,26 +178,39 @@ fn cloud_line(
         .filter(|p| p[2].is_finite())
         .count();
     let age = age_ms(h.capture_timestamp_monotonic_ns);
-    let text = format!(
+    if as_json {
+        return serde_json::json!({
+            "stream": "cloud", "sequence": h.sequence, "frame_sequence": h.frame_sequence,
+            "age_ms": age, "columns": h.columns, "rows": h.rows, "stride": h.stride,
+            "valid": valid, "lost": lost,
+        })
+        .to_string();
+    }
+    format!(
         "cloud seq {} frame {} age {age:.2} ms {}x{} points, {valid} valid, drops {lost}",
         h.sequence, h.frame_sequence, h.columns, h.rows
-    );
-    let json = serde_json::json!({
-        "stream": "cloud", "sequence": h.sequence, "frame_sequence": h.frame_sequence,
-        "age_ms": age, "columns": h.columns, "rows": h.rows, "stride": h.stride,
-        "valid": valid, "lost": lost,
-    });
-    (text, json)
+    )
 }
 
-/// The text line and the JSON object of one calibration message.
+/// The text line, or the JSON object, of one calibration message.
 fn calibration_line(
     m: &Message<CalibrationStream>,
     _lost: u64,
     _scratch: &mut Vec<f32>,
-) -> (String, serde_json::Value) {
+    as_json: bool,
+) -> String {
     let c = m.data();
-    let text = format!(
+    if as_json {
+        return serde_json::json!({
+            "stream": "calibration", "camera": c.camera_name(),
+            "width": c.width, "height": c.height,
+            "fx_px": c.fx_px, "fy_px": c.fy_px, "cx_px": c.cx_px, "cy_px": c.cy_px,
+            "k": c.k, "theta_max_rad": c.theta_max_rad,
+            "body_from_camera": c.body_from_camera,
+        })
+        .to_string();
+    }
+    format!(
         "calibration {} {}x{} fx {:.3} fy {:.3} cx {:.3} cy {:.3} k {:?} theta_max {:.1} deg",
         c.camera_name(),
         c.width,
@@ -203,13 +221,5 @@ fn calibration_line(
         c.cy_px,
         c.k,
         c.theta_max_rad.to_degrees()
-    );
-    let json = serde_json::json!({
-        "stream": "calibration", "camera": c.camera_name(),
-        "width": c.width, "height": c.height,
-        "fx_px": c.fx_px, "fy_px": c.fy_px, "cx_px": c.cx_px, "cy_px": c.cy_px,
-        "k": c.k, "theta_max_rad": c.theta_max_rad,
-        "body_from_camera": c.body_from_camera,
-    });
-    (text, json)
+    )
 }

@@ -220,12 +220,7 @@ pub(super) fn validate_pose(
     field: &str,
     path: &Path,
 ) -> Result<DAffine3, ConfigError> {
-    let bad = |name: &str, expected: &'static str, found: String| ConfigError::BadField {
-        path: path.to_owned(),
-        field: format!("{field}.{name}"),
-        expected,
-        found,
-    };
+    let bad = super::field_error(path, field);
     if pose.translation_m.iter().any(|v| !v.is_finite()) {
         return Err(bad(
             "translation-m",

@@ -39,24 +39,19 @@ pub(super) fn validate_capture(
     raw: &RawCapture,
     path: &Path,
 ) -> Result<RetrySettings, ConfigError> {
-    let bad = |field: &str, expected: &'static str, value: u64| ConfigError::BadField {
-        path: path.to_owned(),
-        field: format!("capture.{field}"),
-        expected,
-        found: value.to_string(),
-    };
+    let bad = super::field_error(path, "capture");
     if !(1..=MAX_RETRY_MS).contains(&raw.retry_initial_ms) {
         return Err(bad(
             "retry-initial-ms",
             "1 to 60000 milliseconds",
-            raw.retry_initial_ms,
+            raw.retry_initial_ms.to_string(),
         ));
     }
     if !(raw.retry_initial_ms..=MAX_RETRY_MS).contains(&raw.retry_max_ms) {
         return Err(bad(
             "retry-max-ms",
             "retry-initial-ms to 60000 milliseconds",
-            raw.retry_max_ms,
+            raw.retry_max_ms.to_string(),
         ));
     }
     Ok(RetrySettings {

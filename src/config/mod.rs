@@ -113,6 +113,21 @@ pub enum ConfigError {
     },
 }
 
+/// The error for a bad value of a field of `section` (`model`, `camera[0].source`) in `path`:
+/// `bad(name, expected, found)` names `section.name`. Every section's validator uses it.
+fn field_error(
+    path: &Path,
+    section: impl Into<String>,
+) -> impl Fn(&str, &'static str, String) -> ConfigError + '_ {
+    let section = section.into();
+    move |name, expected, found| ConfigError::BadField {
+        path: path.to_owned(),
+        field: format!("{section}.{name}"),
+        expected,
+        found,
+    }
+}
+
 impl Config {
     /// Reads and validates a config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {

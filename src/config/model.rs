@@ -81,12 +81,7 @@ impl Default for RawModel {
 
 /// `input-width` and `input-height`: both (a size in 1..=8192) or neither (the model's own).
 fn configured_input_size(raw: &RawModel, path: &Path) -> Result<Option<(u32, u32)>, ConfigError> {
-    let bad = |name: &str, expected: &'static str, found: String| ConfigError::BadField {
-        path: path.to_owned(),
-        field: format!("model.{name}"),
-        expected,
-        found,
-    };
+    let bad = super::field_error(path, "model");
     let size = match (raw.input_width, raw.input_height) {
         (Some(width), Some(height)) => (width, height),
         (None, None) => return Ok(None),
@@ -118,12 +113,7 @@ pub(super) fn validate_model(
     path: &Path,
     base_dir: &Path,
 ) -> Result<ModelSettings, ConfigError> {
-    let bad = |name: &str, expected: &'static str, found: String| ConfigError::BadField {
-        path: path.to_owned(),
-        field: format!("model.{name}"),
-        expected,
-        found,
-    };
+    let bad = super::field_error(path, "model");
     let channels = match raw.input_channels.as_str() {
         "auto" => None,
         "3" => Some(InputChannels::Gray3),

@@ -61,12 +61,7 @@ pub(super) fn validate_source(
     base_dir: &Path,
 ) -> Result<V4l2Settings, ConfigError> {
     let field = format!("camera[{index}].source");
-    let bad = |name: &str, expected: &'static str, found: String| ConfigError::BadField {
-        path: path.to_owned(),
-        field: format!("{field}.{name}"),
-        expected,
-        found,
-    };
+    let bad = super::field_error(path, field.as_str());
     let device = match (&raw.device, &raw.card, &raw.bus_info) {
         (Some(device), None, None) => DeviceSelector::Path(base_dir.join(device)),
         (None, Some(card), None) => DeviceSelector::Card(card.clone()),

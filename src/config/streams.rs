@@ -47,12 +47,7 @@ pub(super) fn validate_streams(
     raw: &RawStreams,
     path: &Path,
 ) -> Result<StreamSettings, ConfigError> {
-    let bad = |field: &str, expected: &'static str, found: String| ConfigError::BadField {
-        path: path.to_owned(),
-        field: format!("streams.{field}"),
-        expected,
-        found,
-    };
+    let bad = super::field_error(path, "streams");
     let valid_prefix = !raw.prefix.is_empty()
         && raw.prefix.len() <= 64
         && raw
