@@ -14,6 +14,15 @@ pub fn realtime_ns() -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
+/// The CLOCK_REALTIME reading of an instant stamped with CLOCK_MONOTONIC (a V4L2 driver's
+/// buffer stamp): now on the realtime clock, less how long ago the instant was. Both clocks are
+/// read back to back, so the error is the gap between the two reads (well under a microsecond)
+/// plus any realtime step (NTP) since the instant.
+pub fn realtime_of_monotonic(monotonic_stamp_ns: u64) -> u64 {
+    let (monotonic, realtime) = (monotonic_ns(), realtime_ns());
+    realtime.saturating_sub(monotonic.saturating_sub(monotonic_stamp_ns))
+}
+
 /// The process's CPU time, all threads (CLOCK_PROCESS_CPUTIME_ID).
 pub fn process_cpu_ns() -> u64 {
     let now = rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime);
@@ -31,5 +40,18 @@ mod tests {
             super::realtime_ns() > 1_600_000_000_000_000_000,
             "after 2020"
         );
+    }
+
+    #[test]
+    fn a_monotonic_stamp_maps_to_the_realtime_of_that_instant() {
+        let before = super::realtime_ns();
+        let stamp = super::monotonic_ns();
+        let after = super::realtime_ns();
+        let mapped = super::realtime_of_monotonic(stamp);
+        // Within the reads around the stamp (plus a millisecond for a slow scheduler).
+        assert!(mapped + 1_000_000 >= before && mapped <= after + 1_000_000);
+        // An instant 10 ms earlier maps 10 ms earlier.
+        let earlier = super::realtime_of_monotonic(stamp - 10_000_000);
+        assert!(mapped.abs_diff(earlier + 10_000_000) < 1_000_000);
     }
 }

@@ -13,6 +13,7 @@ pub mod errors;
 pub mod eval;
 pub mod fuzzing;
 pub mod infer;
+pub mod interop;
 pub mod npy;
 pub mod output;
 pub mod pipeline;

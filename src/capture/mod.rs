@@ -17,7 +17,9 @@ use std::path::PathBuf;
 pub struct FrameMeta {
     /// Frame counter of this source, from 0, without gaps unless frames were skipped.
     pub sequence: u64,
-    /// Capture time in nanoseconds (the recording's timestamps for a replay).
+    /// The source's own time of the frame in nanoseconds: a recording's timestamps, a live
+    /// device's CLOCK_MONOTONIC stamp at exposure, the synthetic camera's clock. Pacing reads
+    /// it; it travels on as `FrameHeader::source_timestamp_ns`.
     pub timestamp_ns: u64,
     pub exposure_us: Option<f32>,
     pub gain: Option<f32>,

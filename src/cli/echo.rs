@@ -118,6 +118,7 @@ fn frame_line(
             "stream": "frame", "sequence": h.sequence, "age_ms": age,
             "capture_timestamp_monotonic_ns": h.capture_timestamp_monotonic_ns,
             "capture_timestamp_realtime_ns": h.capture_timestamp_realtime_ns,
+            "source_timestamp_ns": h.source_timestamp_ns,
             "width": h.width, "height": h.height, "bytes": m.data().len(),
             "exposure_us": h.exposure_us, "lost": lost,
         })
@@ -148,6 +149,7 @@ fn depth_line(
             "age_ms": age,
             "capture_timestamp_monotonic_ns": h.capture_timestamp_monotonic_ns,
             "capture_timestamp_realtime_ns": h.capture_timestamp_realtime_ns,
+            "source_timestamp_ns": h.source_timestamp_ns,
             "width": h.width, "height": h.height,
             "min": finite_or_null(min), "median": finite_or_null(median),
             "model": h.model_id(), "inference_ns": h.inference_ns, "lost": lost,

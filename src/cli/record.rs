@@ -1,26 +1,37 @@
-//! `record`: frames (and optionally depth) of running cameras into an MCAP file that the replay
-//! source reads back (`--source FILE.mcap`) and common MCAP viewers open.
+//! `record`: running cameras into an MCAP file that Foxglove and ROS 2 tools open as it is, and
+//! that the replay source reads back (`--source FILE.mcap`).
 //!
-//! One receiving thread per stream copies each message once, into its CDR payload, and hands it
-//! to the writer thread; the file is finished (summary and footer) on SIGINT, SIGTERM or when
-//! the limits are reached, so an interrupted recording stays readable.
+//! Per camera: the frames, the depth maps (32FC1, up to scale), the point clouds (x, y, z and
+//! the frame's gray value as intensity, points without depth left out), the calibration (with
+//! every frame, as ROS camera drivers publish it) and the body -> camera transform, in one of
+//! two encodings (`--profile`): Foxglove's schemas in protobuf, or ROS 2 messages in CDR.
+//!
+//! One receiving thread per stream encodes each message once and hands it to the writer
+//! thread; the file is finished (summary and footer) on SIGINT, SIGTERM or when the limits are
+//! reached, so an interrupted recording stays readable.
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{mpsc, Arc};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-
-use super::common::capture_time_ns;
 use clap::{Args, ValueEnum};
 use fisheye_depth::capture::replay::image_message::encode::ros2_image_cdr_head_into;
 use fisheye_depth::capture::replay::STREAM_METADATA_KEY;
-use fisheye_depth_client::{Client, DepthStream, FrameStream, Message, StreamKind, Subscriber};
+use fisheye_depth::interop::{foxglove as fox, ros2, CloudGrid, RecentFrames};
+use fisheye_depth_client::{
+    CalibrationStream, Client, CloudStream, DepthStream, FrameStream, Message, StreamKind,
+    Subscriber,
+};
+use fisheye_depth_wire::Calibration;
+use foxglove::Encode;
+
+use super::common::capture_time_ns;
 
 #[derive(Debug, Args)]
 pub struct RecordArgs {
@@ -30,13 +41,17 @@ pub struct RecordArgs {
     /// Cameras to record (repeat for several).
     #[arg(long = "camera", default_values_t = [String::from("cam0")])]
     pub cameras: Vec<String>,
-    /// Also record the depth maps (sensor_msgs/Image 32FC1, metres up to scale).
-    #[arg(long)]
-    pub depth: bool,
+    /// How every message is encoded: `foxglove` (Foxglove's schemas, protobuf) or `ros2`
+    /// (sensor_msgs / tf2_msgs in CDR, as rosbag2 writes them).
+    #[arg(long, value_enum, default_value_t = Profile::Foxglove)]
+    pub profile: Profile,
+    /// Streams to record besides the calibration and the transform (repeat, or comma-separated).
+    #[arg(long = "stream", value_enum, value_delimiter = ',', default_values_t = [Recorded::Frame, Recorded::Depth, Recorded::Cloud])]
+    pub streams: Vec<Recorded>,
     /// Service-name prefix.
     #[arg(long, default_value = fisheye_depth_wire::SERVICE_PREFIX)]
     pub prefix: String,
-    /// Stop after this many frames per camera.
+    /// Stop after this many messages per stream and camera.
     #[arg(long)]
     pub frames: Option<u64>,
     /// Stop after this many seconds.
@@ -60,22 +75,36 @@ pub enum CompressionArg {
     Zstd,
 }
 
-/// The ROS 2 message definition of `sensor_msgs/msg/Image` (ros2msg, with its dependencies), so
-/// viewers decode the messages without a ROS installation.
-const IMAGE_SCHEMA: &str = "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\n\
-uint8 is_bigendian\nuint32 step\nuint8[] data\n\
-================================================================================\n\
-MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
-================================================================================\n\
-MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
+/// The encoding of a recording.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Profile {
+    /// `foxglove.RawImage`, `foxglove.PointCloud`, `foxglove.CameraCalibration`
+    /// (`kannala_brandt`) and `foxglove.FrameTransform`, protobuf.
+    Foxglove,
+    /// `sensor_msgs/msg/Image`, `sensor_msgs/msg/PointCloud2`, `sensor_msgs/msg/CameraInfo`
+    /// (`equidistant`) and `tf2_msgs/msg/TFMessage` on `/tf_static`, CDR.
+    Ros2,
+}
+
+/// A data stream `record` can take.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Recorded {
+    Frame,
+    Depth,
+    Cloud,
+}
 
 /// How many encoded messages may wait for the writer before a receiver blocks (and its
 /// subscriber starts losing the oldest samples, which it counts).
 const WRITER_QUEUE: usize = 8;
 
+/// How often the Foxglove profile writes the transform again (a viewer that seeks into the
+/// file finds one within this time); the ROS 2 profile writes it once on `/tf_static`.
+const TRANSFORM_EVERY: Duration = Duration::from_secs(1);
+
 /// One encoded message for the writer.
 struct Encoded {
-    channel: usize,
+    channel: u16,
     timestamp_ns: u64,
     payload: Vec<u8>,
 }
@@ -88,83 +117,107 @@ struct StreamReport {
     lost: u64,
 }
 
-/// How one stream's messages become `sensor_msgs/Image` payloads.
-trait Recordable: StreamKind + Sized {
-    const ENCODING: &'static str;
-    const BYTES_PER_PIXEL: u32;
-    /// Capture timestamp (realtime clock, else monotonic), width and height.
-    fn stamp(message: &Message<Self>) -> (u64, u32, u32);
-    /// Appends the pixels as little-endian bytes.
-    fn append_pixels(message: &Message<Self>, out: &mut Vec<u8>);
-    fn pixel_count(message: &Message<Self>) -> usize;
+/// The channel ids of one camera (`None`: not recorded).
+#[derive(Clone, Copy)]
+struct CameraChannels {
+    image: u16,
+    depth: Option<u16>,
+    points: Option<u16>,
+    calibration: u16,
+    transform: u16,
 }
 
-impl Recordable for FrameStream {
-    const ENCODING: &'static str = "mono8";
-    const BYTES_PER_PIXEL: u32 = 1;
-    fn stamp(message: &Message<Self>) -> (u64, u32, u32) {
-        let h = message.header();
-        let timestamp = capture_time_ns(
-            h.capture_timestamp_realtime_ns,
-            h.capture_timestamp_monotonic_ns,
-        );
-        (timestamp, h.width, h.height)
-    }
-    fn append_pixels(message: &Message<Self>, out: &mut Vec<u8>) {
-        out.extend_from_slice(message.data());
-    }
-    fn pixel_count(message: &Message<Self>) -> usize {
-        message.data().len()
+/// What one camera's receiving threads share.
+struct CameraState {
+    camera: String,
+    profile: Profile,
+    channels: CameraChannels,
+    calibration: Mutex<Option<Calibration>>,
+    /// When the transform was last written, and of which calibration.
+    transform_written: Mutex<Option<(Instant, Calibration)>>,
+    /// For the clouds' intensity.
+    frames: Mutex<RecentFrames>,
+}
+
+/// The encodings of a profile and its four schemas as (name, data).
+struct ProfileSchemas {
+    message_encoding: &'static str,
+    schema_encoding: &'static str,
+    image: (String, Vec<u8>),
+    points: (String, Vec<u8>),
+    calibration: (String, Vec<u8>),
+    transform: (String, Vec<u8>),
+}
+
+fn foxglove_schema<T: Encode>() -> anyhow::Result<(String, Vec<u8>)> {
+    let schema = T::get_schema().context("a Foxglove schema without a definition")?;
+    Ok((schema.name, schema.data.into_owned()))
+}
+
+impl ProfileSchemas {
+    fn of(profile: Profile) -> anyhow::Result<Self> {
+        use foxglove::schemas::{CameraCalibration, FrameTransform, PointCloud, RawImage};
+        Ok(match profile {
+            Profile::Foxglove => Self {
+                message_encoding: "protobuf",
+                schema_encoding: "protobuf",
+                image: foxglove_schema::<RawImage>()?,
+                points: foxglove_schema::<PointCloud>()?,
+                calibration: foxglove_schema::<CameraCalibration>()?,
+                transform: foxglove_schema::<FrameTransform>()?,
+            },
+            Profile::Ros2 => {
+                let text = |s: ros2::Ros2Schema| (s.name.to_owned(), s.text.into_bytes());
+                Self {
+                    message_encoding: "cdr",
+                    schema_encoding: "ros2msg",
+                    image: text(ros2::image_schema()),
+                    points: text(ros2::point_cloud2_schema()),
+                    calibration: text(ros2::camera_info_schema()),
+                    transform: text(ros2::tf_message_schema()),
+                }
+            }
+        })
     }
 }
 
-impl Recordable for DepthStream {
-    const ENCODING: &'static str = "32FC1";
-    const BYTES_PER_PIXEL: u32 = 4;
-    fn stamp(message: &Message<Self>) -> (u64, u32, u32) {
-        let h = message.header();
-        let timestamp = capture_time_ns(
-            h.capture_timestamp_realtime_ns,
-            h.capture_timestamp_monotonic_ns,
-        );
-        (timestamp, h.width, h.height)
-    }
-    fn append_pixels(message: &Message<Self>, out: &mut Vec<u8>) {
-        out.extend(message.data().iter().flat_map(|d| d.to_le_bytes()));
-    }
-    fn pixel_count(message: &Message<Self>) -> usize {
-        message.data().len()
+/// The topics of a camera in a profile: image, depth, points, calibration, transform.
+fn topics(profile: Profile, camera: &str) -> [String; 5] {
+    match profile {
+        Profile::Foxglove => [
+            format!("/{camera}/image"),
+            format!("/{camera}/depth"),
+            format!("/{camera}/points"),
+            format!("/{camera}/calibration"),
+            format!("/{camera}/tf"),
+        ],
+        Profile::Ros2 => [
+            format!("/{camera}/image_raw"),
+            format!("/{camera}/depth"),
+            format!("/{camera}/points"),
+            format!("/{camera}/camera_info"),
+            "/tf_static".to_owned(),
+        ],
     }
 }
+
+type McapWriter = mcap::Writer<BufWriter<File>>;
 
 pub fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
     if args.out.exists() && !args.force {
         bail!("{} exists; pass --force to replace it", args.out.display());
+    }
+    if !args.streams.contains(&Recorded::Frame) {
+        bail!("--stream must include frame: the calibration and the transform go with the frames");
     }
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .context("cannot install the signal handlers")?;
     }
-    let file =
-        File::create(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let compression = match args.compression {
-        CompressionArg::None => None,
-        CompressionArg::Lz4 => Some(mcap::Compression::Lz4),
-        CompressionArg::Zstd => Some(mcap::Compression::Zstd),
-    };
-    let mut writer = mcap::WriteOptions::new()
-        .compression(compression)
-        .profile("ros2")
-        .create(BufWriter::new(file))
-        .with_context(|| format!("cannot start {}", args.out.display()))?;
-    let schema = writer
-        .add_schema("sensor_msgs/msg/Image", "ros2msg", IMAGE_SCHEMA.as_bytes())
-        .context("cannot write the MCAP schema")?;
-
+    let mut writer = open_writer(args)?;
+    let schemas = SchemaIds::add(&mut writer, args.profile)?;
     let (sender, receiver) = mpsc::sync_channel::<Encoded>(WRITER_QUEUE);
-    let mut channels = Vec::new();
-    let mut threads = Vec::new();
     let limits = Limits {
         frames: args.frames,
         deadline: args
@@ -172,61 +225,39 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
             .map(|s| Instant::now() + Duration::from_secs_f64(s)),
         idle: args.idle_timeout_s.map(Duration::from_secs_f64),
     };
+    let data_threads_running = Arc::new(AtomicUsize::new(0));
+    let mut threads = Vec::new();
+    let mut shared_transform = None;
     for camera in &args.cameras {
-        let mut streams = vec![("frame", format!("/{camera}/image_raw"))];
-        if args.depth {
-            streams.push(("depth", format!("/{camera}/depth")));
-        }
-        for (stream, topic) in streams {
-            let metadata = BTreeMap::from([(STREAM_METADATA_KEY.to_owned(), stream.to_owned())]);
-            let channel = writer
-                .add_channel(schema, &topic, "cdr", &metadata)
-                .context("cannot write an MCAP channel")?;
-            let index = channels.len();
-            channels.push(channel);
-            let (client_prefix, camera, stop, sender) = (
-                args.prefix.clone(),
-                camera.clone(),
-                Arc::clone(&stop),
-                sender.clone(),
-            );
-            let thread = std::thread::Builder::new()
-                .name(format!("record-{camera}-{stream}"))
-                .spawn(move || -> anyhow::Result<StreamReport> {
-                    let client = Client::new(&client_prefix)?;
-                    let receiving = Receiving {
-                        channel: index,
-                        camera: &camera,
-                        topic,
-                        stop: &stop,
-                        sender,
-                        limits,
-                    };
-                    if stream == "frame" {
-                        receiving.pump(client.frames(&camera)?)
-                    } else {
-                        receiving.pump(client.depth(&camera)?)
-                    }
-                })?;
-            threads.push(thread);
+        let (channels, topics) =
+            add_camera_channels(&mut writer, &schemas, args, camera, &mut shared_transform)?;
+        let state = Arc::new(CameraState {
+            camera: camera.clone(),
+            profile: args.profile,
+            channels,
+            calibration: Mutex::new(None),
+            transform_written: Mutex::new(None),
+            frames: Mutex::new(RecentFrames::default()),
+        });
+        for (stream, topic) in topics {
+            let is_data = stream != "calibration";
+            if is_data {
+                data_threads_running.fetch_add(1, Ordering::SeqCst);
+            }
+            let receiving = Receiving {
+                state: Arc::clone(&state),
+                topic,
+                stop: Arc::clone(&stop),
+                sender: sender.clone(),
+                limits,
+                data_threads_running: Arc::clone(&data_threads_running),
+                is_data,
+            };
+            threads.push(receiving.spawn(args.prefix.clone(), stream)?);
         }
     }
     drop(sender);
-    let mut written = 0u64;
-    let mut sequence = 0u32;
-    for message in receiver {
-        let header = mcap::records::MessageHeader {
-            channel_id: channels[message.channel],
-            sequence,
-            log_time: message.timestamp_ns,
-            publish_time: message.timestamp_ns,
-        };
-        writer
-            .write_to_known_channel(&header, &message.payload)
-            .with_context(|| format!("cannot write to {}", args.out.display()))?;
-        sequence = sequence.wrapping_add(1);
-        written += 1;
-    }
+    let written = write_all(&mut writer, receiver, args)?;
     writer
         .finish()
         .with_context(|| format!("cannot finish {}", args.out.display()))?;
@@ -240,6 +271,121 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+fn open_writer(args: &RecordArgs) -> anyhow::Result<McapWriter> {
+    let file =
+        File::create(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let compression = match args.compression {
+        CompressionArg::None => None,
+        CompressionArg::Lz4 => Some(mcap::Compression::Lz4),
+        CompressionArg::Zstd => Some(mcap::Compression::Zstd),
+    };
+    mcap::WriteOptions::new()
+        .compression(compression)
+        .profile(match args.profile {
+            Profile::Foxglove => "",
+            Profile::Ros2 => "ros2",
+        })
+        .create(BufWriter::new(file))
+        .with_context(|| format!("cannot start {}", args.out.display()))
+}
+
+/// The MCAP schema ids of a profile's four message types, and its message encoding.
+struct SchemaIds {
+    message_encoding: &'static str,
+    image: u16,
+    points: u16,
+    calibration: u16,
+    transform: u16,
+}
+
+impl SchemaIds {
+    fn add(writer: &mut McapWriter, profile: Profile) -> anyhow::Result<Self> {
+        let schemas = ProfileSchemas::of(profile)?;
+        let mut add = |(name, data): &(String, Vec<u8>)| {
+            writer
+                .add_schema(name, schemas.schema_encoding, data)
+                .context("cannot write an MCAP schema")
+        };
+        Ok(Self {
+            message_encoding: schemas.message_encoding,
+            image: add(&schemas.image)?,
+            points: add(&schemas.points)?,
+            calibration: add(&schemas.calibration)?,
+            transform: add(&schemas.transform)?,
+        })
+    }
+}
+
+/// Adds one camera's channels; returns them and the (stream, topic) pairs to receive.
+fn add_camera_channels(
+    writer: &mut McapWriter,
+    schemas: &SchemaIds,
+    args: &RecordArgs,
+    camera: &str,
+    shared_transform: &mut Option<u16>,
+) -> anyhow::Result<(CameraChannels, Vec<(&'static str, String)>)> {
+    let [image, depth, points, calibration, transform] = topics(args.profile, camera);
+    let mut channel = |topic: &str, schema: u16, stream: &str| {
+        let metadata = BTreeMap::from([(STREAM_METADATA_KEY.to_owned(), stream.to_owned())]);
+        writer
+            .add_channel(schema, topic, schemas.message_encoding, &metadata)
+            .context("cannot write an MCAP channel")
+    };
+    let recorded = |stream| args.streams.contains(&stream);
+    let channels = CameraChannels {
+        image: channel(&image, schemas.image, "frame")?,
+        depth: if recorded(Recorded::Depth) {
+            Some(channel(&depth, schemas.image, "depth")?)
+        } else {
+            None
+        },
+        points: if recorded(Recorded::Cloud) {
+            Some(channel(&points, schemas.points, "cloud")?)
+        } else {
+            None
+        },
+        calibration: channel(&calibration, schemas.calibration, "calibration")?,
+        // One `/tf_static` for every camera in the ROS 2 profile.
+        transform: if let (Profile::Ros2, Some(id)) = (args.profile, *shared_transform) {
+            id
+        } else {
+            let id = channel(&transform, schemas.transform, "transform")?;
+            *shared_transform = Some(id);
+            id
+        },
+    };
+    let mut streams = vec![("frame", image), ("calibration", calibration)];
+    if channels.depth.is_some() {
+        streams.push(("depth", depth));
+    }
+    if channels.points.is_some() {
+        streams.push(("cloud", points));
+    }
+    Ok((channels, streams))
+}
+
+/// Writes what the receiving threads send until the last of them ends; how many messages.
+fn write_all(
+    writer: &mut McapWriter,
+    receiver: mpsc::Receiver<Encoded>,
+    args: &RecordArgs,
+) -> anyhow::Result<u64> {
+    let mut written = 0u64;
+    for message in receiver {
+        let header = mcap::records::MessageHeader {
+            channel_id: message.channel,
+            sequence: written as u32,
+            log_time: message.timestamp_ns,
+            publish_time: message.timestamp_ns,
+        };
+        writer
+            .write_to_known_channel(&header, &message.payload)
+            .with_context(|| format!("cannot write to {}", args.out.display()))?;
+        written += 1;
+    }
+    Ok(written)
+}
+
 #[derive(Clone, Copy)]
 struct Limits {
     frames: Option<u64>,
@@ -247,62 +393,290 @@ struct Limits {
     idle: Option<Duration>,
 }
 
-struct Receiving<'a> {
-    channel: usize,
-    camera: &'a str,
+struct Receiving {
+    state: Arc<CameraState>,
     topic: String,
-    stop: &'a AtomicBool,
+    stop: Arc<AtomicBool>,
     sender: mpsc::SyncSender<Encoded>,
     limits: Limits,
+    /// Data streams still receiving; the calibration thread ends with the last of them.
+    data_threads_running: Arc<AtomicUsize>,
+    is_data: bool,
 }
 
-impl Receiving<'_> {
-    fn pump<K: Recordable>(self, mut subscriber: Subscriber<K>) -> anyhow::Result<StreamReport> {
+impl Receiving {
+    fn spawn(
+        self,
+        prefix: String,
+        stream: &'static str,
+    ) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<StreamReport>>> {
+        let name = format!("record-{}-{stream}", self.state.camera);
+        Ok(std::thread::Builder::new().name(name).spawn(move || {
+            let receive = || {
+                let client = Client::new(&prefix)?;
+                let camera = self.state.camera.as_str();
+                match stream {
+                    "frame" => self.pump(client.frames(camera)?),
+                    "depth" => self.pump(client.depth(camera)?),
+                    "cloud" => self.pump(client.cloud(camera)?),
+                    _ => self.pump(client.calibration(camera)?),
+                }
+            };
+            let report = receive();
+            // Also when this stream failed: the calibration thread must not wait for it.
+            if self.is_data {
+                self.data_threads_running.fetch_sub(1, Ordering::SeqCst);
+            }
+            report
+        })?)
+    }
+
+    fn done(&self, received: u64, last_message: Instant) -> bool {
+        if self.stop.load(Ordering::Relaxed)
+            || self.limits.deadline.is_some_and(|d| Instant::now() >= d)
+        {
+            return true;
+        }
+        if !self.is_data {
+            return self.data_threads_running.load(Ordering::SeqCst) == 0;
+        }
+        self.limits.frames.is_some_and(|n| received >= n)
+            || self
+                .limits
+                .idle
+                .is_some_and(|idle| last_message.elapsed() >= idle)
+    }
+
+    fn send(&self, channel: u16, timestamp_ns: u64, payload: Vec<u8>) -> bool {
+        let encoded = Encoded {
+            channel,
+            timestamp_ns,
+            payload,
+        };
+        self.sender.send(encoded).is_ok()
+    }
+
+    fn pump<K: Recordable>(&self, mut subscriber: Subscriber<K>) -> anyhow::Result<StreamReport> {
         let mut report = StreamReport {
             topic: self.topic.clone(),
             ..StreamReport::default()
         };
         let mut last_message = Instant::now();
-        while !self.stop.load(Ordering::Relaxed) {
-            if self.limits.frames.is_some_and(|n| report.received >= n)
-                || self.limits.deadline.is_some_and(|d| Instant::now() >= d)
-                || self
-                    .limits
-                    .idle
-                    .is_some_and(|idle| last_message.elapsed() >= idle)
-            {
-                break;
-            }
+        while !self.done(report.received, last_message) {
             let Some(message) = subscriber.recv(Duration::from_millis(100))? else {
                 continue;
             };
             last_message = Instant::now();
-            let (timestamp_ns, width, height) = K::stamp(&message);
-            let data_len = K::pixel_count(&message) * K::BYTES_PER_PIXEL as usize;
-            let mut payload = Vec::with_capacity(64 + data_len);
-            ros2_image_cdr_head_into(
-                &mut payload,
-                timestamp_ns,
-                self.camera,
-                (width, height),
-                K::ENCODING,
-                false,
-                width * K::BYTES_PER_PIXEL,
-                data_len,
-            );
-            K::append_pixels(&message, &mut payload);
-            drop(message);
             report.received += 1;
-            let encoded = Encoded {
-                channel: self.channel,
-                timestamp_ns,
-                payload,
-            };
-            if self.sender.send(encoded).is_err() {
-                break;
+            let mut out = Vec::new();
+            K::encode(&message, &self.state, &mut out)?;
+            drop(message);
+            for (channel, timestamp_ns, payload) in out {
+                if !self.send(channel, timestamp_ns, payload) {
+                    return Ok(report);
+                }
             }
         }
         report.lost = subscriber.stats().lost;
         Ok(report)
+    }
+}
+
+/// Messages to write: (channel, timestamp, payload).
+type Outgoing = Vec<(u16, u64, Vec<u8>)>;
+
+/// How one stream's messages become recorded messages.
+trait Recordable: StreamKind + Sized {
+    fn encode(
+        message: &Message<Self>,
+        state: &CameraState,
+        out: &mut Outgoing,
+    ) -> anyhow::Result<()>;
+}
+
+fn protobuf<T: Encode>(message: &T) -> anyhow::Result<Vec<u8>> {
+    let mut payload = Vec::with_capacity(message.encoded_len().unwrap_or(256));
+    message
+        .encode(&mut payload)
+        .map_err(|error| anyhow::anyhow!("cannot encode a Foxglove message: {error}"))?;
+    Ok(payload)
+}
+
+/// An image message of the profile.
+fn image_payload(
+    state: &CameraState,
+    timestamp_ns: u64,
+    size: (u32, u32),
+    encoding: &str,
+    step: u32,
+    data: &[u8],
+) -> anyhow::Result<Vec<u8>> {
+    Ok(match state.profile {
+        Profile::Foxglove => protobuf(&fox::raw_image(
+            &state.camera,
+            timestamp_ns,
+            size,
+            encoding,
+            step,
+            data.to_vec(),
+        ))?,
+        Profile::Ros2 => {
+            let mut payload = Vec::with_capacity(64 + data.len());
+            ros2_image_cdr_head_into(
+                &mut payload,
+                timestamp_ns,
+                &state.camera,
+                size,
+                encoding,
+                false,
+                step,
+                data.len(),
+            );
+            payload.extend_from_slice(data);
+            payload
+        }
+    })
+}
+
+impl Recordable for FrameStream {
+    fn encode(
+        message: &Message<Self>,
+        state: &CameraState,
+        out: &mut Outgoing,
+    ) -> anyhow::Result<()> {
+        let h = message.header();
+        let timestamp_ns = capture_time_ns(
+            h.capture_timestamp_realtime_ns,
+            h.capture_timestamp_monotonic_ns,
+        );
+        if state.channels.points.is_some() {
+            state.frames.lock().expect("frame lock").keep(
+                h.sequence,
+                (h.width, h.height),
+                message.data(),
+            );
+        }
+        let image = image_payload(
+            state,
+            timestamp_ns,
+            (h.width, h.height),
+            "mono8",
+            h.stride_bytes.max(h.width),
+            message.data(),
+        )?;
+        out.push((state.channels.image, timestamp_ns, image));
+        let Some(calibration) = *state.calibration.lock().expect("calibration lock") else {
+            return Ok(());
+        };
+        let camera = state.camera.as_str();
+        let info = match state.profile {
+            Profile::Foxglove => {
+                protobuf(&fox::camera_calibration(&calibration, camera, timestamp_ns))?
+            }
+            Profile::Ros2 => ros2::camera_info(&calibration, camera, timestamp_ns),
+        };
+        out.push((state.channels.calibration, timestamp_ns, info));
+        let mut written = state.transform_written.lock().expect("transform lock");
+        let due = match *written {
+            None => true,
+            Some((_, previous)) if previous != calibration => true,
+            Some((at, _)) => state.profile == Profile::Foxglove && at.elapsed() >= TRANSFORM_EVERY,
+        };
+        if due {
+            *written = Some((Instant::now(), calibration));
+            let transform = match state.profile {
+                Profile::Foxglove => {
+                    protobuf(&fox::body_to_camera(&calibration, camera, timestamp_ns))?
+                }
+                Profile::Ros2 => ros2::tf_message(&[(camera, &calibration)], timestamp_ns),
+            };
+            out.push((state.channels.transform, timestamp_ns, transform));
+        }
+        Ok(())
+    }
+}
+
+impl Recordable for DepthStream {
+    fn encode(
+        message: &Message<Self>,
+        state: &CameraState,
+        out: &mut Outgoing,
+    ) -> anyhow::Result<()> {
+        let Some(channel) = state.channels.depth else {
+            return Ok(());
+        };
+        let h = message.header();
+        let timestamp_ns = capture_time_ns(
+            h.capture_timestamp_realtime_ns,
+            h.capture_timestamp_monotonic_ns,
+        );
+        let bytes: Vec<u8> = message
+            .data()
+            .iter()
+            .flat_map(|d| d.to_le_bytes())
+            .collect();
+        let payload = image_payload(
+            state,
+            timestamp_ns,
+            (h.width, h.height),
+            "32FC1",
+            h.width * 4,
+            &bytes,
+        )?;
+        out.push((channel, timestamp_ns, payload));
+        Ok(())
+    }
+}
+
+impl Recordable for CloudStream {
+    fn encode(
+        message: &Message<Self>,
+        state: &CameraState,
+        out: &mut Outgoing,
+    ) -> anyhow::Result<()> {
+        let Some(channel) = state.channels.points else {
+            return Ok(());
+        };
+        let h = message.header();
+        let timestamp_ns = capture_time_ns(
+            h.capture_timestamp_realtime_ns,
+            h.capture_timestamp_monotonic_ns,
+        );
+        let grid = CloudGrid {
+            columns: h.columns,
+            stride: h.stride,
+            depth_width: h.width,
+            depth_height: h.height,
+        };
+        let frames = state.frames.lock().expect("frame lock");
+        let frame = frames.frame(h.frame_sequence);
+        let camera = state.camera.as_str();
+        let payload = match state.profile {
+            Profile::Foxglove => protobuf(&fox::point_cloud(
+                camera,
+                timestamp_ns,
+                message.data(),
+                grid,
+                frame.as_ref(),
+            ))?,
+            Profile::Ros2 => {
+                ros2::point_cloud2(camera, timestamp_ns, message.data(), grid, frame.as_ref())
+            }
+        };
+        drop(frames);
+        out.push((channel, timestamp_ns, payload));
+        Ok(())
+    }
+}
+
+impl Recordable for CalibrationStream {
+    fn encode(
+        message: &Message<Self>,
+        state: &CameraState,
+        _out: &mut Outgoing,
+    ) -> anyhow::Result<()> {
+        // Written with every frame from here on.
+        *state.calibration.lock().expect("calibration lock") = Some(*message.data());
+        Ok(())
     }
 }

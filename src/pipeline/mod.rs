@@ -24,6 +24,7 @@ use crate::publish::{
     CalibrationPublisher, CloudPublisher, DepthPublisher, FramePublisher, StreamNode,
 };
 
+use crate::clock::realtime_of_monotonic;
 pub use crate::clock::{monotonic_ns, realtime_ns};
 pub use lock_step::{lock_step, CaptureGate, WorkerGate};
 pub use stats::{quantile_index, LatencyWindow, StageStats};
@@ -248,14 +249,19 @@ impl CaptureLoop {
         {
             return CaptureStep::Unwanted;
         }
+        // Both capture stamps name one instant: a live device's exposure (its driver's
+        // CLOCK_MONOTONIC stamp, carried over to the realtime clock), else the moment the frame
+        // is played (after pacing; under lock-step when the worker asks for it, so a frame
+        // waiting unplayed is not counted as latency). The source's own time travels beside.
+        let (monotonic, realtime) = if live {
+            (meta.timestamp_ns, realtime_of_monotonic(meta.timestamp_ns))
+        } else {
+            (monotonic_ns(), realtime_ns())
+        };
         *loan.header_mut() = FrameHeader {
-            // A live device stamps the frame at capture (same clock); others are stamped now.
-            capture_timestamp_monotonic_ns: if live {
-                meta.timestamp_ns
-            } else {
-                monotonic_ns()
-            },
-            capture_timestamp_realtime_ns: realtime_ns(),
+            capture_timestamp_monotonic_ns: monotonic,
+            capture_timestamp_realtime_ns: realtime,
+            source_timestamp_ns: meta.timestamp_ns,
             exposure_us: meta.exposure_us.map_or(0, |e| e.round() as u32),
             gain: meta.gain.unwrap_or(f32::NAN),
             width: state.width,
@@ -472,6 +478,7 @@ impl InferenceWorker {
                 h.frame_sequence = frame_header.sequence;
                 h.capture_timestamp_monotonic_ns = frame_header.capture_timestamp_monotonic_ns;
                 h.capture_timestamp_realtime_ns = frame_header.capture_timestamp_realtime_ns;
+                h.source_timestamp_ns = frame_header.source_timestamp_ns;
                 h.exposure_us = frame_header.exposure_us;
                 h.gain = frame_header.gain;
                 h.depth_kind = depth_kind as u32;

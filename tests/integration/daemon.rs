@@ -283,7 +283,6 @@ fn a_recording_replays_through_the_daemon() {
             "record",
             "--prefix",
             &prefix,
-            "--depth",
             "--frames",
             "20",
             "--idle-timeout-s",

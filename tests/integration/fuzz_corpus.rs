@@ -245,6 +245,7 @@ fn frame_bytes(header: &FrameHeader, payload_len: u32) -> Vec<u8> {
     le_u64(&mut out, header.sequence);
     le_u64(&mut out, header.capture_timestamp_monotonic_ns);
     le_u64(&mut out, header.capture_timestamp_realtime_ns);
+    le_u64(&mut out, header.source_timestamp_ns);
     le_u32(&mut out, header.exposure_us);
     le_u32(&mut out, header.gain.to_bits());
     le_u32(&mut out, header.width);
@@ -263,6 +264,7 @@ fn depth_bytes(header: &DepthHeader, payload_len: u32) -> Vec<u8> {
     le_u64(&mut out, header.frame_sequence);
     le_u64(&mut out, header.capture_timestamp_monotonic_ns);
     le_u64(&mut out, header.capture_timestamp_realtime_ns);
+    le_u64(&mut out, header.source_timestamp_ns);
     le_u32(&mut out, header.exposure_us);
     le_u32(&mut out, header.gain.to_bits());
     le_u32(&mut out, header.width);
@@ -285,6 +287,7 @@ fn cloud_bytes(header: &CloudHeader, payload_len: u32) -> Vec<u8> {
     le_u64(&mut out, header.frame_sequence);
     le_u64(&mut out, header.capture_timestamp_monotonic_ns);
     le_u64(&mut out, header.capture_timestamp_realtime_ns);
+    le_u64(&mut out, header.source_timestamp_ns);
     le_u32(&mut out, header.exposure_us);
     le_u32(&mut out, header.gain.to_bits());
     le_u32(&mut out, header.width);
@@ -416,7 +419,7 @@ fn wire_seed_layout_matches_the_header_size() {
         calibration_bytes(&Calibration::default()).len(),
         5 + std::mem::size_of::<Calibration>()
     );
-    assert_eq!(WIRE_VERSION, 1);
+    assert_eq!(WIRE_VERSION, 2);
 }
 
 #[cfg(target_os = "linux")]

@@ -15,6 +15,7 @@ mod model_contract;
 mod model_golden;
 mod openvino_backend;
 mod ort_backend;
+mod record;
 mod replay;
 mod stream;
 mod synth;

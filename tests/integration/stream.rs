@@ -386,8 +386,8 @@ mod newer {
     /// A later wire version's depth header, as a newer service would publish it.
     #[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
     #[repr(C)]
-    #[type_name("fisheye_depth_DepthHeader_v2")]
-    pub struct DepthHeaderV2 {
+    #[type_name("fisheye_depth_DepthHeader_v3")]
+    pub struct DepthHeaderV3 {
         pub wire_version: u32,
         pub more: u32,
     }
@@ -405,13 +405,13 @@ fn an_old_client_reports_the_wire_version_it_found() {
     let attributes = AttributeSpecifier::new()
         .define(
             &"fisheye-depth.wire-version".try_into().expect("key"),
-            &"2".try_into().expect("value"),
+            &"3".try_into().expect("value"),
         )
         .expect("attribute");
     let _service = node
         .service_builder(&ServiceName::new(&name).expect("name"))
         .publish_subscribe::<[f32]>()
-        .user_header::<newer::DepthHeaderV2>()
+        .user_header::<newer::DepthHeaderV3>()
         .create_with_attributes(&attributes)
         .expect("a newer service");
 
@@ -421,8 +421,8 @@ fn an_old_client_reports_the_wire_version_it_found() {
         matches!(
             error,
             ClientError::WireVersionMismatch {
-                expected: 1,
-                found: Some(2),
+                expected: 2,
+                found: Some(3),
                 ..
             }
         ),

@@ -70,7 +70,7 @@ impl PointFormat {
 /// User header of a camera frame; the payload is `[u8]` of `stride_bytes * height` bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("fisheye_depth_FrameHeader_v1")]
+#[type_name("fisheye_depth_FrameHeader_v2")]
 pub struct FrameHeader {
     pub wire_version: u32,
     /// [`PixelFormat`] as `u32`.
@@ -80,8 +80,12 @@ pub struct FrameHeader {
     pub sequence: u64,
     /// CLOCK_MONOTONIC at exposure, for latency and ordering.
     pub capture_timestamp_monotonic_ns: u64,
-    /// CLOCK_REALTIME at exposure, to line up with other devices.
+    /// CLOCK_REALTIME at exposure (the same instant as the monotonic stamp), to line up with
+    /// other devices.
     pub capture_timestamp_realtime_ns: u64,
+    /// The source's own timestamp of the frame: a recording's time (its file's clock), a V4L2
+    /// driver's buffer stamp, the synthetic camera's clock; 0 when the source has none.
+    pub source_timestamp_ns: u64,
     pub exposure_us: u32,
     /// Analogue gain; NaN when the source does not know.
     pub gain: f32,
@@ -99,6 +103,7 @@ impl Default for FrameHeader {
             sequence: 0,
             capture_timestamp_monotonic_ns: 0,
             capture_timestamp_realtime_ns: 0,
+            source_timestamp_ns: 0,
             exposure_us: 0,
             gain: f32::NAN,
             width: 0,
@@ -118,7 +123,7 @@ impl FrameHeader {
 /// User header of a depth map; the payload is `[f32]` of `width * height` values, row-major.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("fisheye_depth_DepthHeader_v1")]
+#[type_name("fisheye_depth_DepthHeader_v2")]
 pub struct DepthHeader {
     pub wire_version: u32,
     /// [`DepthKind`] as `u32`.
@@ -131,6 +136,8 @@ pub struct DepthHeader {
     pub frame_sequence: u64,
     pub capture_timestamp_monotonic_ns: u64,
     pub capture_timestamp_realtime_ns: u64,
+    /// [`FrameHeader::source_timestamp_ns`] of the source frame.
+    pub source_timestamp_ns: u64,
     pub exposure_us: u32,
     pub gain: f32,
     pub width: u32,
@@ -154,6 +161,7 @@ impl Default for DepthHeader {
             frame_sequence: 0,
             capture_timestamp_monotonic_ns: 0,
             capture_timestamp_realtime_ns: 0,
+            source_timestamp_ns: 0,
             exposure_us: 0,
             gain: f32::NAN,
             width: 0,
@@ -187,7 +195,7 @@ impl DepthHeader {
 /// point, row-major), one point per `stride`-th pixel in both directions.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("fisheye_depth_CloudHeader_v1")]
+#[type_name("fisheye_depth_CloudHeader_v2")]
 pub struct CloudHeader {
     pub wire_version: u32,
     pub depth_kind: u32,
@@ -197,6 +205,8 @@ pub struct CloudHeader {
     pub frame_sequence: u64,
     pub capture_timestamp_monotonic_ns: u64,
     pub capture_timestamp_realtime_ns: u64,
+    /// [`FrameHeader::source_timestamp_ns`] of the source frame.
+    pub source_timestamp_ns: u64,
     pub exposure_us: u32,
     pub gain: f32,
     /// Size of the depth map the cloud was made from.
@@ -225,6 +235,7 @@ impl Default for CloudHeader {
             frame_sequence: 0,
             capture_timestamp_monotonic_ns: 0,
             capture_timestamp_realtime_ns: 0,
+            source_timestamp_ns: 0,
             exposure_us: 0,
             gain: f32::NAN,
             width: 0,
@@ -265,7 +276,7 @@ impl CloudHeader {
 /// so that a late subscriber gets it at once.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("fisheye_depth_Calibration_v1")]
+#[type_name("fisheye_depth_Calibration_v2")]
 pub struct Calibration {
     pub wire_version: u32,
     pub width: u32,
@@ -378,10 +389,10 @@ mod layout_tests {
         assert_eq!(
             names,
             [
-                "fisheye_depth_FrameHeader_v1",
-                "fisheye_depth_DepthHeader_v1",
-                "fisheye_depth_CloudHeader_v1",
-                "fisheye_depth_Calibration_v1",
+                "fisheye_depth_FrameHeader_v2",
+                "fisheye_depth_DepthHeader_v2",
+                "fisheye_depth_CloudHeader_v2",
+                "fisheye_depth_Calibration_v2",
             ]
         );
     }
@@ -390,7 +401,7 @@ mod layout_tests {
     fn frame_header_layout() {
         assert_eq!(
             (size_of::<FrameHeader>(), align_of::<FrameHeader>()),
-            (56, 8)
+            (64, 8)
         );
         let offsets = [
             offset_of!(FrameHeader, wire_version),
@@ -398,6 +409,7 @@ mod layout_tests {
             offset_of!(FrameHeader, sequence),
             offset_of!(FrameHeader, capture_timestamp_monotonic_ns),
             offset_of!(FrameHeader, capture_timestamp_realtime_ns),
+            offset_of!(FrameHeader, source_timestamp_ns),
             offset_of!(FrameHeader, exposure_us),
             offset_of!(FrameHeader, gain),
             offset_of!(FrameHeader, width),
@@ -405,13 +417,14 @@ mod layout_tests {
             offset_of!(FrameHeader, stride_bytes),
             offset_of!(FrameHeader, reserved),
         ];
-        assert_eq!(offsets, [0, 4, 8, 16, 24, 32, 36, 40, 44, 48, 52]);
+        assert_eq!(offsets, [0, 4, 8, 16, 24, 32, 40, 44, 48, 52, 56, 60]);
         let header = FrameHeader {
-            wire_version: 1,
+            wire_version: 2,
             pixel_format: 0,
             sequence: 0x0102_0304_0506_0708,
             capture_timestamp_monotonic_ns: 1_000_000_007,
             capture_timestamp_realtime_ns: 1_700_000_000_000_000_000,
+            source_timestamp_ns: 1_403_636_579_763_555_584,
             exposure_us: 5000,
             gain: 2.0,
             width: 640,
@@ -421,10 +434,11 @@ mod layout_tests {
         };
         assert_eq!(
             hex(&bytes_of(&header)),
-            "0100000000000000\
+            "0200000000000000\
              0807060504030201\
              07ca9a3b00000000\
              00002a36fe9c9717\
+             000d8d5208b87a13\
              8813000000000040\
              8002000090010000\
              8002000000000000"
@@ -435,7 +449,7 @@ mod layout_tests {
     fn depth_header_layout() {
         assert_eq!(
             (size_of::<DepthHeader>(), align_of::<DepthHeader>()),
-            (120, 8)
+            (128, 8)
         );
         let offsets = [
             offset_of!(DepthHeader, wire_version),
@@ -444,6 +458,7 @@ mod layout_tests {
             offset_of!(DepthHeader, frame_sequence),
             offset_of!(DepthHeader, capture_timestamp_monotonic_ns),
             offset_of!(DepthHeader, capture_timestamp_realtime_ns),
+            offset_of!(DepthHeader, source_timestamp_ns),
             offset_of!(DepthHeader, exposure_us),
             offset_of!(DepthHeader, gain),
             offset_of!(DepthHeader, width),
@@ -457,7 +472,7 @@ mod layout_tests {
         ];
         assert_eq!(
             offsets,
-            [0, 4, 8, 16, 24, 32, 40, 44, 48, 52, 56, 60, 64, 96, 104, 112]
+            [0, 4, 8, 16, 24, 32, 40, 48, 52, 56, 60, 64, 68, 72, 104, 112, 120]
         );
         let mut header = DepthHeader {
             depth_kind: DepthKind::Range as u32,
@@ -465,6 +480,7 @@ mod layout_tests {
             frame_sequence: 8,
             capture_timestamp_monotonic_ns: 1,
             capture_timestamp_realtime_ns: 2,
+            source_timestamp_ns: 11,
             exposure_us: 3,
             gain: 1.0,
             width: 640,
@@ -479,11 +495,12 @@ mod layout_tests {
         assert_eq!(header.model_id(), "r18");
         assert_eq!(
             hex(&bytes_of(&header)),
-            "0100000001000000\
+            "0200000001000000\
              0700000000000000\
              0800000000000000\
              0100000000000000\
              0200000000000000\
+             0b00000000000000\
              030000000000803f\
              8002000090010000\
              0000803f00000000\
@@ -498,7 +515,7 @@ mod layout_tests {
     fn cloud_header_layout() {
         assert_eq!(
             (size_of::<CloudHeader>(), align_of::<CloudHeader>()),
-            (136, 8)
+            (144, 8)
         );
         let offsets = [
             offset_of!(CloudHeader, wire_version),
@@ -507,6 +524,7 @@ mod layout_tests {
             offset_of!(CloudHeader, frame_sequence),
             offset_of!(CloudHeader, capture_timestamp_monotonic_ns),
             offset_of!(CloudHeader, capture_timestamp_realtime_ns),
+            offset_of!(CloudHeader, source_timestamp_ns),
             offset_of!(CloudHeader, exposure_us),
             offset_of!(CloudHeader, gain),
             offset_of!(CloudHeader, width),
@@ -524,7 +542,7 @@ mod layout_tests {
         ];
         assert_eq!(
             offsets,
-            [0, 4, 8, 16, 24, 32, 40, 44, 48, 52, 56, 60, 64, 68, 72, 76, 80, 112, 120, 128]
+            [0, 4, 8, 16, 24, 32, 40, 48, 52, 56, 60, 64, 68, 72, 76, 80, 84, 88, 120, 128, 136]
         );
         let header = CloudHeader {
             sequence: 9,
@@ -539,9 +557,10 @@ mod layout_tests {
         };
         assert_eq!(
             hex(&bytes_of(&header)),
-            "0100000000000000\
+            "0200000000000000\
              0900000000000000\
              0a00000000000000\
+             0000000000000000\
              0000000000000000\
              0000000000000000\
              000000000000003f\
@@ -592,7 +611,7 @@ mod layout_tests {
         let bytes = bytes_of(&calibration);
         assert_eq!(
             hex(&bytes[..112]),
-            "0100000080020000\
+            "0200000080020000\
              9001000000000000\
              63616d3000000000\
              0000000000000000\

@@ -16,12 +16,12 @@ import numpy as np
 
 import iceoryx2 as iox2
 
-WIRE_VERSION = 1
+WIRE_VERSION = 2
 WIRE_VERSION_KEY = "fisheye-depth.wire-version"
 
 
 class DepthHeader(ctypes.Structure):
-    """Mirror of `fisheye_depth_wire::DepthHeader` (120 bytes, align 8)."""
+    """Mirror of `fisheye_depth_wire::DepthHeader` (128 bytes, align 8)."""
 
     _fields_ = [
         ("wire_version", ctypes.c_uint32),
@@ -30,6 +30,7 @@ class DepthHeader(ctypes.Structure):
         ("frame_sequence", ctypes.c_uint64),
         ("capture_timestamp_monotonic_ns", ctypes.c_uint64),
         ("capture_timestamp_realtime_ns", ctypes.c_uint64),
+        ("source_timestamp_ns", ctypes.c_uint64),
         ("exposure_us", ctypes.c_uint32),
         ("gain", ctypes.c_float),
         ("width", ctypes.c_uint32),
@@ -45,10 +46,10 @@ class DepthHeader(ctypes.Structure):
     @staticmethod
     def type_name() -> str:
         """The cross-language type name the Rust side declares."""
-        return "fisheye_depth_DepthHeader_v1"
+        return "fisheye_depth_DepthHeader_v2"
 
 
-assert ctypes.sizeof(DepthHeader) == 120 and ctypes.alignment(DepthHeader) == 8
+assert ctypes.sizeof(DepthHeader) == 128 and ctypes.alignment(DepthHeader) == 8
 
 
 def open_depth(node, prefix: str, camera: str):
