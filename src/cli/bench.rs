@@ -271,7 +271,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         let (source, stored) = bench_source(
             args,
             camera,
-            config.sources.get(index).and_then(Option::as_ref),
+            config
+                .sources
+                .get(index)
+                .and_then(Option::as_ref)
+                .and_then(fisheye_depth::config::CameraSource::device),
             config.source_retry,
             index,
         )?;

@@ -94,37 +94,15 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
         .iter()
         .position(|c| c.name == camera.name)
         .unwrap_or(0);
-    let configured = config.sources.get(index).and_then(Option::as_ref);
-    let (spec, mut source) = match (&args.source, configured) {
-        (Some(spec), _) => (
-            spec.clone(),
-            source::open(
-                spec,
-                &camera.model,
-                &args.replay,
-                configured,
-                config.source_retry,
-                args.frames,
-                args.seed,
-            )?,
-        ),
-        (None, Some(settings)) => (
-            settings.device.to_string(),
-            source::open_device(settings, &camera.model, args.frames)?,
-        ),
-        (None, None) => (
-            "synthetic".to_owned(),
-            source::open(
-                "synthetic",
-                &camera.model,
-                &args.replay,
-                None,
-                config.source_retry,
-                args.frames,
-                args.seed,
-            )?,
-        ),
-    };
+    let (spec, mut source) = source::open_for_camera(
+        args.source.as_deref(),
+        config.sources.get(index).and_then(Option::as_ref),
+        camera,
+        &args.replay,
+        config.source_retry,
+        args.frames,
+        args.seed,
+    )?;
     let (width, height) = (camera.model.width(), camera.model.height());
     if (source.width(), source.height()) != (width, height) {
         bail!(

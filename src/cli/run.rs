@@ -14,8 +14,7 @@ use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::memory::MemoryLoop;
 use fisheye_depth::capture::retry::RetrySettings;
-use fisheye_depth::capture::v4l2::V4l2Settings;
-use fisheye_depth::config::Config;
+use fisheye_depth::config::{CameraSource, Config};
 use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{
     calibration_message, lock_step, threads_per_worker, CaptureGate, CaptureLoop, InferenceWorker,
@@ -352,7 +351,7 @@ fn capture_loop(
     node: &StreamNode,
     spec: &CameraStreamSpec,
     camera: &RigCamera,
-    configured: Option<&V4l2Settings>,
+    configured: Option<&CameraSource>,
     source_retry: RetrySettings,
     args: &SourceArgs,
     index: usize,
@@ -361,24 +360,15 @@ fn capture_loop(
 ) -> anyhow::Result<CaptureLoop> {
     // The source first: a missing camera fails before shared memory is set up.
     let seed = args.seed + index as u64;
-    let name = match (&args.source, configured) {
-        (Some(name), _) => name.as_str(),
-        (None, Some(_)) => "",
-        (None, None) => "synthetic",
-    };
-    let mut source = match (&args.source, configured) {
-        (None, Some(settings)) => source::open_device(settings, &camera.model, None)
-            .with_context(|| format!("camera `{}`", camera.name))?,
-        _ => source::open(
-            name,
-            &camera.model,
-            &args.replay,
-            configured,
-            source_retry,
-            None,
-            seed,
-        )?,
-    };
+    let (name, mut source) = source::open_for_camera(
+        args.source.as_deref(),
+        configured,
+        camera,
+        &args.replay,
+        source_retry,
+        None,
+        seed,
+    )?;
     if name.starts_with("synthetic") {
         source = Box::new(MemoryLoop::new(source, SYNTHETIC_LOOP_FRAMES));
     }

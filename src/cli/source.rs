@@ -4,12 +4,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
+use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::camera::KannalaBrandt;
 use fisheye_depth::capture::replay::{open_replay, ReplayOptions};
 use fisheye_depth::capture::retry::RetrySettings;
 use fisheye_depth::capture::synthetic::SyntheticSource;
 use fisheye_depth::capture::v4l2::{is_device_path, DeviceSelector, V4l2Settings, V4l2Source};
 use fisheye_depth::capture::FrameSource;
+use fisheye_depth::config::{parse_camera_folder, CameraSource};
 use fisheye_depth::synth::{Condition, SynthSettings};
 
 /// How a recording is read: the options of [`ReplayOptions`] a command line can set.
@@ -30,27 +32,72 @@ pub struct ReplayFlags {
     pub skip_bad_frames: bool,
 }
 
-/// `camN` (or `N`) to N.
-fn parse_camera_folder(text: &str) -> Result<usize, String> {
-    let digits = text.strip_prefix("cam").unwrap_or(text);
-    digits
-        .parse::<usize>()
-        .ok()
-        .filter(|n| *n < 64)
-        .ok_or_else(|| format!("expected a camera folder `cam0` .. `cam63`, found `{text}`"))
-}
-
 impl ReplayFlags {
     /// The replay options for a camera of `size` pixels.
     fn options(&self, size: (u32, u32)) -> ReplayOptions {
-        let defaults = ReplayOptions::default();
-        ReplayOptions {
+        self.over(ReplayOptions {
             frame_size: Some(size),
-            topic: self.topic.clone(),
-            camera_index: self.asl_camera.unwrap_or(defaults.camera_index),
-            rate_hz: self.rate_hz.unwrap_or(defaults.rate_hz),
-            skip_bad_frames: self.skip_bad_frames,
-            ..defaults
+            ..ReplayOptions::default()
+        })
+    }
+
+    /// `options` with what the command line sets put over it.
+    fn over(&self, options: ReplayOptions) -> ReplayOptions {
+        ReplayOptions {
+            topic: self.topic.clone().or(options.topic),
+            camera_index: self.asl_camera.unwrap_or(options.camera_index),
+            rate_hz: self.rate_hz.unwrap_or(options.rate_hz),
+            skip_bad_frames: self.skip_bad_frames || options.skip_bad_frames,
+            ..options
+        }
+    }
+}
+
+/// Opens a configured camera's frames: `spec` (the command line's `--source`) where given,
+/// else the camera's `[camera.source]` (a V4L2 device, or a recording with its replay settings
+/// under the command line's), else the synthetic camera. Returns what was opened, for messages.
+#[allow(clippy::too_many_arguments)]
+pub fn open_for_camera(
+    spec: Option<&str>,
+    configured: Option<&CameraSource>,
+    camera: &RigCamera,
+    replay: &ReplayFlags,
+    retry: RetrySettings,
+    frames: Option<u64>,
+    seed: u64,
+) -> anyhow::Result<(String, Box<dyn FrameSource>)> {
+    let device = configured.and_then(CameraSource::device);
+    let in_camera = || format!("camera `{}`", camera.name);
+    match (spec, configured) {
+        (Some(spec), _) => {
+            let source = open(spec, &camera.model, replay, device, retry, frames, seed)?;
+            Ok((spec.to_owned(), source))
+        }
+        (None, Some(CameraSource::Device(settings))) => Ok((
+            settings.device.to_string(),
+            open_device(settings, &camera.model, frames).with_context(in_camera)?,
+        )),
+        (None, Some(CameraSource::Recording(recording))) => {
+            let size = (camera.model.width(), camera.model.height());
+            let options = replay.over(recording.options(size));
+            let source = open_replay(&recording.path, &options)
+                .with_context(|| {
+                    format!("cannot open the recording `{}`", recording.path.display())
+                })
+                .with_context(in_camera)?;
+            Ok((recording.path.display().to_string(), source))
+        }
+        (None, None) => {
+            let source = open(
+                "synthetic",
+                &camera.model,
+                replay,
+                None,
+                retry,
+                frames,
+                seed,
+            )?;
+            Ok(("synthetic".to_owned(), source))
         }
     }
 }
@@ -123,6 +170,7 @@ pub fn open_device(
 #[allow(clippy::float_cmp)] // the rates compared are copied through, not computed
 mod tests {
     use super::*;
+    use fisheye_depth::config::RecordingSource;
 
     #[test]
     fn camera_folders_are_read_with_or_without_their_prefix() {
@@ -154,5 +202,32 @@ mod tests {
         assert_eq!(options.frame_size, Some((640, 400)));
         let defaults = ReplayFlags::default().options((1, 1));
         assert_eq!(defaults.rate_hz, ReplayOptions::default().rate_hz);
+    }
+
+    #[test]
+    fn the_command_line_goes_over_a_configured_recording() {
+        let recording = RecordingSource {
+            path: PathBuf::from("walk.mcap"),
+            topic: Some("/cam1/image_raw".to_owned()),
+            camera_index: Some(1),
+            rate_hz: Some(20.0),
+            skip_bad_frames: true,
+        };
+        let configured = recording.options((640, 400));
+        let kept = ReplayFlags::default().over(configured.clone());
+        assert_eq!(kept.topic.as_deref(), Some("/cam1/image_raw"));
+        assert_eq!(
+            (kept.camera_index, kept.rate_hz, kept.skip_bad_frames),
+            (1, 20.0, true)
+        );
+        let flags = ReplayFlags {
+            topic: Some("/cam0/image".to_owned()),
+            rate_hz: Some(5.0),
+            ..ReplayFlags::default()
+        };
+        let over = flags.over(configured);
+        assert_eq!(over.topic.as_deref(), Some("/cam0/image"));
+        assert_eq!((over.camera_index, over.rate_hz), (1, 5.0));
+        assert_eq!(over.frame_size, Some((640, 400)));
     }
 }

@@ -7,7 +7,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibration::{CalibrationError, RigCamera};
 use crate::capture::retry::RetrySettings;
-use crate::capture::v4l2::V4l2Settings;
 use crate::infer::ModelSettings;
 use crate::publish::StreamSettings;
 
@@ -24,7 +23,7 @@ pub use capture::RawCapture;
 use model::validate_model;
 pub use model::RawModel;
 use source::validate_source;
-pub use source::RawSource;
+pub use source::{parse_camera_folder, CameraSource, RawSource, RecordingSource};
 use streams::validate_streams;
 pub use streams::RawStreams;
 
@@ -60,9 +59,9 @@ pub struct Config {
     /// Where it was read from, `None` for the defaults.
     pub path: Option<PathBuf>,
     pub cameras: Vec<RigCamera>,
-    /// The V4L2 device of each camera, in the order of `cameras`; `None` where the config names
-    /// none.
-    pub sources: Vec<Option<V4l2Settings>>,
+    /// The `[camera.source]` of each camera (a V4L2 device or a recording), in the order of
+    /// `cameras`; `None` where the config names none.
+    pub sources: Vec<Option<CameraSource>>,
     pub model: ModelSettings,
     /// The shared-memory services (the node name is set by the process that opens them).
     pub streams: StreamSettings,
@@ -173,9 +172,11 @@ impl Config {
                     .source
                     .as_ref()
                     .map(|source| {
-                        validate_source(source, index, &shown, base_dir).map(|mut settings| {
-                            settings.reconnect = source_retry;
-                            settings
+                        validate_source(source, index, &shown, base_dir).map(|mut source| {
+                            if let CameraSource::Device(settings) = &mut source {
+                                settings.reconnect = source_retry;
+                            }
+                            source
                         })
                     })
                     .transpose()?,
@@ -270,7 +271,10 @@ mod tests {
                     [camera.source]\ncard = \"Fisheye Left\"\npixel-format = \"Y10\"\n\
                     frame-rate-hz = 30.0\nbuffers = 6\nexposure-us = 4000.0\n";
         let config = Config::parse(text, Path::new("x.toml")).expect("valid");
-        let source = config.sources[0].as_ref().expect("a source");
+        let source = config.sources[0]
+            .as_ref()
+            .and_then(CameraSource::device)
+            .expect("a device");
         assert_eq!(
             source.device,
             DeviceSelector::Card("Fisheye Left".to_owned())
@@ -295,6 +299,67 @@ mod tests {
         );
         let unknown = text.replace("buffers = 6", "bufers = 6");
         assert!(Config::parse(&unknown, Path::new("x.toml")).is_err());
+    }
+
+    #[test]
+    fn a_stereo_recording_is_two_cameras_naming_one_file() {
+        let camera = |name: &str, folder: &str| {
+            format!(
+                "[[camera]]\nname = \"{name}\"\nwidth = 640\nheight = 400\nfx-px = 280.0\n\
+                 fy-px = 280.0\ncx-px = 320.0\ncy-px = 200.0\ndistortion = [0.0, 0.0, 0.0, 0.0]\n\
+                 [camera.source]\nrecording = \"walk/mav0\"\nasl-camera = \"{folder}\"\n\
+                 skip-bad-frames = true\n"
+            )
+        };
+        let text = camera("left", "cam0") + &camera("right", "cam1");
+        let config = Config::parse(&text, Path::new("rig/x.toml")).expect("valid");
+        let recordings: Vec<_> = config
+            .sources
+            .iter()
+            .map(|source| match source {
+                Some(CameraSource::Recording(recording)) => recording.clone(),
+                other => panic!("a recording, found {other:?}"),
+            })
+            .collect();
+        assert_eq!(recordings[0].path, Path::new("rig/walk/mav0"));
+        assert_eq!(
+            (recordings[0].camera_index, recordings[1].camera_index),
+            (Some(0), Some(1))
+        );
+        let options = recordings[1].options((640, 400));
+        assert_eq!((options.camera_index, options.skip_bad_frames), (1, true));
+        assert_eq!(options.frame_size, Some((640, 400)));
+
+        let refused = |text: &str, field: &str| {
+            let message = Config::parse(text, Path::new("x.toml"))
+                .expect_err("must fail")
+                .to_string();
+            assert!(message.contains(field), "{field}: {message}");
+        };
+        let one = camera("left", "cam0");
+        refused(
+            &one.replace("asl-camera = \"cam0\"", "asl-camera = \"left\""),
+            "camera[0].source.asl-camera",
+        );
+        refused(
+            &one.replace("skip-bad-frames", "exposure-us = 10.0\nskip-bad-frames"),
+            "camera[0].source.exposure-us",
+        );
+        refused(
+            &one.replace(
+                "recording = \"walk/mav0\"",
+                "recording = \"w\"\ncard = \"c\"",
+            ),
+            "camera[0].source",
+        );
+        refused(
+            &one.replace("recording = \"walk/mav0\"", "device = \"/dev/video0\""),
+            "camera[0].source.asl-camera",
+        );
+        refused(
+            &one.replace("skip-bad-frames = true", "rate-hz = 0.0"),
+            "camera[0].source.rate-hz",
+        );
     }
 
     #[test]
@@ -344,7 +409,10 @@ mod tests {
         };
         assert_eq!(config.source_retry, expected);
         assert_eq!(
-            config.sources[0].as_ref().map(|source| source.reconnect),
+            config.sources[0]
+                .as_ref()
+                .and_then(CameraSource::device)
+                .map(|source| source.reconnect),
             Some(expected),
             "a V4L2 camera reconnects on the same schedule"
         );

@@ -1,17 +1,20 @@
-//! A camera's `[camera.source]` section: its V4L2 device and how to read it.
+//! A camera's `[camera.source]` section: its V4L2 device and how to read it, or a recording to
+//! replay as this camera (a stereo recording is two cameras naming the same file).
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
 use super::ConfigError;
+use crate::capture::replay::ReplayOptions;
 use crate::capture::v4l2::{
     DeviceSelector, FormatChoice, PixelFormat, V4l2Settings, BUFFER_COUNT_RANGE,
     DEFAULT_BUFFER_COUNT,
 };
 
 /// A `[camera.source]` section: the camera's V4L2 device (exactly one of `device`, `card`,
-/// `bus-info`) and how to read it. The frame size is the camera's calibration size.
+/// `bus-info`) and how to read it, or a `recording` and how to replay it. The frame size is the
+/// camera's calibration size.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
 pub struct RawSource {
@@ -37,6 +40,21 @@ pub struct RawSource {
     /// Gain in the driver's units (gain or analogue_gain control); absent: left alone.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gain: Option<f32>,
+    /// A recording to replay as this camera instead of a device: an ASL/EuRoC or TUM VI folder,
+    /// an MCAP file, an image folder or a raw stream (relative to the config's folder).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<PathBuf>,
+    /// MCAP recordings: the image topic of this camera (default: the file's only one).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub topic: Option<String>,
+    /// ASL/EuRoC folders: the camera folder of this camera (`cam0`, `cam1`, ...).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub asl_camera: Option<String>,
+    /// Recordings without timestamps: frames per second (default 30).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
+    /// Log and skip a frame that cannot be read instead of stopping the replay.
+    pub skip_bad_frames: bool,
 }
 
 impl Default for RawSource {
@@ -50,8 +68,70 @@ impl Default for RawSource {
             buffers: DEFAULT_BUFFER_COUNT,
             exposure_us: None,
             gain: None,
+            recording: None,
+            topic: None,
+            asl_camera: None,
+            rate_hz: None,
+            skip_bad_frames: false,
         }
     }
+}
+
+/// Where a configured camera's frames come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CameraSource {
+    Device(V4l2Settings),
+    Recording(RecordingSource),
+}
+
+impl CameraSource {
+    /// The V4L2 settings, if this is a device.
+    pub fn device(&self) -> Option<&V4l2Settings> {
+        match self {
+            Self::Device(settings) => Some(settings),
+            Self::Recording(_) => None,
+        }
+    }
+}
+
+/// A recording replayed as one camera, with the options of [`ReplayOptions`] a config sets.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordingSource {
+    pub path: PathBuf,
+    pub topic: Option<String>,
+    pub camera_index: Option<usize>,
+    pub rate_hz: Option<f64>,
+    pub skip_bad_frames: bool,
+}
+
+impl RecordingSource {
+    /// The replay options for a camera of `size` pixels.
+    pub fn options(&self, size: (u32, u32)) -> ReplayOptions {
+        let defaults = ReplayOptions::default();
+        ReplayOptions {
+            frame_size: Some(size),
+            topic: self.topic.clone(),
+            camera_index: self.camera_index.unwrap_or(defaults.camera_index),
+            rate_hz: self.rate_hz.unwrap_or(defaults.rate_hz),
+            skip_bad_frames: self.skip_bad_frames,
+            ..defaults
+        }
+    }
+}
+
+/// `camN` (or `N`) to N: the camera folder of an ASL/EuRoC recording.
+pub fn parse_camera_folder(text: &str) -> Result<usize, String> {
+    let digits = text.strip_prefix("cam").unwrap_or(text);
+    digits
+        .parse::<usize>()
+        .ok()
+        .filter(|n| *n < 64)
+        .ok_or_else(|| format!("expected a camera folder `cam0` .. `cam63`, found `{text}`"))
+}
+
+/// A rate of frames per second the replay and V4L2 accept.
+fn valid_rate(rate: f64) -> bool {
+    rate.is_finite() && rate > 0.0 && rate <= 1000.0
 }
 
 pub(super) fn validate_source(
@@ -59,29 +139,46 @@ pub(super) fn validate_source(
     index: usize,
     path: &Path,
     base_dir: &Path,
-) -> Result<V4l2Settings, ConfigError> {
+) -> Result<CameraSource, ConfigError> {
     let field = format!("camera[{index}].source");
     let bad = super::field_error(path, field.as_str());
-    let device = match (&raw.device, &raw.card, &raw.bus_info) {
-        (Some(device), None, None) => DeviceSelector::Path(base_dir.join(device)),
-        (None, Some(card), None) => DeviceSelector::Card(card.clone()),
-        (None, None, Some(bus)) => DeviceSelector::BusInfo(bus.clone()),
-        (None, None, None) => {
+    let device = match (&raw.device, &raw.card, &raw.bus_info, &raw.recording) {
+        (Some(device), None, None, None) => DeviceSelector::Path(base_dir.join(device)),
+        (None, Some(card), None, None) => DeviceSelector::Card(card.clone()),
+        (None, None, Some(bus), None) => DeviceSelector::BusInfo(bus.clone()),
+        (None, None, None, Some(recording)) => {
+            return validate_recording(raw, base_dir.join(recording), &bad)
+        }
+        (None, None, None, None) => {
             return Err(ConfigError::MissingField {
                 path: path.to_owned(),
                 field: format!("{field}.device"),
-                expected: "one of `device` (/dev/videoN), `card` or `bus-info`",
+                expected: "one of `device` (/dev/videoN), `card`, `bus-info` or `recording`",
             })
         }
         _ => {
             return Err(ConfigError::BadField {
                 path: path.to_owned(),
                 field,
-                expected: "only one of `device`, `card` and `bus-info`",
+                expected: "only one of `device`, `card`, `bus-info` and `recording`",
                 found: "more than one".to_owned(),
             })
         }
     };
+    for (name, given) in [
+        ("topic", raw.topic.is_some()),
+        ("asl-camera", raw.asl_camera.is_some()),
+        ("rate-hz", raw.rate_hz.is_some()),
+        ("skip-bad-frames", raw.skip_bad_frames),
+    ] {
+        if given {
+            return Err(bad(
+                name,
+                "replay settings only beside `recording`",
+                "a V4L2 device".to_owned(),
+            ));
+        }
+    }
     let pixel_format = match raw.pixel_format.as_str() {
         "auto" => FormatChoice::Auto,
         name => FormatChoice::Only(PixelFormat::from_name(name).ok_or_else(|| {
@@ -93,7 +190,7 @@ pub(super) fn validate_source(
         })?),
     };
     if let Some(rate) = raw.frame_rate_hz {
-        if !(rate.is_finite() && rate > 0.0 && rate <= 1000.0) {
+        if !valid_rate(rate) {
             return Err(bad(
                 "frame-rate-hz",
                 "a rate in 0..=1000 Hz",
@@ -124,5 +221,46 @@ pub(super) fn validate_source(
     settings.buffer_count = raw.buffers;
     settings.exposure_us = raw.exposure_us;
     settings.gain = raw.gain;
-    Ok(settings)
+    Ok(CameraSource::Device(settings))
+}
+
+fn validate_recording(
+    raw: &RawSource,
+    recording: PathBuf,
+    bad: &impl Fn(&str, &'static str, String) -> ConfigError,
+) -> Result<CameraSource, ConfigError> {
+    let defaults = RawSource::default();
+    for (name, given) in [
+        ("pixel-format", raw.pixel_format != defaults.pixel_format),
+        ("frame-rate-hz", raw.frame_rate_hz.is_some()),
+        ("buffers", raw.buffers != defaults.buffers),
+        ("exposure-us", raw.exposure_us.is_some()),
+        ("gain", raw.gain.is_some()),
+    ] {
+        if given {
+            return Err(bad(
+                name,
+                "V4L2 settings only beside a device (a recording's rate is `rate-hz`)",
+                "a recording".to_owned(),
+            ));
+        }
+    }
+    let camera_index = raw
+        .asl_camera
+        .as_deref()
+        .map(parse_camera_folder)
+        .transpose()
+        .map_err(|found| bad("asl-camera", "`cam0` .. `cam63`", found))?;
+    if let Some(rate) = raw.rate_hz {
+        if !valid_rate(rate) {
+            return Err(bad("rate-hz", "a rate in 0..=1000 Hz", rate.to_string()));
+        }
+    }
+    Ok(CameraSource::Recording(RecordingSource {
+        path: recording,
+        topic: raw.topic.clone(),
+        camera_index,
+        rate_hz: raw.rate_hz,
+        skip_bad_frames: raw.skip_bad_frames,
+    }))
 }

@@ -827,3 +827,85 @@ fn replay_flags_on_the_command_line_pick_the_camera_folder_and_check_the_rate() 
         "a camera folder is named camN"
     );
 }
+
+#[test]
+fn a_stereo_recording_in_the_config_replays_as_two_cameras() {
+    use std::process::Stdio;
+    let dir = tempfile::tempdir().unwrap();
+    let recording = dir.path().join("rec");
+    let binary = crate::common::binary;
+    let status = binary()
+        .args(["synth", "--stereo", "--frames", "3", "--out"])
+        .arg(&recording)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    // Each camera: its calibration and its camera folder of the one recording.
+    let camera = |name: &str, folder: &str| {
+        format!(
+            "[[camera]]\nname = \"{name}\"\ncalibration-file = \"rec/mav0/{folder}/sensor.yaml\"\n\
+             [camera.source]\nrecording = \"rec/mav0\"\nasl-camera = \"{folder}\"\n"
+        )
+    };
+    let config = dir.path().join("stereo.toml");
+    let model = crate::common::tiny_model();
+    std::fs::write(
+        &config,
+        camera("left", "cam0")
+            + &camera("right", "cam1")
+            + &format!("[model]\npath = {:?}\n", model.display().to_string()),
+    )
+    .unwrap();
+    let prefix = crate::common::unique_prefix("replay-stereo");
+    let mut daemon = binary()
+        .args(["run", "--prefix", &prefix, "--loop", "--config"])
+        .arg(&config)
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let echo = |camera: &str| {
+        binary()
+            .args(["echo", camera, "frame", "--prefix", &prefix, "--json"])
+            .args(["--count", "2", "--idle-timeout-s", "60"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap()
+    };
+    let (left, right) = (echo("left"), echo("right"));
+    let (left, right) = (
+        left.wait_with_output().unwrap(),
+        right.wait_with_output().unwrap(),
+    );
+    crate::common::signal(&daemon, "-TERM");
+    assert!(daemon.wait().unwrap().success());
+    // The recording's own timestamps, as data.csv has them.
+    let csv = std::fs::read_to_string(recording.join("mav0/cam1/data.csv")).unwrap();
+    let recorded: Vec<u64> = csv
+        .lines()
+        .filter(|line| !line.starts_with('#'))
+        .filter_map(|line| line.split(',').next()?.trim().parse().ok())
+        .collect();
+    assert_eq!(recorded.len(), 3, "{csv}");
+    for output in [&left, &right] {
+        assert!(output.status.success(), "echo failed");
+        let objects: Vec<serde_json::Value> = String::from_utf8_lossy(&output.stdout)
+            .lines()
+            .map(|line| serde_json::from_str(line).unwrap())
+            .collect();
+        assert_eq!(objects.len(), 2);
+        for object in objects {
+            assert_eq!(
+                (object["width"].as_u64(), object["height"].as_u64()),
+                (Some(640), Some(400))
+            );
+            let source = object["source_timestamp_ns"].as_u64().unwrap();
+            // A looped replay continues the recording's clock past its end by its period.
+            assert!(source >= recorded[0], "{object}");
+            if source <= recorded[2] {
+                assert!(recorded.contains(&source), "{object} not in {recorded:?}");
+            }
+        }
+    }
+}
