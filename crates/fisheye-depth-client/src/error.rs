@@ -64,6 +64,15 @@ pub enum ClientError {
         #[source]
         source: ListenerWaitError,
     },
+    /// The listener's file descriptor could not be registered with the tokio reactor (or
+    /// duplicated for it).
+    #[cfg(feature = "tokio")]
+    #[error("cannot register the listener of {service:?} with the tokio reactor")]
+    Register {
+        service: String,
+        #[source]
+        source: std::io::Error,
+    },
     /// A message whose header disagrees with its payload; it was dropped.
     #[error("{service:?} sent an invalid message")]
     InvalidMessage {

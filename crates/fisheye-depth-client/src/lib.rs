@@ -18,6 +18,8 @@
 //! rather than as lost messages. Every header is validated against its payload before a message
 //! is handed out.
 
+#[cfg(feature = "tokio")]
+mod async_subscriber;
 mod error;
 mod stream;
 mod subscriber;
@@ -28,6 +30,8 @@ use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder};
 use iceoryx2::prelude::ipc_threadsafe;
 
+#[cfg(feature = "tokio")]
+pub use async_subscriber::AsyncSubscriber;
 pub use error::ClientError;
 pub use fisheye_depth_wire as wire;
 pub use stream::{CalibrationStream, CloudStream, DepthStream, FrameStream, StreamKind};
@@ -40,6 +44,14 @@ pub type DepthSubscriber = Subscriber<DepthStream>;
 pub type CloudSubscriber = Subscriber<CloudStream>;
 pub type FrameSubscriber = Subscriber<FrameStream>;
 pub type CalibrationSubscriber = Subscriber<CalibrationStream>;
+#[cfg(feature = "tokio")]
+pub type AsyncDepthSubscriber = AsyncSubscriber<DepthStream>;
+#[cfg(feature = "tokio")]
+pub type AsyncCloudSubscriber = AsyncSubscriber<CloudStream>;
+#[cfg(feature = "tokio")]
+pub type AsyncFrameSubscriber = AsyncSubscriber<FrameStream>;
+#[cfg(feature = "tokio")]
+pub type AsyncCalibrationSubscriber = AsyncSubscriber<CalibrationStream>;
 
 /// One process's connection to the fisheye-depth services under a service-name prefix.
 #[derive(Clone, Debug)]

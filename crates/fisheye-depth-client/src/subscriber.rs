@@ -23,7 +23,7 @@ use crate::{ClientError, Ipc};
 const RECONNECT_INTERVAL: Duration = Duration::from_millis(50);
 /// Longest single sleep on the listener: a bound on how late a missed wake-up (or a publisher
 /// that went away) is noticed.
-const WAIT_SLICE: Duration = Duration::from_millis(100);
+pub(crate) const WAIT_SLICE: Duration = Duration::from_millis(100);
 /// How often a stalled subscriber removes dead nodes, so a crashed publisher is seen as gone.
 const DEAD_NODE_CHECK_INTERVAL: Duration = Duration::from_millis(500);
 /// A stream is stalled (and its publisher worth checking on) after this long without a message,
@@ -98,6 +98,9 @@ pub struct Subscriber<K: StreamKind> {
     last_sequence: Option<u64>,
     last_origin: Option<u128>,
     ever_connected: bool,
+    /// Counts the connections made, so that a waiter bound to one connection's listener (the
+    /// async subscriber's registration) notices that it was replaced.
+    connection_id: u64,
     stats: SubscriberStats,
     /// Messages this subscriber queues before the oldest is lost (`None`: the service's maximum,
     /// `[streams] subscriber-buffer-size`).
@@ -126,6 +129,7 @@ impl<K: StreamKind> Subscriber<K> {
             last_sequence: None,
             last_origin: None,
             ever_connected: false,
+            connection_id: 0,
             stats: SubscriberStats::default(),
             buffer_size,
         };
@@ -175,19 +179,45 @@ impl<K: StreamKind> Subscriber<K> {
     /// The newest message, waiting up to `timeout` for one: older waiting messages are dropped
     /// and counted in [`SubscriberStats::skipped`]. Drop the previous message before calling.
     pub fn recv_latest(&mut self, timeout: Duration) -> Result<Option<Message<K>>, ClientError> {
-        let Some(mut newest) = self.recv(timeout)? else {
+        let Some(newest) = self.recv(timeout)? else {
             return Ok(None);
         };
-        // Drain the queue, keeping the last; the older one is dropped before the next receive,
-        // so at most two are borrowed at once.
+        self.skip_to_newest(newest).map(Some)
+    }
+
+    /// Drains the queue behind `newest`, keeping the last message; the older one is dropped
+    /// before the next receive, so at most two are borrowed at once.
+    pub(crate) fn skip_to_newest(
+        &mut self,
+        mut newest: Message<K>,
+    ) -> Result<Message<K>, ClientError> {
         while let Some(next) = self.take()? {
             newest = next;
             self.stats.skipped += 1;
         }
-        Ok(Some(newest))
+        Ok(newest)
     }
 
-    fn clear_wakeups(&mut self) -> Result<(), ClientError> {
+    /// The listener of the current connection and which connection it is (see
+    /// `connection_id`); `None` while disconnected.
+    #[cfg_attr(not(feature = "tokio"), allow(dead_code))]
+    pub(crate) fn listener(&self) -> Option<(u64, &Listener<Ipc>)> {
+        self.connection
+            .as_ref()
+            .map(|connection| (self.connection_id, &connection.listener))
+    }
+
+    /// How long until a disconnected subscriber tries to open the service again.
+    #[cfg_attr(not(feature = "tokio"), allow(dead_code))]
+    pub(crate) fn reconnect_due_in(&self) -> Duration {
+        self.last_connect_attempt.map_or(Duration::ZERO, |at| {
+            RECONNECT_INTERVAL.saturating_sub(at.elapsed())
+        })
+    }
+
+    /// Consumes the listener's pending notifications, so that the next wait sleeps until a new
+    /// one.
+    pub(crate) fn clear_wakeups(&mut self) -> Result<(), ClientError> {
         if let Some(connection) = &self.connection {
             connection
                 .listener
@@ -282,7 +312,7 @@ impl<K: StreamKind> Subscriber<K> {
     /// A publisher that went away (ended, or crashed and was cleaned up) leaves a service that
     /// only its subscribers keep alive; letting go of it lets a restarted service create it anew
     /// (possibly with other sizes).
-    fn drop_connection_if_publisher_gone(&mut self) {
+    pub(crate) fn drop_connection_if_publisher_gone(&mut self) {
         let stall = STALL_BEFORE_DEAD_NODE_CHECK.max(self.usual_gap * STALL_GAPS);
         let stalled = self.last_message.is_none_or(|at| at.elapsed() >= stall);
         if stalled && self.last_dead_node_check.elapsed() >= DEAD_NODE_CHECK_INTERVAL {
@@ -370,16 +400,21 @@ impl<K: StreamKind> Subscriber<K> {
                 source,
             })?;
         let max_borrowed = service.static_config().subscriber_max_borrowed_samples();
+        // A publisher there at connection time counts as seen: a subscriber that always finds a
+        // message waiting (and so never waits, where the count is read) would otherwise never
+        // notice that it went away.
+        let had_publisher = service.dynamic_config().number_of_publishers() > 0;
         if self.ever_connected {
             self.stats.reconnects += 1;
         }
         self.ever_connected = true;
+        self.connection_id += 1;
         Ok(Some(Connection {
             service,
             subscriber,
             listener,
             max_borrowed,
-            had_publisher: false,
+            had_publisher,
         }))
     }
 
