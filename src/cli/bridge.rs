@@ -4,8 +4,10 @@
 //! A client of the daemon like `echo`: it subscribes through the SDK (the daemon itself opens no
 //! socket) and re-publishes, per camera, the frame, the depth (32FC1 and turbo-coloured rgb8),
 //! the point cloud (xyz + the frame's gray value as intensity), the calibration
-//! (`kannala_brandt`, OpenCV's fisheye model) and the body -> camera transform. One receiving
-//! thread per stream, woken by the daemon's events. Nothing is encoded for a channel no viewer
+//! (`kannala_brandt`, OpenCV's fisheye model) and the body -> camera transform. One tokio task per
+//! stream (the SDK's `AsyncSubscriber`, woken by the daemon's events) on one runtime, which the
+//! WebSocket server runs on too, with a worker thread per core at most. Nothing is encoded for a
+//! channel no viewer
 //! subscribed to. A slow viewer never slows the daemon: the bridge's own subscribers lose the
 //! oldest samples when it falls behind (iceoryx2 overflows, counted), and the WebSocket server
 //! keeps at most `VIEWER_BACKLOG` messages per viewer, dropping the oldest.
@@ -20,8 +22,8 @@ use anyhow::Context;
 use clap::Args;
 use fisheye_depth::output::colorize_depth;
 use fisheye_depth_client::{
-    CalibrationStream, Client, CloudStream, DepthStream, FrameStream, Message, StreamKind,
-    Subscriber,
+    AsyncSubscriber, CalibrationStream, Client, ClientError, CloudStream, DepthStream, FrameStream,
+    Message, StreamKind, Subscriber,
 };
 use fisheye_depth_wire::Calibration;
 use foxglove::schemas::{
@@ -71,10 +73,22 @@ pub fn run(args: &BridgeArgs) -> anyhow::Result<ExitCode> {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .context("cannot install the signal handlers")?;
     }
+    // The forwarding is CPU work (copies, colouring), so more workers than cores would not help.
+    let workers = std::thread::available_parallelism()
+        .map_or(1, std::num::NonZero::get)
+        .min(args.cameras.len() * STREAMS_PER_CAMERA)
+        .max(1);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(workers)
+        .thread_name("bridge")
+        .enable_all()
+        .build()
+        .context("cannot start the bridge's tokio runtime")?;
     let server = WebSocketServer::new()
         .name("fisheye-depth")
         .bind(args.address.clone(), args.port)
         .message_backlog_size(VIEWER_BACKLOG)
+        .tokio_runtime(runtime.handle())
         .start_blocking()
         .with_context(|| {
             format!(
@@ -88,67 +102,63 @@ pub fn run(args: &BridgeArgs) -> anyhow::Result<ExitCode> {
         args.address,
         server.port()
     );
-    tracing::info!(address = %args.address, port = server.port(), cameras = ?args.cameras, "Foxglove bridge listening");
+    tracing::info!(address = %args.address, port = server.port(), cameras = ?args.cameras, workers, "Foxglove bridge listening");
 
     let deadline = args
         .duration_s
         .map(|s| Instant::now() + Duration::from_secs_f64(s));
-    let mut threads = Vec::new();
+    let client = Client::new(&args.prefix)?;
+    let mut tasks = Vec::new();
     let mut counters = Vec::new();
     for camera in &args.cameras {
-        let shared = Arc::new(CameraChannels::new(camera));
-        let streams: [(&str, StreamFn); 4] = [
-            ("frame", |r, c| r.pump(c.frames(r.camera())?)),
-            ("depth", |r, c| r.pump(c.depth(r.camera())?)),
-            ("cloud", |r, c| r.pump(c.cloud(r.camera())?)),
-            ("calibration", |r, c| r.pump(c.calibration(r.camera())?)),
-        ];
-        for (stream, pump) in streams {
+        let channels = Arc::new(CameraChannels::new(camera));
+        let mut receiving = |stream: &str| {
             let counter = Arc::new(Counter::default());
             counters.push((format!("{camera}/{stream}"), Arc::clone(&counter)));
-            let receiving = Receiving {
-                channels: Arc::clone(&shared),
-                stop: Arc::clone(&stop),
+            Receiving {
+                channels: Arc::clone(&channels),
                 counter,
-                deadline,
-            };
-            let prefix = args.prefix.clone();
-            threads.push(
-                std::thread::Builder::new()
-                    .name(format!("bridge-{camera}-{stream}"))
-                    .spawn(move || -> anyhow::Result<()> {
-                        let client = Client::new(&prefix)?;
-                        pump(&receiving, &client)
-                    })?,
-            );
-        }
-    }
-    let mut last_report = Instant::now();
-    while !stop.load(Ordering::Relaxed) && threads.iter().any(|t| !t.is_finished()) {
-        if deadline.is_some_and(|d| Instant::now() >= d) {
-            break;
-        }
-        if last_report.elapsed() >= REPORT_EVERY {
-            last_report = Instant::now();
-            report(&counters, Some(server.client_count()), "bridge");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    stop.store(true, Ordering::Relaxed);
-    let mut failed = false;
-    for thread in threads {
-        match thread.join() {
-            Ok(Ok(())) => {}
-            Ok(Err(error)) => {
-                tracing::error!(error = format!("{error:#}"), "a bridge stream failed");
-                failed = true;
             }
-            Err(_) => {
-                tracing::error!("a bridge thread panicked");
-                failed = true;
+        };
+        let c = &client;
+        tasks.push(receiving("frame").spawn(&runtime, c.frames(camera)));
+        tasks.push(receiving("depth").spawn(&runtime, c.depth(camera)));
+        tasks.push(receiving("cloud").spawn(&runtime, c.cloud(camera)));
+        tasks.push(receiving("calibration").spawn(&runtime, c.calibration(camera)));
+    }
+    let failed = runtime.block_on(async {
+        let mut last_report = Instant::now();
+        while !stop.load(Ordering::Relaxed) && tasks.iter().any(|t| !t.is_finished()) {
+            if deadline.is_some_and(|d| Instant::now() >= d) {
+                break;
+            }
+            if last_report.elapsed() >= REPORT_EVERY {
+                last_report = Instant::now();
+                report(&counters, Some(server.client_count()), "bridge");
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        // A task stops at its next wait: never in the middle of forwarding a message.
+        for task in &tasks {
+            task.abort();
+        }
+        let mut failed = false;
+        for task in tasks {
+            match task.await {
+                Ok(Ok(())) => {}
+                Err(error) if error.is_cancelled() => {}
+                Ok(Err(error)) => {
+                    tracing::error!(error = format!("{error:#}"), "a bridge stream failed");
+                    failed = true;
+                }
+                Err(_) => {
+                    tracing::error!("a bridge task panicked");
+                    failed = true;
+                }
             }
         }
-    }
+        failed
+    });
     report(&counters, None, "bridge stopped");
     server.stop().wait_blocking();
     Ok(if failed {
@@ -158,7 +168,8 @@ pub fn run(args: &BridgeArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
-type StreamFn = fn(&Receiving, &Client) -> anyhow::Result<()>;
+/// Frame, depth, cloud and calibration.
+const STREAMS_PER_CAMERA: usize = 4;
 
 /// How often the log says what each stream got through.
 const REPORT_EVERY: Duration = Duration::from_secs(10);
@@ -176,7 +187,7 @@ fn report(counters: &[(String, Arc<Counter>)], viewers: Option<usize>, what: &st
     }
 }
 
-/// What one stream's thread got through.
+/// What one stream's task got through.
 #[derive(Default)]
 struct Counter {
     received: AtomicU64,
@@ -252,22 +263,23 @@ impl CameraChannels {
 
 struct Receiving {
     channels: Arc<CameraChannels>,
-    stop: Arc<AtomicBool>,
     counter: Arc<Counter>,
-    deadline: Option<Instant>,
 }
 
 impl Receiving {
-    fn camera(&self) -> &str {
-        &self.channels.camera
+    /// The task that forwards one stream until it is aborted (or fails). A subscriber that could
+    /// not be made fails its task, not the bridge, as a stream that fails later does.
+    fn spawn<K: Bridged>(
+        self,
+        runtime: &tokio::runtime::Runtime,
+        subscriber: Result<Subscriber<K>, ClientError>,
+    ) -> tokio::task::JoinHandle<anyhow::Result<()>> {
+        runtime.spawn(async move { self.pump(subscriber?.into_async()).await })
     }
 
-    fn pump<K: Bridged>(&self, mut subscriber: Subscriber<K>) -> anyhow::Result<()> {
-        while !self.stop.load(Ordering::Relaxed) && self.deadline.is_none_or(|d| Instant::now() < d)
-        {
-            let Some(message) = subscriber.recv(Duration::from_millis(100))? else {
-                continue;
-            };
+    async fn pump<K: Bridged>(self, mut subscriber: AsyncSubscriber<K>) -> anyhow::Result<()> {
+        loop {
+            let message = subscriber.recv_async().await?;
             self.counter.received.fetch_add(1, Ordering::Relaxed);
             if K::forward(&message, &self.channels) {
                 self.counter.sent.fetch_add(1, Ordering::Relaxed);
@@ -276,7 +288,6 @@ impl Receiving {
                 .lost
                 .store(subscriber.stats().lost, Ordering::Relaxed);
         }
-        Ok(())
     }
 }
 

@@ -36,6 +36,7 @@ async fn next(depth: &mut AsyncDepthSubscriber) -> u64 {
 }
 
 #[tokio::test]
+#[allow(clippy::float_cmp)] // the values compared are copied through, not computed
 async fn recv_async_gets_each_message_in_order_as_it_is_sent() {
     let prefix = unique_prefix("recv-async");
     let publisher = DepthPublisher::new(&prefix);
