@@ -356,6 +356,50 @@ fn a_running_subscriber_picks_up_a_restarted_publisher() {
     );
 }
 
+/// The async subscriber (the SDK's `tokio` feature) through the same crash: the publisher is
+/// killed, so only the subscriber's own checks (a stalled stream, dead nodes) or the new
+/// publisher's cleanup can show that it went away.
+#[test]
+fn a_running_async_subscriber_picks_up_a_killed_and_restarted_publisher() {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime");
+    runtime.block_on(async {
+        let prefix = unique_prefix("restart-async");
+        let client = Client::new(&prefix).expect("client");
+        let mut depth = client.depth(CAMERA).expect("subscriber").into_async();
+
+        let mut first = spawn_child("publisher", &prefix, &[(COUNT, "0".into())]);
+        let message = tokio::time::timeout(DEADLINE, depth.recv_async())
+            .await
+            .expect("a message from the first publisher")
+            .expect("recv");
+        drop(message);
+        first.kill().expect("SIGKILL");
+        first.wait().expect("reap");
+
+        let mut second = spawn_child("publisher", &prefix, &[(COUNT, "0".into())]);
+        let start = Instant::now();
+        let mut got_second = false;
+        while !got_second && start.elapsed() < DEADLINE {
+            // Messages of the first publisher may still be queued; wait for the new one's.
+            let slice = tokio::time::timeout(Duration::from_millis(200), depth.recv_async());
+            if let Ok(message) = slice.await {
+                message.expect("recv");
+                got_second = depth.stats().publisher_changes >= 1;
+            }
+        }
+        second.kill().expect("SIGKILL");
+        second.wait().expect("reap");
+        assert!(
+            got_second,
+            "no message after the restart: {:?}",
+            depth.stats()
+        );
+    });
+}
+
 #[test]
 fn the_worker_takes_the_newest_frame_and_counts_the_skipped() {
     let prefix = unique_prefix("latest");

@@ -17,6 +17,24 @@
 //! publisher (its sequence numbers start again) is counted in [`SubscriberStats::publisher_changes`]
 //! rather than as lost messages. Every header is validated against its payload before a message
 //! is handed out.
+//!
+//! With the cargo feature `tokio`, `Subscriber::into_async` gives an `AsyncSubscriber`: the
+//! same subscriber (validation, counters, reconnection) with `recv_async().await` and a
+//! `futures_core::Stream` of messages, woken through tokio's reactor by the iceoryx2
+//! event listener's file descriptor, so any number of subscribers share a runtime's threads. It
+//! is `Send`; poll it inside a runtime with IO and time enabled.
+//!
+//! ```no_run
+//! # #[cfg(feature = "tokio")]
+//! # async fn depth() -> Result<(), fisheye_depth_client::ClientError> {
+//! let client = fisheye_depth_client::Client::new(fisheye_depth_client::wire::SERVICE_PREFIX)?;
+//! let mut depth = client.depth("cam0")?.into_async();
+//! loop {
+//!     let message = depth.recv_async().await?;
+//!     println!("seq {} lost so far {}", message.header().sequence, depth.stats().lost);
+//! }
+//! # }
+//! ```
 
 #[cfg(feature = "tokio")]
 mod async_subscriber;
@@ -142,5 +160,11 @@ mod tests {
     fn subscribers_move_between_threads() {
         assert_send::<super::DepthSubscriber>();
         assert_send::<super::Message<super::CloudStream>>();
+    }
+
+    #[cfg(feature = "tokio")]
+    #[test]
+    fn async_subscribers_move_between_threads() {
+        assert_send::<super::AsyncDepthSubscriber>();
     }
 }
