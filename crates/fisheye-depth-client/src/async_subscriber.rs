@@ -7,6 +7,7 @@ use core::future::{poll_fn, Future as _};
 use core::pin::Pin;
 use core::task::{ready, Context, Poll};
 use std::os::fd::{BorrowedFd, OwnedFd};
+use std::time::Duration;
 
 use futures_core::Stream;
 use iceoryx2::port::listener::Listener;
@@ -87,17 +88,26 @@ impl<K: StreamKind> AsyncSubscriber<K> {
                 self.inner.drop_connection_if_publisher_gone();
                 continue;
             }
-            let tick = if self.inner.is_connected() {
-                WAIT_SLICE
-            } else {
-                self.inner.reconnect_due_in()
-            };
+            let tick = self.tick();
             let timer = self.timer.get_or_insert_with(|| Box::pin(sleep(tick)));
             ready!(timer.as_mut().poll(cx));
-            timer.as_mut().reset(Instant::now() + tick);
             if self.inner.is_connected() {
                 self.inner.drop_connection_if_publisher_gone();
             }
+            let tick = self.tick();
+            if let Some(timer) = &mut self.timer {
+                timer.as_mut().reset(Instant::now() + tick);
+            }
+        }
+    }
+
+    /// When the timer should wake a quiet subscriber next: after a wait slice while connected
+    /// (to check on the publisher), when the next reconnection is due while not.
+    fn tick(&self) -> Duration {
+        if self.inner.is_connected() {
+            WAIT_SLICE
+        } else {
+            self.inner.reconnect_due_in()
         }
     }
 
