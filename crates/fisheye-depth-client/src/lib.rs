@@ -17,7 +17,27 @@
 //! publisher (its sequence numbers start again) is counted in [`SubscriberStats::publisher_changes`]
 //! rather than as lost messages. Every header is validated against its payload before a message
 //! is handed out.
+//!
+//! With the cargo feature `tokio`, `Subscriber::into_async` gives an `AsyncSubscriber`: the
+//! same subscriber (validation, counters, reconnection) with `recv_async().await` and a
+//! `futures_core::Stream` of messages, woken through tokio's reactor by the iceoryx2
+//! event listener's file descriptor, so any number of subscribers share a runtime's threads. It
+//! is `Send`; poll it inside a runtime with IO and time enabled.
+//!
+//! ```no_run
+//! # #[cfg(feature = "tokio")]
+//! # async fn depth() -> Result<(), fisheye_depth_client::ClientError> {
+//! let client = fisheye_depth_client::Client::new(fisheye_depth_client::wire::SERVICE_PREFIX)?;
+//! let mut depth = client.depth("cam0")?.into_async();
+//! loop {
+//!     let message = depth.recv_async().await?;
+//!     println!("seq {} lost so far {}", message.header().sequence, depth.stats().lost);
+//! }
+//! # }
+//! ```
 
+#[cfg(feature = "tokio")]
+mod async_subscriber;
 mod error;
 mod stream;
 mod subscriber;
@@ -28,6 +48,8 @@ use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder};
 use iceoryx2::prelude::ipc_threadsafe;
 
+#[cfg(feature = "tokio")]
+pub use async_subscriber::AsyncSubscriber;
 pub use error::ClientError;
 pub use fisheye_depth_wire as wire;
 pub use stream::{CalibrationStream, CloudStream, DepthStream, FrameStream, StreamKind};
@@ -40,6 +62,14 @@ pub type DepthSubscriber = Subscriber<DepthStream>;
 pub type CloudSubscriber = Subscriber<CloudStream>;
 pub type FrameSubscriber = Subscriber<FrameStream>;
 pub type CalibrationSubscriber = Subscriber<CalibrationStream>;
+#[cfg(feature = "tokio")]
+pub type AsyncDepthSubscriber = AsyncSubscriber<DepthStream>;
+#[cfg(feature = "tokio")]
+pub type AsyncCloudSubscriber = AsyncSubscriber<CloudStream>;
+#[cfg(feature = "tokio")]
+pub type AsyncFrameSubscriber = AsyncSubscriber<FrameStream>;
+#[cfg(feature = "tokio")]
+pub type AsyncCalibrationSubscriber = AsyncSubscriber<CalibrationStream>;
 
 /// One process's connection to the fisheye-depth services under a service-name prefix.
 #[derive(Clone, Debug)]
@@ -130,5 +160,11 @@ mod tests {
     fn subscribers_move_between_threads() {
         assert_send::<super::DepthSubscriber>();
         assert_send::<super::Message<super::CloudStream>>();
+    }
+
+    #[cfg(feature = "tokio")]
+    #[test]
+    fn async_subscribers_move_between_threads() {
+        assert_send::<super::AsyncDepthSubscriber>();
     }
 }
