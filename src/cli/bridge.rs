@@ -12,7 +12,6 @@
 //! oldest samples when it falls behind (iceoryx2 overflows, counted), and the WebSocket server
 //! keeps at most `VIEWER_BACKLOG` messages per viewer, dropping the oldest.
 
-use std::collections::VecDeque;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -20,16 +19,17 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
+use fisheye_depth::interop::foxglove::{
+    body_to_camera, camera_calibration, point_cloud, raw_image,
+};
+use fisheye_depth::interop::{CloudGrid, RecentFrames};
 use fisheye_depth::output::colorize_depth;
 use fisheye_depth_client::{
     AsyncSubscriber, CalibrationStream, Client, ClientError, CloudStream, DepthStream, FrameStream,
     Message, StreamKind, Subscriber,
 };
 use fisheye_depth_wire::Calibration;
-use foxglove::schemas::{
-    packed_element_field::NumericType, CameraCalibration, FrameTransform, PackedElementField,
-    PointCloud, Pose, Quaternion, RawImage, Timestamp, Vector3,
-};
+use foxglove::schemas::{CameraCalibration, FrameTransform, PointCloud, RawImage};
 use foxglove::{Channel, WebSocketServer};
 
 use super::common::capture_time_ns;
@@ -60,12 +60,6 @@ const VIEWER_BACKLOG: usize = 16;
 /// How often the calibration and the transform are sent again, so a viewer that connects later
 /// gets them within this time.
 const CALIBRATION_EVERY: Duration = Duration::from_secs(1);
-
-/// Frames kept to give a cloud its intensity (a cloud arrives after its frame).
-const FRAMES_KEPT: usize = 4;
-
-/// The body frame every camera's transform hangs from.
-const BODY_FRAME: &str = "body";
 
 pub fn run(args: &BridgeArgs) -> anyhow::Result<ExitCode> {
     let stop = Arc::new(AtomicBool::new(false));
@@ -208,16 +202,8 @@ struct CameraChannels {
     /// The last calibration received, sent again with the frames.
     last_calibration: Mutex<Option<Calibration>>,
     last_calibration_sent: Mutex<Option<Instant>>,
-    /// The last few frames, for the clouds' intensity.
-    frames: Mutex<VecDeque<KeptFrame>>,
-}
-
-/// A frame kept for the clouds made from it.
-struct KeptFrame {
-    sequence: u64,
-    width: u32,
-    height: u32,
-    pixels: Vec<u8>,
+    /// For the clouds' intensity.
+    frames: Mutex<RecentFrames>,
 }
 
 impl CameraChannels {
@@ -232,7 +218,7 @@ impl CameraChannels {
             transform: Channel::new(format!("/{camera}/tf")),
             last_calibration: Mutex::new(None),
             last_calibration_sent: Mutex::new(None),
-            frames: Mutex::new(VecDeque::with_capacity(FRAMES_KEPT)),
+            frames: Mutex::new(RecentFrames::default()),
         }
     }
 
@@ -304,23 +290,11 @@ impl Bridged for FrameStream {
             h.capture_timestamp_realtime_ns,
             h.capture_timestamp_monotonic_ns,
         );
-        {
-            let mut frames = channels.frames.lock().expect("frame lock");
-            // The oldest frame's buffer is reused, so steady state allocates no pixels.
-            let mut pixels = if frames.len() == FRAMES_KEPT {
-                frames.pop_front().map(|f| f.pixels).unwrap_or_default()
-            } else {
-                Vec::new()
-            };
-            pixels.clear();
-            pixels.extend_from_slice(message.data());
-            frames.push_back(KeptFrame {
-                sequence: h.sequence,
-                width: h.width,
-                height: h.height,
-                pixels,
-            });
-        }
+        channels.frames.lock().expect("frame lock").keep(
+            h.sequence,
+            (h.width, h.height),
+            message.data(),
+        );
         channels.send_calibration(timestamp_ns, false);
         if !channels.image.has_sinks() {
             return false;
@@ -399,16 +373,7 @@ impl Bridged for CloudStream {
             h.capture_timestamp_monotonic_ns,
         );
         let frames = channels.frames.lock().expect("frame lock");
-        // The cloud's own frame, else the newest (a cloud is at most a few frames late).
-        let frame = frames
-            .iter()
-            .find(|f| f.sequence == h.frame_sequence)
-            .or(frames.back())
-            .map(|f| GrayImage {
-                width: f.width,
-                height: f.height,
-                pixels: &f.pixels,
-            });
+        let frame = frames.frame(h.frame_sequence);
         let cloud = point_cloud(
             &channels.camera,
             timestamp_ns,
@@ -433,248 +398,5 @@ impl Bridged for CalibrationStream {
         let now_ns = fisheye_depth::clock::realtime_ns();
         channels.send_calibration(now_ns, true);
         true
-    }
-}
-
-fn timestamp(ns: u64) -> Timestamp {
-    let sec = u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX);
-    Timestamp::new(sec, (ns % 1_000_000_000) as u32)
-}
-
-fn raw_image(
-    camera: &str,
-    timestamp_ns: u64,
-    (width, height): (u32, u32),
-    encoding: &str,
-    step: u32,
-    data: Vec<u8>,
-) -> RawImage {
-    RawImage {
-        timestamp: Some(timestamp(timestamp_ns)),
-        frame_id: camera.to_owned(),
-        width,
-        height,
-        encoding: encoding.to_owned(),
-        step,
-        data: data.into(),
-    }
-}
-
-/// A gray frame borrowed for the clouds' intensity.
-struct GrayImage<'a> {
-    width: u32,
-    height: u32,
-    pixels: &'a [u8],
-}
-
-/// Where a cloud's points sit on its depth map.
-#[derive(Clone, Copy)]
-struct CloudGrid {
-    columns: u32,
-    stride: u32,
-    depth_width: u32,
-    depth_height: u32,
-}
-
-/// Bytes per point: x, y, z and intensity as little-endian f32.
-const POINT_STRIDE: u32 = 16;
-
-/// The cloud as a `foxglove.PointCloud` (x, y, z, intensity as f32), points without depth left
-/// out. Intensity is the frame's gray value at the point's pixel (0 without a frame).
-fn point_cloud(
-    camera: &str,
-    timestamp_ns: u64,
-    xyz: &[f32],
-    grid: CloudGrid,
-    frame: Option<&GrayImage<'_>>,
-) -> PointCloud {
-    let columns = grid.columns.max(1) as usize;
-    let mut data = Vec::with_capacity(xyz.len() / 3 * POINT_STRIDE as usize);
-    for (index, point) in xyz.chunks_exact(3).enumerate() {
-        if !point.iter().all(|v| v.is_finite()) {
-            continue;
-        }
-        let (column, row) = ((index % columns) as u64, (index / columns) as u64);
-        let intensity = frame.map_or(0.0, |frame| {
-            // The depth pixel of this point, then the frame pixel under it.
-            let x = column * u64::from(grid.stride.max(1));
-            let y = row * u64::from(grid.stride.max(1));
-            let fx = x * u64::from(frame.width) / u64::from(grid.depth_width.max(1));
-            let fy = y * u64::from(frame.height) / u64::from(grid.depth_height.max(1));
-            let at = fy * u64::from(frame.width) + fx;
-            frame
-                .pixels
-                .get(at as usize)
-                .map_or(0.0, |&gray| f32::from(gray))
-        });
-        for value in [point[0], point[1], point[2], intensity] {
-            data.extend_from_slice(&value.to_le_bytes());
-        }
-    }
-    let field = |name: &str, offset: u32| PackedElementField {
-        name: name.to_owned(),
-        offset,
-        r#type: NumericType::Float32 as i32,
-    };
-    PointCloud {
-        timestamp: Some(timestamp(timestamp_ns)),
-        frame_id: camera.to_owned(),
-        pose: Some(Pose {
-            position: Some(Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-            }),
-            orientation: Some(Quaternion {
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-                w: 1.0,
-            }),
-        }),
-        point_stride: POINT_STRIDE,
-        fields: vec![
-            field("x", 0),
-            field("y", 4),
-            field("z", 8),
-            field("intensity", 12),
-        ],
-        data: data.into(),
-    }
-}
-
-/// The calibration as a `foxglove.CameraCalibration` with OpenCV's fisheye model
-/// (`kannala_brandt`, D = k1..k4).
-fn camera_calibration(c: &Calibration, camera: &str, timestamp_ns: u64) -> CameraCalibration {
-    CameraCalibration {
-        timestamp: Some(timestamp(timestamp_ns)),
-        frame_id: camera.to_owned(),
-        width: c.width,
-        height: c.height,
-        distortion_model: "kannala_brandt".to_owned(),
-        d: c.k.to_vec(),
-        k: vec![c.fx_px, 0.0, c.cx_px, 0.0, c.fy_px, c.cy_px, 0.0, 0.0, 1.0],
-        r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: vec![
-            c.fx_px, 0.0, c.cx_px, 0.0, 0.0, c.fy_px, c.cy_px, 0.0, 0.0, 0.0, 1.0, 0.0,
-        ],
-    }
-}
-
-/// `body` -> camera: the calibration's `body_from_camera` as a `foxglove.FrameTransform`.
-fn body_to_camera(c: &Calibration, camera: &str, timestamp_ns: u64) -> FrameTransform {
-    let m = &c.body_from_camera;
-    let rotation = glam::DMat3::from_cols(
-        glam::DVec3::new(m[0], m[4], m[8]),
-        glam::DVec3::new(m[1], m[5], m[9]),
-        glam::DVec3::new(m[2], m[6], m[10]),
-    );
-    let q = glam::DQuat::from_mat3(&rotation).normalize();
-    FrameTransform {
-        timestamp: Some(timestamp(timestamp_ns)),
-        parent_frame_id: BODY_FRAME.to_owned(),
-        child_frame_id: camera.to_owned(),
-        translation: Some(Vector3 {
-            x: m[3],
-            y: m[7],
-            z: m[11],
-        }),
-        rotation: Some(Quaternion {
-            x: q.x,
-            y: q.y,
-            z: q.z,
-            w: q.w,
-        }),
-    }
-}
-
-#[cfg(test)]
-#[allow(clippy::float_cmp)] // the values compared are copied through, not computed
-mod tests {
-    use super::*;
-
-    fn read_f32(bytes: &[u8], at: usize) -> f32 {
-        f32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes"))
-    }
-
-    #[test]
-    fn cloud_leaves_out_points_without_depth_and_takes_the_frame_gray() {
-        // 2x2 points at stride 2 on a 4x4 depth map; the frame is 8x8 (twice the depth size).
-        let nan = f32::NAN;
-        let xyz = [
-            0.0, 0.0, 1.0, //
-            nan, nan, nan, //
-            1.0, 2.0, 3.0, //
-            4.0, 5.0, 6.0,
-        ];
-        let pixels: Vec<u8> = (0..64).map(|i| i as u8).collect();
-        let frame = GrayImage {
-            width: 8,
-            height: 8,
-            pixels: &pixels,
-        };
-        let grid = CloudGrid {
-            columns: 2,
-            stride: 2,
-            depth_width: 4,
-            depth_height: 4,
-        };
-        let cloud = point_cloud("cam0", 5, &xyz, grid, Some(&frame));
-        assert_eq!(cloud.point_stride, 16);
-        assert_eq!(cloud.data.len(), 3 * 16);
-        // Point (column 0, row 1) = depth pixel (0, 2) = frame pixel (0, 4): gray 32.
-        assert_eq!(read_f32(&cloud.data, 16 + 8), 3.0);
-        assert_eq!(read_f32(&cloud.data, 16 + 12), 32.0);
-        // Point (1, 1) = depth (2, 2) = frame (4, 4): gray 36.
-        assert_eq!(read_f32(&cloud.data, 32 + 12), 36.0);
-        let names: Vec<_> = cloud.fields.iter().map(|f| f.name.as_str()).collect();
-        assert_eq!(names, ["x", "y", "z", "intensity"]);
-    }
-
-    #[test]
-    fn transform_carries_the_rotation_and_translation() {
-        // 90 degrees about z, then 0.1 m along x.
-        let c = Calibration {
-            body_from_camera: [
-                0.0, -1.0, 0.0, 0.1, //
-                1.0, 0.0, 0.0, 0.0, //
-                0.0, 0.0, 1.0, 0.0, //
-                0.0, 0.0, 0.0, 1.0,
-            ],
-            ..Calibration::default()
-        };
-        let t = body_to_camera(&c, "cam0", 0);
-        let q = t.rotation.expect("rotation");
-        let half = std::f64::consts::FRAC_PI_4;
-        assert!((q.z - half.sin()).abs() < 1e-12 && (q.w - half.cos()).abs() < 1e-12);
-        assert_eq!(t.translation.expect("translation").x, 0.1);
-        assert_eq!(
-            (t.parent_frame_id.as_str(), t.child_frame_id.as_str()),
-            ("body", "cam0")
-        );
-    }
-
-    #[test]
-    fn calibration_is_opencv_fisheye() {
-        let c = Calibration {
-            fx_px: 200.0,
-            fy_px: 201.0,
-            cx_px: 320.0,
-            cy_px: 200.0,
-            k: [0.1, -0.01, 0.001, -0.0001],
-            ..Calibration::default()
-        };
-        let m = camera_calibration(&c, "cam0", 0);
-        assert_eq!(m.distortion_model, "kannala_brandt");
-        assert_eq!(m.d, c.k);
-        assert_eq!(m.k[0], 200.0);
-        assert_eq!(m.k[5], 200.0);
-        assert_eq!(m.p[2], 320.0);
-    }
-
-    #[test]
-    fn timestamps_split_into_seconds_and_nanoseconds() {
-        let t = timestamp(1_700_000_000_123_456_789);
-        assert_eq!((t.sec(), t.nsec()), (1_700_000_000, 123_456_789));
     }
 }

@@ -115,6 +115,8 @@ struct StreamReport {
     topic: String,
     received: u64,
     lost: u64,
+    /// Frames that came before their camera's calibration, not recorded.
+    before_calibration: u64,
 }
 
 /// The channel ids of one camera (`None`: not recorded).
@@ -265,7 +267,13 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
         let report = thread
             .join()
             .map_err(|_| anyhow::anyhow!("a receiving thread panicked"))??;
-        tracing::info!(topic = %report.topic, received = report.received, lost = report.lost, "recorded");
+        tracing::info!(
+            topic = %report.topic,
+            recorded = report.received,
+            lost = report.lost,
+            before_calibration = report.before_calibration,
+            "recorded"
+        );
     }
     tracing::info!(messages = written, file = %args.out.display(), "recording finished");
     Ok(ExitCode::SUCCESS)
@@ -467,10 +475,14 @@ impl Receiving {
                 continue;
             };
             last_message = Instant::now();
-            report.received += 1;
             let mut out = Vec::new();
-            K::encode(&message, &self.state, &mut out)?;
+            let recorded = K::encode(&message, &self.state, &mut out)?;
             drop(message);
+            if !recorded {
+                report.before_calibration += 1;
+                continue;
+            }
+            report.received += 1;
             for (channel, timestamp_ns, payload) in out {
                 if !self.send(channel, timestamp_ns, payload) {
                     return Ok(report);
@@ -487,11 +499,13 @@ type Outgoing = Vec<(u16, u64, Vec<u8>)>;
 
 /// How one stream's messages become recorded messages.
 trait Recordable: StreamKind + Sized {
+    /// Appends the messages to write; `false` for a frame passed over because its camera's
+    /// calibration has not come yet (every recorded frame has its calibration beside it).
     fn encode(
         message: &Message<Self>,
         state: &CameraState,
         out: &mut Outgoing,
-    ) -> anyhow::Result<()>;
+    ) -> anyhow::Result<bool>;
 }
 
 fn protobuf<T: Encode>(message: &T) -> anyhow::Result<Vec<u8>> {
@@ -543,7 +557,10 @@ impl Recordable for FrameStream {
         message: &Message<Self>,
         state: &CameraState,
         out: &mut Outgoing,
-    ) -> anyhow::Result<()> {
+    ) -> anyhow::Result<bool> {
+        let Some(calibration) = *state.calibration.lock().expect("calibration lock") else {
+            return Ok(false);
+        };
         let h = message.header();
         let timestamp_ns = capture_time_ns(
             h.capture_timestamp_realtime_ns,
@@ -565,9 +582,6 @@ impl Recordable for FrameStream {
             message.data(),
         )?;
         out.push((state.channels.image, timestamp_ns, image));
-        let Some(calibration) = *state.calibration.lock().expect("calibration lock") else {
-            return Ok(());
-        };
         let camera = state.camera.as_str();
         let info = match state.profile {
             Profile::Foxglove => {
@@ -592,7 +606,7 @@ impl Recordable for FrameStream {
             };
             out.push((state.channels.transform, timestamp_ns, transform));
         }
-        Ok(())
+        Ok(true)
     }
 }
 
@@ -601,9 +615,9 @@ impl Recordable for DepthStream {
         message: &Message<Self>,
         state: &CameraState,
         out: &mut Outgoing,
-    ) -> anyhow::Result<()> {
+    ) -> anyhow::Result<bool> {
         let Some(channel) = state.channels.depth else {
-            return Ok(());
+            return Ok(true);
         };
         let h = message.header();
         let timestamp_ns = capture_time_ns(
@@ -624,7 +638,7 @@ impl Recordable for DepthStream {
             &bytes,
         )?;
         out.push((channel, timestamp_ns, payload));
-        Ok(())
+        Ok(true)
     }
 }
 
@@ -633,9 +647,9 @@ impl Recordable for CloudStream {
         message: &Message<Self>,
         state: &CameraState,
         out: &mut Outgoing,
-    ) -> anyhow::Result<()> {
+    ) -> anyhow::Result<bool> {
         let Some(channel) = state.channels.points else {
-            return Ok(());
+            return Ok(true);
         };
         let h = message.header();
         let timestamp_ns = capture_time_ns(
@@ -665,7 +679,7 @@ impl Recordable for CloudStream {
         };
         drop(frames);
         out.push((channel, timestamp_ns, payload));
-        Ok(())
+        Ok(true)
     }
 }
 
@@ -674,9 +688,9 @@ impl Recordable for CalibrationStream {
         message: &Message<Self>,
         state: &CameraState,
         _out: &mut Outgoing,
-    ) -> anyhow::Result<()> {
+    ) -> anyhow::Result<bool> {
         // Written with every frame from here on.
         *state.calibration.lock().expect("calibration lock") = Some(*message.data());
-        Ok(())
+        Ok(true)
     }
 }

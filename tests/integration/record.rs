@@ -117,9 +117,9 @@ fn check_common(read: &Value, names: [&str; 4], frame_id_of_points: &str) {
     assert_eq!(last["frame_id"], frame_id_of_points);
 
     let calibration = topic(read, calibration);
-    // With every frame once the calibration has come (it comes first, from the history).
+    // With every frame: frames before the calibration are not recorded.
     assert!(
-        calibration["count"].as_u64() >= Some(FRAMES - 1),
+        calibration["count"].as_u64() == Some(FRAMES),
         "{calibration:#}"
     );
     let last = &calibration["last"];
