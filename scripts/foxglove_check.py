@@ -97,8 +97,11 @@ def summarise(schema: str, m) -> dict:
     return {"bytes": m.ByteSize()}
 
 
-async def check(url: str, messages: int, timeout_s: float) -> dict:
-    async with websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None) as ws:
+async def check(url: str, messages: int, timeout_s: float, stall_s: float = 0.0) -> dict:
+    # A stalled viewer: a small receive buffer and no reading for `stall_s` once subscribed,
+    # so the server's queue for it fills and it must drop (not wait, not queue without end).
+    async with websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None,
+                                  max_queue=1 if stall_s else 16) as ws:
         channels: dict[int, dict] = {}
         counts: dict[str, int] = {}
         summaries: dict[str, dict] = {}
@@ -131,20 +134,28 @@ async def check(url: str, messages: int, timeout_s: float) -> dict:
             summaries[topic] = {"schema": channel["schemaName"], "log_time_ns": log_time,
                                 **summarise(channel["schemaName"], message)}
 
+        stalled = False
+
         async def run() -> None:
+            nonlocal stalled
             async for frame in ws:
                 await handle(frame)
+                if stall_s and subscriptions and not stalled:
+                    stalled = True
+                    await asyncio.sleep(stall_s)
+                    counts.clear()  # count what comes after the stall
                 if channels and all(counts.get(c["topic"], 0) >= messages
                                     for c in channels.values()):
                     return
 
         try:
-            await asyncio.wait_for(run(), timeout_s)
+            await asyncio.wait_for(run(), timeout_s + stall_s)
             complete = True
         except asyncio.TimeoutError:
             complete = False
         topics = sorted(c["topic"] for c in channels.values())
         return {"server": server_name, "subprotocol": ws.subprotocol, "complete": complete,
+                "stalled_s": stall_s if stalled else 0.0,
                 "topics": topics, "counts": counts, "messages": summaries}
 
 
@@ -153,8 +164,11 @@ def main() -> int:
     parser.add_argument("url")
     parser.add_argument("--messages", type=int, default=2, help="messages to wait for per channel")
     parser.add_argument("--timeout-s", type=float, default=30.0)
+    parser.add_argument("--stall-s", type=float, default=0.0,
+                        help="once subscribed, read nothing for this long (a slow viewer), then "
+                             "count only what comes after")
     args = parser.parse_args()
-    report = asyncio.run(check(args.url, args.messages, args.timeout_s))
+    report = asyncio.run(check(args.url, args.messages, args.timeout_s, args.stall_s))
     print(json.dumps(report, indent=1, default=float))
     if not report["complete"]:
         missing = [t for t in report["topics"] if report["counts"].get(t, 0) < args.messages]

@@ -4,7 +4,7 @@
 //! the schema the server advertised.
 
 use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 
 use serde_json::{json, Value};
@@ -23,10 +23,10 @@ fn count(value: &Value, field: &str) -> u64 {
         .unwrap_or_else(|| panic!("{field} missing in {value}"))
 }
 
-#[test]
-fn a_foxglove_client_decodes_every_channel_of_a_camera() {
-    let prefix = unique_prefix("bridge");
-    let mut daemon = binary()
+/// A synthetic daemon and a bridge on a free port; the bridge's address.
+fn start(test: &str) -> (Child, Child, String) {
+    let prefix = unique_prefix(test);
+    let daemon = binary()
         .args(["run", "--prefix", &prefix, "--frames", "100000", "--model"])
         .arg(tiny_model())
         .stdout(Stdio::null())
@@ -59,7 +59,68 @@ fn a_foxglove_client_decodes_every_channel_of_a_camera() {
         .expect("an address")
         .to_owned();
     assert!(url.starts_with("ws://127.0.0.1:"), "{line}");
+    (daemon, bridge, url)
+}
 
+fn client(url: &str, extra: &[&str]) -> Command {
+    let mut command = Command::new(venv_python());
+    command
+        .arg(repo_path("scripts/foxglove_check.py"))
+        .arg(url)
+        .args(extra)
+        .stdout(Stdio::piped());
+    command
+}
+
+#[test]
+fn a_stalled_viewer_is_dropped_for_and_holds_up_no_one() {
+    let (mut daemon, mut bridge, url) = start("bridge-stall");
+    // One viewer subscribes to everything and then reads nothing for 10 s: its socket and the
+    // server's queue for it fill up within a second at these rates.
+    let mut stalled = client(
+        &url,
+        &["--stall-s", "10", "--messages", "2", "--timeout-s", "60"],
+    )
+    .spawn()
+    .expect("stalled viewer starts");
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    // Meanwhile another viewer gets every channel, several messages each.
+    let other = client(&url, &["--messages", "5", "--timeout-s", "60"])
+        .output()
+        .expect("viewer runs");
+    let still_stalled = stalled.try_wait().expect("stalled viewer status").is_none();
+    let stalled = stalled.wait_with_output().expect("stalled viewer ends");
+    signal(&bridge, "-TERM");
+    let bridge_status = bridge.wait().expect("bridge exits");
+    signal(&daemon, "-TERM");
+    assert!(daemon.wait().expect("daemon exits").success());
+    assert!(
+        other.status.success(),
+        "{}",
+        String::from_utf8_lossy(&other.stdout)
+    );
+    assert!(
+        still_stalled,
+        "the other viewer was served while the first one stalled"
+    );
+    let other: Value = serde_json::from_slice(&other.stdout).expect("JSON");
+    assert_eq!(other["topics"].as_array().map(Vec::len), Some(6), "{other}");
+    // The stalled viewer was dropped for, not disconnected: after its stall it gets fresh
+    // messages on every channel again.
+    let text = String::from_utf8_lossy(&stalled.stdout);
+    assert!(stalled.status.success(), "stalled viewer: {text}");
+    let report: Value = serde_json::from_str(&text).expect("JSON");
+    assert_eq!(report["stalled_s"], 10.0, "{report}");
+    assert_eq!(report["complete"], true, "{report}");
+    assert!(
+        bridge_status.success(),
+        "bridge after SIGTERM: {bridge_status}"
+    );
+}
+
+#[test]
+fn a_foxglove_client_decodes_every_channel_of_a_camera() {
+    let (mut daemon, mut bridge, url) = start("bridge");
     let output = Command::new(venv_python())
         .arg(repo_path("scripts/foxglove_check.py"))
         .arg(&url)
