@@ -47,8 +47,8 @@ pub fn colorize_depth(depth_m: &[f32], rgb: &mut [u8]) {
     let (near, far) = if valid.is_empty() {
         (1.0, 1.0)
     } else {
-        let pick = |q: f32, values: &mut Vec<f32>| {
-            let index = ((values.len() - 1) as f32 * q) as usize;
+        let pick = |q: f64, values: &mut Vec<f32>| {
+            let index = crate::pipeline::quantile_index(values.len(), q);
             *values.select_nth_unstable_by(index, f32::total_cmp).1
         };
         (pick(0.02, &mut valid), pick(0.98, &mut valid))
