@@ -383,6 +383,7 @@ impl Bridged for CloudStream {
                 stride: h.stride,
                 depth_width: h.width,
                 depth_height: h.height,
+                keep_every: 1,
             },
             frame.as_ref(),
         );

@@ -48,6 +48,10 @@ pub struct RecordArgs {
     /// Streams to record besides the calibration and the transform (repeat, or comma-separated).
     #[arg(long = "stream", value_enum, value_delimiter = ',', default_values_t = [Recorded::Frame, Recorded::Depth, Recorded::Cloud])]
     pub streams: Vec<Recorded>,
+    /// Keep every N-th point of the service's clouds in both directions (1: all of them; the
+    /// default 4 keeps a 640x400 cloud at 16,000 points, 256 KB a message instead of 4 MB).
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub cloud_every: u32,
     /// Service-name prefix.
     #[arg(long, default_value = fisheye_depth_wire::SERVICE_PREFIX)]
     pub prefix: String,
@@ -133,6 +137,7 @@ struct CameraChannels {
 struct CameraState {
     camera: String,
     profile: Profile,
+    cloud_every: u32,
     channels: CameraChannels,
     calibration: Mutex<Option<Calibration>>,
     /// When the transform was last written, and of which calibration.
@@ -236,6 +241,7 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
         let state = Arc::new(CameraState {
             camera: camera.clone(),
             profile: args.profile,
+            cloud_every: args.cloud_every,
             channels,
             calibration: Mutex::new(None),
             transform_written: Mutex::new(None),
@@ -661,6 +667,7 @@ impl Recordable for CloudStream {
             stride: h.stride,
             depth_width: h.width,
             depth_height: h.height,
+            keep_every: state.cloud_every,
         };
         let frames = state.frames.lock().expect("frame lock");
         let frame = frames.frame(h.frame_sequence);

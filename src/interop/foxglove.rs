@@ -158,6 +158,7 @@ mod tests {
             stride: 1,
             depth_width: 1,
             depth_height: 1,
+            keep_every: 1,
         };
         let cloud = point_cloud("cam0", 5, &[1.0, 2.0, 3.0], grid, None);
         let names: Vec<_> = cloud.fields.iter().map(|f| f.name.as_str()).collect();

@@ -75,13 +75,17 @@ impl RecentFrames {
     }
 }
 
-/// Where a cloud's points sit on its depth map (from the cloud's header).
+/// Where a cloud's points sit on its depth map (from the cloud's header), and how many of them
+/// to take.
 #[derive(Clone, Copy, Debug)]
 pub struct CloudGrid {
     pub columns: u32,
     pub stride: u32,
     pub depth_width: u32,
     pub depth_height: u32,
+    /// Take every `keep_every`-th point in both directions (1: every point); a recording's
+    /// decimation on top of the service's.
+    pub keep_every: u32,
 }
 
 /// Appends the cloud's points with depth as x, y, z, intensity (little-endian f32,
@@ -96,12 +100,17 @@ pub fn append_points_xyzi(
 ) -> usize {
     let columns = grid.columns.max(1) as usize;
     let stride = u64::from(grid.stride.max(1));
+    let keep_every = grid.keep_every.max(1) as usize;
     let mut count = 0;
     for (index, point) in xyz.chunks_exact(3).enumerate() {
+        let (column, row) = (index % columns, index / columns);
+        if column % keep_every != 0 || row % keep_every != 0 {
+            continue;
+        }
         if !point.iter().all(|v| v.is_finite()) {
             continue;
         }
-        let (column, row) = ((index % columns) as u64, (index / columns) as u64);
+        let (column, row) = (column as u64, row as u64);
         let intensity = frame.map_or(0.0, |frame| {
             // The depth pixel of this point, then the frame pixel under it.
             let fx = column * stride * u64::from(frame.width) / u64::from(grid.depth_width.max(1));
@@ -164,11 +173,12 @@ mod tests {
             height: 8,
             pixels: &pixels,
         };
-        let grid = CloudGrid {
+        let mut grid = CloudGrid {
             columns: 2,
             stride: 2,
             depth_width: 4,
             depth_height: 4,
+            keep_every: 1,
         };
         let mut data = Vec::new();
         assert_eq!(append_points_xyzi(&xyz, grid, Some(&frame), &mut data), 3);
@@ -182,6 +192,11 @@ mod tests {
         data.clear();
         append_points_xyzi(&xyz, grid, None, &mut data);
         assert_eq!(read_f32(&data, 12), 0.0);
+        // Every second point in both directions: only (0, 0) of the 2x2.
+        grid.keep_every = 2;
+        data.clear();
+        assert_eq!(append_points_xyzi(&xyz, grid, None, &mut data), 1);
+        assert_eq!(read_f32(&data, 8), 1.0);
     }
 
     #[test]

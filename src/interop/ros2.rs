@@ -256,6 +256,7 @@ mod tests {
             stride: 1,
             depth_width: 2,
             depth_height: 1,
+            keep_every: 1,
         };
         let xyz = [1.0, 2.0, 3.0, f32::NAN, f32::NAN, f32::NAN];
         let bytes = point_cloud2("cam0", 0, &xyz, grid, None);
