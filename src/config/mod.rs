@@ -16,6 +16,7 @@ mod capture;
 mod model;
 mod source;
 mod streams;
+mod teacher;
 
 use camera::{default_cameras, validate_camera};
 pub use camera::{synthetic_camera_params, RawCamera, RawPose};
@@ -27,6 +28,8 @@ use source::validate_source;
 pub use source::RawSource;
 use streams::validate_streams;
 pub use streams::RawStreams;
+use teacher::validate_teacher;
+pub use teacher::RawTeacher;
 
 /// The config file as written.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -41,6 +44,8 @@ pub struct RawConfig {
     pub streams: RawStreams,
     #[serde(default)]
     pub capture: RawCapture,
+    #[serde(default)]
+    pub teacher: RawTeacher,
 }
 
 impl Default for RawConfig {
@@ -50,6 +55,7 @@ impl Default for RawConfig {
             model: RawModel::default(),
             streams: RawStreams::default(),
             capture: RawCapture::default(),
+            teacher: RawTeacher::default(),
         }
     }
 }
@@ -70,6 +76,8 @@ pub struct Config {
     pub cloud_stride: u32,
     /// How every camera's source is tried again after a failure (also the V4L2 reconnection).
     pub source_retry: RetrySettings,
+    /// The teacher `teach` runs (`[teacher]`).
+    pub teacher: crate::infer::teacher::TeacherSettings,
 }
 
 /// Why a config file could not be used. Every variant names the file.
@@ -192,6 +200,7 @@ impl Config {
         }
         let model = validate_model(&raw.model, &shown, base_dir)?;
         let streams = validate_streams(&raw.streams, &shown)?;
+        let teacher = validate_teacher(&raw.teacher, &shown, base_dir)?;
         Ok(Self {
             path: path.map(Path::to_owned),
             cameras,
@@ -200,6 +209,7 @@ impl Config {
             streams,
             cloud_stride: raw.streams.cloud_stride,
             source_retry,
+            teacher,
         })
     }
 

@@ -118,7 +118,7 @@ impl ModelSignature {
         self.doc.to_ascii_lowercase().contains("untrained")
     }
 
-    fn describe(&self) -> String {
+    pub(crate) fn describe(&self) -> String {
         let list = |v: &[TensorSignature]| {
             if v.is_empty() {
                 "none".to_owned()

@@ -14,6 +14,8 @@ mod ort_runner;
 mod postprocess;
 mod preprocess;
 mod resample;
+pub mod teacher;
+mod teacher_resample;
 mod tract_runner;
 
 use std::path::{Path, PathBuf};
@@ -277,6 +279,16 @@ pub enum ModelError {
         found: String,
         expected: String,
     },
+    #[error(
+        "{path}: does not fit the teacher's contract (training/README.md, \"The teacher\"): \
+         {problem}. Found {found}; expected {expected}"
+    )]
+    TeacherContract {
+        path: PathBuf,
+        problem: String,
+        found: String,
+        expected: &'static str,
+    },
     #[error("{path}: {backend} cannot {stage} the model: {message}")]
     Runtime {
         path: PathBuf,
@@ -362,6 +374,7 @@ impl ModelError {
             Self::Missing { .. }
                 | Self::Corrupt { .. }
                 | Self::Contract { .. }
+                | Self::TeacherContract { .. }
                 | Self::Int8Missing { .. }
         )
     }
@@ -411,17 +424,30 @@ pub struct StageTimings {
 /// `Backend::AUTO_ORDER` that loads and logs which one and why.
 pub fn load_runner(settings: &ModelSettings) -> Result<Box<dyn DepthRunner>, ModelError> {
     let path = settings.runtime_path()?;
-    if settings.backend != Backend::Auto {
-        return load_on(settings.backend, &path, settings);
+    load_auto(settings.backend, &path, settings.precision.name(), |backend| {
+        load_on(backend, &path, settings)
+    })
+}
+
+/// `load` on `backend`, or for `auto` on the first of `Backend::AUTO_ORDER` that loads, logging
+/// which one and why the others were skipped; an error about the model itself stops at once.
+pub(crate) fn load_auto(
+    backend: Backend,
+    path: &Path,
+    precision: &str,
+    mut load: impl FnMut(Backend) -> Result<Box<dyn DepthRunner>, ModelError>,
+) -> Result<Box<dyn DepthRunner>, ModelError> {
+    if backend != Backend::Auto {
+        return load(backend);
     }
     let mut skipped = Vec::new();
     for backend in Backend::AUTO_ORDER {
-        match load_on(backend, &path, settings) {
+        match load(backend) {
             Ok(runner) => {
                 let reasons = join_reasons(&skipped);
                 tracing::info!(
                     backend = backend.name(),
-                    precision = settings.precision.name(),
+                    precision,
                     model = %path.display(),
                     order = "openvino > ort > tract",
                     skipped = %if reasons.is_empty() { "none" } else { reasons.as_str() },

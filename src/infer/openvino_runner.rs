@@ -96,6 +96,22 @@ impl OpenvinoRunner {
         let signature = ModelSignature::from_proto(&proto);
         let accepted = contract::check(path, &signature, width, height, channels)?;
         drop(proto);
+        let output_shape = [1, 1, height as usize, width as usize];
+        Self::load_checked(path, accepted, width, height, &output_shape, threads, settings)
+    }
+
+    /// Loads a model whose signature the caller has already checked (`accepted`), with an
+    /// output of `output_shape` (`width * height` values): the student's `load` and the
+    /// teacher's loader (`infer::teacher`) share it.
+    pub(crate) fn load_checked(
+        path: &Path,
+        accepted: AcceptedModel,
+        width: u32,
+        height: u32,
+        output_shape: &[usize],
+        threads: usize,
+        settings: &OpenvinoSettings,
+    ) -> Result<Self, ModelError> {
         let library = load_library(&resolve_openvino_library(settings.library.as_deref())?)?;
         let failed = |stage: &'static str| {
             move |error: openvino::InferenceError| ModelError::Runtime {
@@ -158,7 +174,7 @@ impl OpenvinoRunner {
             &Shape::new(&input_shape).map_err(&allocate)?,
         )
         .map_err(&allocate)?;
-        let output_shape = [1, 1, height as i64, width as i64];
+        let output_shape: Vec<i64> = output_shape.iter().map(|&d| d as i64).collect();
         let output = Tensor::new(
             ElementType::F32,
             &Shape::new(&output_shape).map_err(&allocate)?,

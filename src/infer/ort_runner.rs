@@ -111,6 +111,22 @@ impl OrtRunner {
         let signature = ModelSignature::from_proto(&proto);
         let accepted = contract::check(path, &signature, width, height, channels)?;
         drop(proto);
+        let output_shape = [1, 1, height as usize, width as usize];
+        Self::load_checked(path, accepted, width, height, &output_shape, threads, settings)
+    }
+
+    /// Loads a model whose signature the caller has already checked (`accepted`), binding an
+    /// output of `output_shape` (`width * height` values): the student's `load` and the
+    /// teacher's loader (`infer::teacher`) share it.
+    pub(crate) fn load_checked(
+        path: &Path,
+        accepted: AcceptedModel,
+        width: u32,
+        height: u32,
+        output_shape: &[usize],
+        threads: usize,
+        settings: &OrtSettings,
+    ) -> Result<Self, ModelError> {
         let library = resolve_ort_library(settings.library.as_deref())?;
         let (environment, library) = environment(&library)?;
         let failed = |stage: &'static str| {
@@ -147,7 +163,7 @@ impl OrtRunner {
             vec![0.0_f32; input_shape.iter().product()].into_boxed_slice(),
         ))
         .map_err(|e| allocate(e.to_string()))?;
-        let mut output = Tensor::<f32>::new(session.allocator(), [1, 1, height, width])
+        let mut output = Tensor::<f32>::new(session.allocator(), output_shape.to_vec())
             .map_err(|e| allocate(e.to_string()))?;
         output
             .try_extract_tensor_mut::<f32>()

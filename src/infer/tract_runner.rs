@@ -44,6 +44,22 @@ impl TractRunner {
         let proto = contract::read_proto(path)?;
         let signature = ModelSignature::from_proto(&proto);
         let accepted = contract::check(path, &signature, width, height, channels)?;
+        let output_shape = [1, 1, height as usize, width as usize];
+        Self::load_checked(path, &proto, accepted, width, height, &output_shape, threads)
+    }
+
+    /// Loads a model whose signature the caller has already checked (`accepted`), computing
+    /// `output_shape` (`width * height` values) from a `width` x `height` input: the student's
+    /// `load` and the teacher's loader (`infer::teacher`) share it.
+    pub(crate) fn load_checked(
+        path: &Path,
+        proto: &tract_onnx::pb::ModelProto,
+        accepted: AcceptedModel,
+        width: u32,
+        height: u32,
+        output_shape: &[usize],
+        threads: usize,
+    ) -> Result<Self, ModelError> {
         set_threads(threads);
         let tract_error = |stage: &'static str| {
             move |error: TractError| ModelError::Runtime {
@@ -61,7 +77,7 @@ impl TractRunner {
         ];
         let model_dir = path.parent().and_then(Path::to_str);
         let parsed = tract_onnx::onnx()
-            .parse(&proto, model_dir)
+            .parse(proto, model_dir)
             .map_err(tract_error("parse"))?;
         let typed = parsed
             .model
@@ -72,10 +88,10 @@ impl TractRunner {
         let output_fact = typed
             .output_fact(0)
             .map_err(tract_error("read the output"))?;
-        let expected_output = [1, 1, height as usize, width as usize];
-        let output_shape = output_fact.shape.as_concrete().map(<[usize]>::to_vec);
+        let expected_output = output_shape;
+        let computed_shape = output_fact.shape.as_concrete().map(<[usize]>::to_vec);
         if output_fact.datum_type != f32::datum_type()
-            || output_shape.as_deref() != Some(&expected_output[..])
+            || computed_shape.as_deref() != Some(expected_output)
         {
             return Err(ModelError::Contract {
                 path: path.to_owned(),
