@@ -19,6 +19,7 @@ mod run;
 mod source;
 mod synth;
 mod systemd;
+mod teach;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -52,6 +53,9 @@ pub enum Command {
     Synth(synth::SynthArgs),
     /// Run a recording or the synthetic camera through the depth model and write the results.
     Infer(infer::InferArgs),
+    /// Run a teacher ONNX (MiDaS / DPT) over any source and write a training dataset in the
+    /// layout `synth` writes, with `teacher/<ts>.npy` maps (training/README.md).
+    Teach(teach::TeachArgs),
     /// Turn a depth map (.npy) into a point cloud (.ply or organised .npy).
     Cloud(cloud::CloudArgs),
     /// The daemon: capture, depth and point clouds for every camera of the config, published
@@ -128,6 +132,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Calib(CalibCommand::Check { file, json }) => calib::check(&file, json),
         Command::Synth(args) => synth::run(&args),
         Command::Infer(args) => infer::run(&args),
+        Command::Teach(args) => teach::run(&args),
         Command::Cloud(args) => cloud::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Capture(args) => run::capture(&args),

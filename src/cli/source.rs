@@ -42,7 +42,7 @@ fn parse_camera_folder(text: &str) -> Result<usize, String> {
 
 impl ReplayFlags {
     /// The replay options for a camera of `size` pixels.
-    fn options(&self, size: (u32, u32)) -> ReplayOptions {
+    pub fn options(&self, size: (u32, u32)) -> ReplayOptions {
         let defaults = ReplayOptions::default();
         ReplayOptions {
             frame_size: Some(size),
