@@ -129,7 +129,12 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
             (Some(camera), _) | (None, Some(camera)) => camera,
             (None, None) => config_camera(&config, args.camera.as_deref())?,
         };
-        (camera, opened.source, Some(opened.format), Some(PathBuf::from(spec)))
+        (
+            camera,
+            opened.source,
+            Some(opened.format),
+            Some(PathBuf::from(spec)),
+        )
     } else {
         let camera = match explicit {
             Some(camera) => camera,
@@ -211,7 +216,10 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
         }
         let timestamp = meta.timestamp_ns;
         if timestamps.last().is_some_and(|&last| timestamp <= last) {
-            tracing::warn!(timestamp, "timestamp not after the previous frame's: skipped");
+            tracing::warn!(
+                timestamp,
+                "timestamp not after the previous frame's: skipped"
+            );
             continue;
         }
         let inferred = Instant::now();

@@ -89,7 +89,11 @@ pub(super) fn validate_teacher(
         return Err(bad("mean", "three finite numbers (RGB)", value.to_string()));
     }
     if let Some(value) = raw.std.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
-        return Err(bad("std", "three positive numbers (RGB)", value.to_string()));
+        return Err(bad(
+            "std",
+            "three positive numbers (RGB)",
+            value.to_string(),
+        ));
     }
     Ok(TeacherSettings {
         path: raw.path.as_ref().map(|p| base_dir.join(p)),

@@ -424,9 +424,12 @@ pub struct StageTimings {
 /// `Backend::AUTO_ORDER` that loads and logs which one and why.
 pub fn load_runner(settings: &ModelSettings) -> Result<Box<dyn DepthRunner>, ModelError> {
     let path = settings.runtime_path()?;
-    load_auto(settings.backend, &path, settings.precision.name(), |backend| {
-        load_on(backend, &path, settings)
-    })
+    load_auto(
+        settings.backend,
+        &path,
+        settings.precision.name(),
+        |backend| load_on(backend, &path, settings),
+    )
 }
 
 /// `load` on `backend`, or for `auto` on the first of `Backend::AUTO_ORDER` that loads, logging

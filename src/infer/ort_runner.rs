@@ -112,7 +112,15 @@ impl OrtRunner {
         let accepted = contract::check(path, &signature, width, height, channels)?;
         drop(proto);
         let output_shape = [1, 1, height as usize, width as usize];
-        Self::load_checked(path, accepted, width, height, &output_shape, threads, settings)
+        Self::load_checked(
+            path,
+            accepted,
+            width,
+            height,
+            &output_shape,
+            threads,
+            settings,
+        )
     }
 
     /// Loads a model whose signature the caller has already checked (`accepted`), binding an

@@ -298,7 +298,11 @@ impl TeacherEstimator {
             (accepted.width, accepted.height),
             teacher.aspect,
         );
-        let lens = rays.z_plane_rays().iter().map(|r| r[2].is_finite()).collect();
+        let lens = rays
+            .z_plane_rays()
+            .iter()
+            .map(|r| r[2].is_finite())
+            .collect();
         let normalise = [0, 1, 2].map(|c| (teacher.mean[c], 1.0 / teacher.std[c]));
         Self {
             runner,
@@ -386,10 +390,7 @@ impl TeacherEstimator {
         for (y, out_row) in columns.chunks_exact_mut(fw).enumerate() {
             let source = &output[y * nw..][..nw];
             for (u, value) in out_row.iter_mut().enumerate() {
-                *value = self
-                    .columns_out
-                    .apply(u, |x| source[x])
-                    .unwrap_or(f32::NAN);
+                *value = self.columns_out.apply(u, |x| source[x]).unwrap_or(f32::NAN);
             }
         }
         for (v, map_row) in map.chunks_exact_mut(fw).enumerate() {

@@ -207,7 +207,10 @@ mod tests {
         // 640 -> 256 is 2.5 source pixels per output: output 0 covers [0, 2.5).
         let ramp: Vec<f32> = (0..640).map(|i| i as f32).collect();
         let first = resample(&taps, &ramp)[0].expect("covered");
-        assert!((first - (0.0 + 1.0 + 0.5 * 2.0) / 2.5).abs() < 1e-5, "{first}");
+        assert!(
+            (first - (0.0 + 1.0 + 0.5 * 2.0) / 2.5).abs() < 1e-5,
+            "{first}"
+        );
     }
 
     #[test]
@@ -220,7 +223,10 @@ mod tests {
         assert_eq!(padded, 96);
         let back = output_taps(&y);
         assert!(back.spans.iter().all(|s| s.len > 0));
-        assert!(back.spans.iter().all(|s| s.first >= 48 && s.first < 48 + 160));
+        assert!(back
+            .spans
+            .iter()
+            .all(|s| s.first >= 48 && s.first < 48 + 160));
     }
 
     #[test]

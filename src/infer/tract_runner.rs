@@ -45,7 +45,15 @@ impl TractRunner {
         let signature = ModelSignature::from_proto(&proto);
         let accepted = contract::check(path, &signature, width, height, channels)?;
         let output_shape = [1, 1, height as usize, width as usize];
-        Self::load_checked(path, &proto, accepted, width, height, &output_shape, threads)
+        Self::load_checked(
+            path,
+            &proto,
+            accepted,
+            width,
+            height,
+            &output_shape,
+            threads,
+        )
     }
 
     /// Loads a model whose signature the caller has already checked (`accepted`), computing

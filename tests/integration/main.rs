@@ -18,4 +18,5 @@ mod ort_backend;
 mod replay;
 mod stream;
 mod synth;
+mod teach;
 mod v4l2;
