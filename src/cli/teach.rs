@@ -211,7 +211,7 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
             Err(error) => return Err(error.into()),
         };
         read += 1;
-        if (read - 1) % args.every != 0 {
+        if !(read - 1).is_multiple_of(args.every) {
             continue;
         }
         let timestamp = meta.timestamp_ns;
@@ -257,7 +257,7 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
         }
         writeln!(csv, "{timestamp},{timestamp}.png")?;
         timestamps.push(timestamp);
-        if timestamps.len() % 50 == 0 {
+        if timestamps.len().is_multiple_of(50) {
             tracing::info!(frames = timestamps.len(), "teach progress");
         }
     }
