@@ -280,6 +280,11 @@ pub enum ModelError {
         expected: String,
     },
     #[error(
+        "{path}: teacher model not found (download or export a MiDaS / DPT ONNX: \
+         training/README.md, \"Train on your own glasses\")"
+    )]
+    TeacherMissing { path: PathBuf },
+    #[error(
         "{path}: does not fit the teacher's contract (training/README.md, \"The teacher\"): \
          {problem}. Found {found}; expected {expected}"
     )]
@@ -375,6 +380,7 @@ impl ModelError {
                 | Self::Corrupt { .. }
                 | Self::Contract { .. }
                 | Self::TeacherContract { .. }
+                | Self::TeacherMissing { .. }
                 | Self::Int8Missing { .. }
         )
     }

@@ -185,6 +185,11 @@ pub fn load_teacher(
     teacher: &TeacherSettings,
     runtime: &ModelSettings,
 ) -> Result<(Box<dyn DepthRunner>, AcceptedTeacher), ModelError> {
+    if !path.is_file() {
+        return Err(ModelError::TeacherMissing {
+            path: path.to_owned(),
+        });
+    }
     let proto = contract::read_proto(path)?;
     let signature = ModelSignature::from_proto(&proto);
     let accepted = check(path, &signature, teacher.input_size)?;
