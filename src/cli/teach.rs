@@ -127,7 +127,17 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
         });
         let camera = match (explicit, recorded) {
             (Some(camera), _) | (None, Some(camera)) => camera,
-            (None, None) => config_camera(&config, args.camera.as_deref())?,
+            (None, None) => {
+                let camera = config_camera(&config, args.camera.as_deref())?;
+                if args.config.is_none() {
+                    tracing::warn!(
+                        calibration = %camera.origin,
+                        "the recording carries no calibration: the built-in camera is assumed \
+                         (give the glasses' calibration with --calib FILE or --config C)"
+                    );
+                }
+                camera
+            }
         };
         (
             camera,

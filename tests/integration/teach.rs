@@ -287,7 +287,13 @@ fn fisheye_distill_trains_on_a_taught_dataset() {
             .arg("--source")
             .arg(&source)
             .arg("--out")
-            .arg(&dataset),
+            .arg(&dataset)
+            .arg("--dump-tensors"),
+    );
+    // `auto` (OpenVINO where its library is there) gives the same maps.
+    assert_eq!(
+        check_against_onnxruntime(&model, &source, &dataset, "stretch", IMAGENET),
+        8
     );
     let runs = dir.path().join("run");
     let python = venv_python();
