@@ -289,7 +289,7 @@ impl TeacherEstimator {
         Ok(Self::with_runner(camera, rays, teacher, runner, accepted))
     }
 
-    /// Wraps a loaded teacher.
+    /// Wraps a loaded teacher; `rays` must be `camera`'s (pixels it does not cover are NaN).
     pub fn with_runner(
         camera: &KannalaBrandt,
         rays: &RayTable,
@@ -404,7 +404,8 @@ impl TeacherEstimator {
                     .rows_out
                     .apply(v, |y| columns[y * fw + u])
                     .unwrap_or(f32::NAN);
-                *value = if self.lens[v * fw + u] && resampled.is_finite() {
+                let in_lens = self.lens.get(v * fw + u).copied().unwrap_or(false);
+                *value = if in_lens && resampled.is_finite() {
                     stats.valid += 1;
                     resampled
                 } else {
