@@ -34,7 +34,7 @@ pub struct ReplayFlags {
 
 impl ReplayFlags {
     /// The replay options for a camera of `size` pixels.
-    fn options(&self, size: (u32, u32)) -> ReplayOptions {
+    pub fn options(&self, size: (u32, u32)) -> ReplayOptions {
         self.over(ReplayOptions {
             frame_size: Some(size),
             ..ReplayOptions::default()

@@ -19,4 +19,5 @@ mod record;
 mod replay;
 mod stream;
 mod synth;
+mod teach;
 mod v4l2;
