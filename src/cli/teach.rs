@@ -155,7 +155,11 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
             .iter()
             .position(|c| c.name == camera.rig.name)
             .unwrap_or(0);
-        let configured = config.sources.get(index).and_then(Option::as_ref);
+        let configured = config
+            .sources
+            .get(index)
+            .and_then(Option::as_ref)
+            .and_then(fisheye_depth::config::CameraSource::device);
         let limit = args.frames.map(|n| n.saturating_mul(args.every));
         let opened = source::open(
             spec,
