@@ -173,15 +173,6 @@ mod tests {
     use fisheye_depth::config::RecordingSource;
 
     #[test]
-    fn camera_folders_are_read_with_or_without_their_prefix() {
-        assert_eq!(parse_camera_folder("cam1"), Ok(1));
-        assert_eq!(parse_camera_folder("2"), Ok(2));
-        for bad in ["cam", "camx", "-1", "cam64", ""] {
-            assert!(parse_camera_folder(bad).is_err(), "{bad}");
-        }
-    }
-
-    #[test]
     fn flags_reach_the_replay_options() {
         let flags = ReplayFlags {
             topic: Some("/cam1/image_raw".to_owned()),

@@ -264,3 +264,17 @@ fn validate_recording(
         skip_bad_frames: raw.skip_bad_frames,
     }))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn camera_folders_are_read_with_or_without_their_prefix() {
+        assert_eq!(parse_camera_folder("cam1"), Ok(1));
+        assert_eq!(parse_camera_folder("2"), Ok(2));
+        for bad in ["cam", "camx", "-1", "cam64", ""] {
+            assert!(parse_camera_folder(bad).is_err(), "{bad}");
+        }
+    }
+}

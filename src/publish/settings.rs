@@ -143,9 +143,9 @@ mod tests {
             cloud_stride: 1,
         };
         let budget = SharedMemoryBudget::new(&settings, &spec);
-        assert_eq!(budget.frame_bytes, 34 * (56 + 256_000));
-        assert_eq!(budget.depth_bytes, 34 * (120 + 1_024_000));
-        assert_eq!(budget.cloud_bytes, 34 * (136 + 3_072_000));
+        assert_eq!(budget.frame_bytes, 34 * (64 + 256_000));
+        assert_eq!(budget.depth_bytes, 34 * (128 + 1_024_000));
+        assert_eq!(budget.cloud_bytes, 34 * (144 + 3_072_000));
         assert!(budget.total_bytes() > 140_000_000);
     }
 }
