@@ -15,6 +15,7 @@ import argparse
 import asyncio
 import base64
 import json
+import os
 import math
 import struct
 import sys
@@ -97,11 +98,12 @@ def summarise(schema: str, m) -> dict:
     return {"bytes": m.ByteSize()}
 
 
-async def check(url: str, messages: int, timeout_s: float, stall_s: float = 0.0) -> dict:
-    # A stalled viewer: a small receive buffer and no reading for `stall_s` once subscribed,
-    # so the server's queue for it fills and it must drop (not wait, not queue without end).
+async def check(url: str, messages: int, timeout_s: float, stall_until: str | None = None) -> dict:
+    # A stalled viewer: a small receive buffer and no reading once subscribed until the file
+    # `stall_until` exists, so the server's queue for it fills and it must drop (not wait, not
+    # queue without end).
     async with websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None,
-                                  max_queue=1 if stall_s else 16) as ws:
+                                  max_queue=1 if stall_until else 16) as ws:
         channels: dict[int, dict] = {}
         counts: dict[str, int] = {}
         summaries: dict[str, dict] = {}
@@ -140,22 +142,23 @@ async def check(url: str, messages: int, timeout_s: float, stall_s: float = 0.0)
             nonlocal stalled
             async for frame in ws:
                 await handle(frame)
-                if stall_s and subscriptions and not stalled:
+                if stall_until and subscriptions and not stalled:
                     stalled = True
-                    await asyncio.sleep(stall_s)
+                    while not os.path.exists(stall_until):
+                        await asyncio.sleep(0.1)
                     counts.clear()  # count what comes after the stall
                 if channels and all(counts.get(c["topic"], 0) >= messages
                                     for c in channels.values()):
                     return
 
         try:
-            await asyncio.wait_for(run(), timeout_s + stall_s)
+            await asyncio.wait_for(run(), timeout_s)
             complete = True
         except asyncio.TimeoutError:
             complete = False
         topics = sorted(c["topic"] for c in channels.values())
         return {"server": server_name, "subprotocol": ws.subprotocol, "complete": complete,
-                "stalled_s": stall_s if stalled else 0.0,
+                "stalled": stalled,
                 "topics": topics, "counts": counts, "messages": summaries}
 
 
@@ -164,11 +167,11 @@ def main() -> int:
     parser.add_argument("url")
     parser.add_argument("--messages", type=int, default=2, help="messages to wait for per channel")
     parser.add_argument("--timeout-s", type=float, default=30.0)
-    parser.add_argument("--stall-s", type=float, default=0.0,
-                        help="once subscribed, read nothing for this long (a slow viewer), then "
-                             "count only what comes after")
+    parser.add_argument("--stall-until", metavar="FILE",
+                        help="once subscribed, read nothing until FILE exists (a stalled "
+                             "viewer), then count only what comes after")
     args = parser.parse_args()
-    report = asyncio.run(check(args.url, args.messages, args.timeout_s, args.stall_s))
+    report = asyncio.run(check(args.url, args.messages, args.timeout_s, args.stall_until))
     print(json.dumps(report, indent=1, default=float))
     if not report["complete"]:
         missing = [t for t in report["topics"] if report["counts"].get(t, 0) < args.messages]

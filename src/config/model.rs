@@ -79,10 +79,16 @@ impl Default for RawModel {
     }
 }
 
-/// `input-width` and `input-height`: both (a size in 1..=8192) or neither (the model's own).
-fn configured_input_size(raw: &RawModel, path: &Path) -> Result<Option<(u32, u32)>, ConfigError> {
-    let bad = super::field_error(path, "model");
-    let size = match (raw.input_width, raw.input_height) {
+/// `input-width` and `input-height` of `section` (`model`, `teacher`): both (a size in
+/// 1..=8192) or neither (the model's own).
+pub(super) fn input_size(
+    width: Option<u32>,
+    height: Option<u32>,
+    path: &Path,
+    section: &str,
+) -> Result<Option<(u32, u32)>, ConfigError> {
+    let bad = super::field_error(path, section);
+    let size = match (width, height) {
         (Some(width), Some(height)) => (width, height),
         (None, None) => return Ok(None),
         (Some(_), None) => {
@@ -133,7 +139,7 @@ pub(super) fn validate_model(
             format!("{:?}", raw.depth_kind),
         )
     })?;
-    let configured_size = configured_input_size(raw, path)?;
+    let configured_size = input_size(raw.input_width, raw.input_height, path, "model")?;
     let (min, max) = (raw.min_depth_m, raw.max_depth_m);
     if !(min.is_finite() && min > 0.0) {
         return Err(bad(

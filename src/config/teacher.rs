@@ -60,31 +60,7 @@ pub(super) fn validate_teacher(
     base_dir: &Path,
 ) -> Result<TeacherSettings, ConfigError> {
     let bad = super::field_error(path, "teacher");
-    let input_size = match (raw.input_width, raw.input_height) {
-        (Some(width), Some(height)) => {
-            for (name, value) in [("input-width", width), ("input-height", height)] {
-                if value == 0 || value > 8192 {
-                    return Err(bad(name, "a size in pixels, 1..=8192", value.to_string()));
-                }
-            }
-            Some((width, height))
-        }
-        (None, None) => None,
-        (Some(_), None) => {
-            return Err(bad(
-                "input-height",
-                "a size in pixels beside input-width (or neither)",
-                "nothing".to_owned(),
-            ))
-        }
-        (None, Some(_)) => {
-            return Err(bad(
-                "input-width",
-                "a size in pixels beside input-height (or neither)",
-                "nothing".to_owned(),
-            ))
-        }
-    };
+    let input_size = super::model::input_size(raw.input_width, raw.input_height, path, "teacher")?;
     if let Some(value) = raw.mean.iter().find(|v| !v.is_finite()) {
         return Err(bad("mean", "three finite numbers (RGB)", value.to_string()));
     }

@@ -164,6 +164,35 @@ pub struct AcceptedModel {
     pub signature: ModelSignature,
 }
 
+/// The one input and the one output of a signature, both float32; `refuse` words what is
+/// wrong as the caller's contract error (the student's and the teacher's contracts share this).
+pub(crate) fn single_float_io<'a>(
+    signature: &'a ModelSignature,
+    refuse: &impl Fn(String) -> ModelError,
+) -> Result<(&'a TensorSignature, &'a TensorSignature), ModelError> {
+    let [input] = signature.inputs.as_slice() else {
+        return Err(refuse(format!(
+            "{} inputs, expected exactly one",
+            signature.inputs.len()
+        )));
+    };
+    let [output] = signature.outputs.as_slice() else {
+        return Err(refuse(format!(
+            "{} outputs, expected exactly one",
+            signature.outputs.len()
+        )));
+    };
+    for tensor in [input, output] {
+        if tensor.dtype != "float32" {
+            return Err(refuse(format!(
+                "`{}` is {}, expected float32",
+                tensor.name, tensor.dtype
+            )));
+        }
+    }
+    Ok((input, output))
+}
+
 /// Checks a signature against the contract for a network input of `width` x `height`.
 /// `channels` forces the layout; `None` takes what the model declares.
 pub fn check(
@@ -189,25 +218,8 @@ pub fn check(
         Some(v) => return Err(refuse(format!("opset {v} is older than {MIN_OPSET}"))),
         None => return Err(refuse("the file names no ONNX opset".to_owned())),
     }
-    let [input] = signature.inputs.as_slice() else {
-        return Err(refuse(format!(
-            "{} inputs, expected exactly one",
-            signature.inputs.len()
-        )));
-    };
-    let [output] = signature.outputs.as_slice() else {
-        return Err(refuse(format!(
-            "{} outputs, expected exactly one",
-            signature.outputs.len()
-        )));
-    };
+    let (input, output) = single_float_io(signature, &refuse)?;
     for tensor in [input, output] {
-        if tensor.dtype != "float32" {
-            return Err(refuse(format!(
-                "`{}` is {}, expected float32",
-                tensor.name, tensor.dtype
-            )));
-        }
         if tensor.shape.len() != 4 {
             return Err(refuse(format!(
                 "`{}` has rank {}, expected 4 (NCHW)",

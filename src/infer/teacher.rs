@@ -80,26 +80,7 @@ pub fn check(
     if signature.opset.is_none() {
         return Err(refuse("the file names no ONNX opset".to_owned()));
     }
-    let [input] = signature.inputs.as_slice() else {
-        return Err(refuse(format!(
-            "{} inputs, expected exactly one",
-            signature.inputs.len()
-        )));
-    };
-    let [output] = signature.outputs.as_slice() else {
-        return Err(refuse(format!(
-            "{} outputs, expected exactly one",
-            signature.outputs.len()
-        )));
-    };
-    for tensor in [input, output] {
-        if tensor.dtype != "float32" {
-            return Err(refuse(format!(
-                "`{}` is {}, expected float32",
-                tensor.name, tensor.dtype
-            )));
-        }
-    }
+    let (input, output) = contract::single_float_io(signature, &refuse)?;
     let fits = |dim: Option<i64>, want: i64| dim.is_none_or(|d| d == want);
     let [batch, channels, declared_height, declared_width] = input.shape.as_slice() else {
         return Err(refuse(format!(

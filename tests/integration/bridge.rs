@@ -75,20 +75,20 @@ fn client(url: &str, extra: &[&str]) -> Command {
 #[test]
 fn a_stalled_viewer_is_dropped_for_and_holds_up_no_one() {
     let (mut daemon, mut bridge, url) = start("bridge-stall");
-    // One viewer subscribes to everything and then reads nothing for 10 s: its socket and the
-    // server's queue for it fill up within a second at these rates.
-    let mut stalled = client(
-        &url,
-        &["--stall-s", "10", "--messages", "2", "--timeout-s", "60"],
-    )
-    .spawn()
-    .expect("stalled viewer starts");
-    std::thread::sleep(std::time::Duration::from_secs(2));
+    let dir = tempfile::tempdir().expect("tempdir");
+    let resume = dir.path().join("resume");
+    let resume_arg = resume.to_str().expect("a UTF-8 path");
+    // One viewer subscribes to everything and then reads nothing until told: its socket and
+    // the server's queue for it fill up (the other viewer's 5 messages a channel are tens of MB).
+    let stalled = client(&url, &["--stall-until", resume_arg, "--messages", "2"])
+        .args(["--timeout-s", "120"])
+        .spawn()
+        .expect("stalled viewer starts");
     // Meanwhile another viewer gets every channel, several messages each.
-    let other = client(&url, &["--messages", "5", "--timeout-s", "60"])
+    let other = client(&url, &["--messages", "5", "--timeout-s", "120"])
         .output()
         .expect("viewer runs");
-    let still_stalled = stalled.try_wait().expect("stalled viewer status").is_none();
+    std::fs::write(&resume, b"").expect("resume the stalled viewer");
     let stalled = stalled.wait_with_output().expect("stalled viewer ends");
     signal(&bridge, "-TERM");
     let bridge_status = bridge.wait().expect("bridge exits");
@@ -96,12 +96,8 @@ fn a_stalled_viewer_is_dropped_for_and_holds_up_no_one() {
     assert!(daemon.wait().expect("daemon exits").success());
     assert!(
         other.status.success(),
-        "{}",
+        "the other viewer is served while the first one stalls: {}",
         String::from_utf8_lossy(&other.stdout)
-    );
-    assert!(
-        still_stalled,
-        "the other viewer was served while the first one stalled"
     );
     let other: Value = serde_json::from_slice(&other.stdout).expect("JSON");
     assert_eq!(other["topics"].as_array().map(Vec::len), Some(6), "{other}");
@@ -110,7 +106,7 @@ fn a_stalled_viewer_is_dropped_for_and_holds_up_no_one() {
     let text = String::from_utf8_lossy(&stalled.stdout);
     assert!(stalled.status.success(), "stalled viewer: {text}");
     let report: Value = serde_json::from_str(&text).expect("JSON");
-    assert_eq!(report["stalled_s"], 10.0, "{report}");
+    assert_eq!(report["stalled"], true, "{report}");
     assert_eq!(report["complete"], true, "{report}");
     assert!(
         bridge_status.success(),
