@@ -32,7 +32,7 @@ use fisheye_depth_wire::Calibration;
 use foxglove::schemas::{CameraCalibration, FrameTransform, PointCloud, RawImage};
 use foxglove::{Channel, WebSocketServer};
 
-use super::common::capture_time_ns;
+use super::common::{capture_time_ns, skip_invalid};
 
 #[derive(Debug, Args)]
 pub struct BridgeArgs {
@@ -265,7 +265,9 @@ impl Receiving {
 
     async fn pump<K: Bridged>(self, mut subscriber: AsyncSubscriber<K>) -> anyhow::Result<()> {
         loop {
-            let message = subscriber.recv_async().await?;
+            let Some(message) = skip_invalid(subscriber.recv_async().await.map(Some))? else {
+                continue;
+            };
             self.counter.received.fetch_add(1, Ordering::Relaxed);
             if K::forward(&message, &self.channels) {
                 self.counter.sent.fetch_add(1, Ordering::Relaxed);

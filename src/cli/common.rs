@@ -102,3 +102,18 @@ pub fn capture_time_ns(realtime_ns: u64, monotonic_ns: u64) -> u64 {
         realtime_ns
     }
 }
+
+/// What a client command does with a receive: an invalid message (counted by the subscriber) is
+/// logged and passed over as `None`, so one bad message never ends an `echo`, a `record` or a
+/// `bridge`; every other error stays an error.
+pub fn skip_invalid<T>(
+    received: Result<Option<T>, fisheye_depth_client::ClientError>,
+) -> Result<Option<T>, fisheye_depth_client::ClientError> {
+    match received {
+        Err(error) if error.is_invalid_message() => {
+            tracing::warn!(error = %fisheye_depth::errors::chain(&error), "invalid message skipped");
+            Ok(None)
+        }
+        other => other,
+    }
+}

@@ -6,6 +6,8 @@ use std::time::{Duration, Instant};
 
 use clap::{Args, ValueEnum};
 use fisheye_depth::pipeline::monotonic_ns;
+
+use super::common::skip_invalid;
 use fisheye_depth_client::{
     CalibrationStream, Client, CloudStream, DepthStream, FrameStream, Message,
 };
@@ -77,7 +79,8 @@ pub fn run(args: &EchoArgs) -> anyhow::Result<ExitCode> {
                 if idle.is_some_and(|idle| last_message.elapsed() >= idle) {
                     break;
                 }
-                let Some(message) = subscriber.recv(Duration::from_millis(100))? else {
+                let Some(message) = skip_invalid(subscriber.recv(Duration::from_millis(100)))?
+                else {
                     continue;
                 };
                 last_message = Instant::now();

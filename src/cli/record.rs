@@ -31,7 +31,7 @@ use fisheye_depth_client::{
 use fisheye_depth_wire::Calibration;
 use foxglove::Encode;
 
-use super::common::capture_time_ns;
+use super::common::{capture_time_ns, skip_invalid};
 
 #[derive(Debug, Args)]
 pub struct RecordArgs {
@@ -477,7 +477,7 @@ impl Receiving {
         };
         let mut last_message = Instant::now();
         while !self.done(report.received, last_message) {
-            let Some(message) = subscriber.recv(Duration::from_millis(100))? else {
+            let Some(message) = skip_invalid(subscriber.recv(Duration::from_millis(100)))? else {
                 continue;
             };
             last_message = Instant::now();

@@ -268,6 +268,43 @@ fn a_header_whose_sizes_disagree_with_the_payload_is_refused() {
 }
 
 #[test]
+fn echo_logs_an_invalid_message_and_goes_on() {
+    let prefix = unique_prefix("invalid-echo");
+    let node = StreamNode::new(settings(&prefix)).expect("node");
+    let publishers = node.camera(&spec()).expect("camera");
+    let mut echo = crate::common::binary()
+        .args(["echo", CAMERA, "depth", "--prefix", &prefix, "--json"])
+        .args(["--count", "2", "--idle-timeout-s", "30"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("echo starts");
+    // Invalid then valid messages until the echo has had two valid ones (it may connect late).
+    let started = Instant::now();
+    let output = loop {
+        let mut loan = publishers.depth.loan().expect("loan");
+        loan.header_mut().width = WIDTH + 1;
+        loan.send().expect("send");
+        send_depth(&publishers, 1.0);
+        std::thread::sleep(Duration::from_millis(50));
+        if started.elapsed() > DEADLINE || echo.try_wait().expect("echo status").is_some() {
+            break echo.wait_with_output().expect("echo output");
+        }
+    };
+    assert!(
+        output.status.success(),
+        "one invalid message does not end the echo"
+    );
+    let objects = String::from_utf8_lossy(&output.stdout)
+        .lines()
+        .filter(|line| line.contains("\"stream\":\"depth\""))
+        .count();
+    assert_eq!(objects, 2);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("invalid message skipped"), "{stderr}");
+}
+
+#[test]
 fn send_copy_refuses_a_payload_of_the_wrong_length_and_sends_nothing() {
     let prefix = unique_prefix("copy-length");
     let node = StreamNode::new(settings(&prefix)).expect("node");

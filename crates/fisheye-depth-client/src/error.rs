@@ -81,3 +81,12 @@ pub enum ClientError {
         source: WireError,
     },
 }
+
+impl ClientError {
+    /// One message was refused (its header disagreed with its payload) and dropped: the
+    /// subscriber counts it and the next receive goes on. Every other error is about the
+    /// subscription itself.
+    pub fn is_invalid_message(&self) -> bool {
+        matches!(self, Self::InvalidMessage { .. })
+    }
+}
