@@ -40,9 +40,10 @@ pub struct BenchArgs {
     /// Config file (default: the built-in synthetic camera and the default student).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// `synthetic`, `synthetic:<condition>` or a recording (looped when it ends).
-    #[arg(long, default_value = "synthetic")]
-    pub source: String,
+    /// `synthetic`, `synthetic:<condition>` or a recording (looped when it ends); default: each
+    /// camera's `[camera.source]` (a device or a recording), else the synthetic camera.
+    #[arg(long)]
+    pub source: Option<String>,
     /// Depth maps measured per camera, after the warm-up.
     #[arg(long, default_value_t = 30)]
     pub frames: u64,
@@ -164,15 +165,15 @@ struct WorkerRun {
 fn bench_source(
     args: &BenchArgs,
     camera: &fisheye_depth::calibration::RigCamera,
-    configured: Option<&fisheye_depth::capture::v4l2::V4l2Settings>,
+    configured: Option<&fisheye_depth::config::CameraSource>,
     retry: fisheye_depth::capture::retry::RetrySettings,
     index: usize,
-) -> anyhow::Result<(Box<dyn FrameSource>, usize)> {
-    let source = source::open(
-        &args.source,
-        &camera.model,
-        &args.replay,
+) -> anyhow::Result<(String, Box<dyn FrameSource>, usize)> {
+    let (name, source) = source::open_for_camera(
+        args.source.as_deref(),
         configured,
+        camera,
+        &args.replay,
         retry,
         None,
         args.seed + index as u64,
@@ -182,7 +183,7 @@ fn bench_source(
         ((args.warmup + args.frames) as usize).min((PRELOAD_MAX_BYTES / frame_bytes).max(1))
     });
     if source.is_live() || frames == 0 {
-        return Ok((source, 0));
+        return Ok((name, source, 0));
     }
     let started = Instant::now();
     let mut preloaded = MemoryLoop::new(source, frames);
@@ -191,9 +192,8 @@ fn bench_source(
         .with_context(|| format!("camera `{}`: cannot preload the source", camera.name))?;
     if stored == 0 {
         bail!(
-            "camera `{}`: the source `{}` has no frames",
-            camera.name,
-            args.source
+            "camera `{}`: the source `{name}` has no frames",
+            camera.name
         );
     }
     tracing::info!(
@@ -202,7 +202,7 @@ fn bench_source(
         seconds = format!("{:.1}", started.elapsed().as_secs_f64()),
         "source preloaded into memory; it is replayed from there"
     );
-    Ok((Box::new(preloaded), stored))
+    Ok((name, Box::new(preloaded), stored))
 }
 
 // One straight sequence: set up every camera, run, then report.
@@ -258,6 +258,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     let mut model_id = String::new();
     let mut backend = "";
     let mut preloaded_frames = 0;
+    let mut source_names = Vec::new();
     let mut lock_stepped = 0;
     for (index, camera) in config.cameras.iter().enumerate() {
         let spec = CameraStreamSpec {
@@ -268,18 +269,15 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             cloud_stride: config.cloud_stride,
         };
         shared_memory_bytes += SharedMemoryBudget::new(&settings, &spec).total_bytes();
-        let (source, stored) = bench_source(
+        let (source_name, source, stored) = bench_source(
             args,
             camera,
-            config
-                .sources
-                .get(index)
-                .and_then(Option::as_ref)
-                .and_then(fisheye_depth::config::CameraSource::device),
+            config.sources.get(index).and_then(Option::as_ref),
             config.source_retry,
             index,
         )?;
         preloaded_frames = preloaded_frames.max(stored);
+        source_names.push(source_name);
         // Lock-step at max pacing: the next frame goes out when the worker asks for it. A live
         // camera does not wait, and `realtime` pacing keeps the daemon's latest-frame-wins.
         let (capture_gate, worker_gate) = if args.pacing == PacingArg::Max && !source.is_live() {
@@ -532,7 +530,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         "cameras": cameras,
         "subscribers": args.subscribers,
         "warmup_frames": args.warmup,
-        "source": args.source,
+        "source": source_names,
         "pacing": match args.pacing { PacingArg::Max => "max", PacingArg::Realtime => "realtime" },
         "lock_step": lock_stepped == cameras,
         "preloaded_frames": preloaded_frames,

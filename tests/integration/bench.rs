@@ -195,3 +195,39 @@ fn bench_on_a_stereo_config_reports_every_camera() {
         "{table}"
     );
 }
+
+#[test]
+fn bench_reads_each_camera_from_its_configured_recording() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let status = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"))
+        .args(["synth", "--stereo", "--frames", "3", "--out"])
+        .arg(dir.path().join("rec"))
+        .env("RUST_LOG", "warn")
+        .status()
+        .expect("synth runs");
+    assert!(status.success());
+    let camera = |name: &str, folder: &str| {
+        format!(
+            "[[camera]]\nname = \"{name}\"\ncalibration-file = \"rec/mav0/{folder}/sensor.yaml\"\n\
+             [camera.source]\nrecording = \"rec/mav0\"\nasl-camera = \"{folder}\"\n"
+        )
+    };
+    let config = dir.path().join("stereo.toml");
+    std::fs::write(&config, camera("left", "cam0") + &camera("right", "cam1")).expect("config");
+    let (_, report) = bench(
+        &[
+            "--config",
+            config.to_str().expect("utf-8 path"),
+            "--frames",
+            "2",
+            "--warmup",
+            "1",
+        ],
+        &dir.path().join("bench.json"),
+    );
+    assert_eq!(report["cameras"], 2);
+    let recording = dir.path().join("rec/mav0").display().to_string();
+    assert_eq!(report["source"], serde_json::json!([recording, recording]));
+    // Three recorded frames each, preloaded and looped.
+    assert_eq!(report["preloaded_frames"], 3, "{report}");
+}
