@@ -10,6 +10,7 @@ mod bridge;
 mod calib;
 mod cloud;
 mod common;
+mod dataset_files;
 mod devices;
 mod echo;
 mod eval;

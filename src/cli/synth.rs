@@ -2,8 +2,7 @@
 //! layout (see docs/dataset.md).
 
 use std::fmt::Write as _;
-use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context as _};
@@ -16,6 +15,10 @@ use fisheye_depth::npy;
 use fisheye_depth::synth::{
     timestamp_ns, Condition, FrameOut, SynthSettings, SyntheticRig, Teacher, TeacherDistortion,
     FRAME_RATE_HZ,
+};
+
+use super::dataset_files::{
+    create_dir, write_gray_png, write_text, GROUNDTRUTH_CSV_HEADER, IMAGES_CSV_HEADER,
 };
 
 /// Baseline of the stereo pair when the config has a single camera (metres).
@@ -96,7 +99,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
             model: *model,
             body_from_camera: *body_from_camera,
             dir,
-            csv: "#timestamp [ns],filename\n".to_owned(),
+            csv: IMAGES_CSV_HEADER.to_owned(),
         });
     }
     let rig_cameras: Vec<(KannalaBrandt, DAffine3)> = outputs
@@ -106,11 +109,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
     let mut rig = SyntheticRig::new(&rig_cameras, settings);
     let mut teacher = Teacher::default();
     let mut buffers = Buffers::default();
-    let mut groundtruth = String::from(
-        "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], \
-         v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], \
-         b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]\n",
-    );
+    let mut groundtruth = String::from(GROUNDTRUTH_CSV_HEADER);
     for frame in 0..args.frames {
         let timestamp = timestamp_ns(frame);
         for (index, camera) in outputs.iter_mut().enumerate() {
@@ -229,10 +228,7 @@ fn write_frame(
         &mut buffers.teacher,
     );
     let png = camera.dir.join("data").join(format!("{timestamp}.png"));
-    image::GrayImage::from_raw(width, height, buffers.image.clone())
-        .context("image buffer size")?
-        .save(&png)
-        .with_context(|| format!("{}: cannot write", png.display()))?;
+    write_gray_png(&png, width, height, &buffers.image)?;
     let label_png = camera.dir.join("labels").join(format!("{timestamp}.png"));
     image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
         width,
@@ -273,12 +269,4 @@ fn dataset_toml(settings: &SynthSettings, args: &SynthArgs, outputs: &[OutputCam
             settings.supersample,
             names.join(", ")
         )
-}
-
-fn create_dir(path: &Path) -> anyhow::Result<()> {
-    fs::create_dir_all(path).with_context(|| format!("{}: cannot create folder", path.display()))
-}
-
-fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
-    fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))
 }

@@ -22,6 +22,9 @@ use fisheye_depth::infer::teacher::{TeacherAspect, TeacherEstimator, TeacherResi
 use fisheye_depth::npy;
 
 use super::common::{load_config, BackendFlag};
+use super::dataset_files::{
+    create_dir, write_gray_png, write_text, GROUNDTRUTH_CSV_HEADER, IMAGES_CSV_HEADER,
+};
 use super::source;
 
 #[derive(Debug, clap::Args)]
@@ -208,7 +211,7 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
     let pixels = width as usize * height as usize;
     let mut frame = vec![0u8; pixels];
     let mut map = vec![0.0f32; pixels];
-    let mut csv = String::from("#timestamp [ns],filename\n");
+    let mut csv = String::from(IMAGES_CSV_HEADER);
     let mut timestamps = Vec::new();
     let mut teacher_ms = Vec::new();
     let mut read = 0u64;
@@ -247,10 +250,7 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
             );
         }
         let png = cam_dir.join("data").join(format!("{timestamp}.png"));
-        image::GrayImage::from_raw(width, height, frame.clone())
-            .context("image buffer size")?
-            .save(&png)
-            .with_context(|| format!("{}: cannot write", png.display()))?;
+        write_gray_png(&png, width, height, &frame)?;
         npy::write_f32_hw(
             &cam_dir.join("teacher").join(format!("{timestamp}.npy")),
             height as usize,
@@ -311,8 +311,8 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
             teacher_path.display().to_string(),
             accepted.width,
             accepted.height,
-            kebab(&format!("{:?}", config.teacher.aspect)),
-            kebab(&format!("{:?}", config.teacher.resize)),
+            value_name(&config.teacher.aspect),
+            value_name(&config.teacher.resize),
             config.teacher.mean,
             config.teacher.std,
             timestamps.len(),
@@ -341,8 +341,11 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn kebab(name: &str) -> String {
-    name.to_ascii_lowercase()
+/// The name a setting has in configs and on the command line.
+fn value_name(value: &impl clap::ValueEnum) -> String {
+    value
+        .to_possible_value()
+        .map_or_else(String::new, |v| v.get_name().to_owned())
 }
 
 fn config_camera(
@@ -410,11 +413,7 @@ fn write_poses(root: &Path, out: &Path, timestamps: &[u64]) -> anyhow::Result<Op
     let text =
         fs::read_to_string(&file).with_context(|| format!("{}: cannot read", file.display()))?;
     let track = PoseTrack::parse(&text).with_context(|| format!("{}", file.display()))?;
-    let mut csv = String::from(
-        "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], \
-         v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], \
-         b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]\n",
-    );
+    let mut csv = String::from(GROUNDTRUTH_CSV_HEADER);
     let mut count = 0;
     for &timestamp in timestamps {
         let Some((p, q)) = track.at(timestamp) else {
@@ -498,14 +497,6 @@ impl PoseTrack {
         let s = (timestamp - t0) as f64 / (t1 - t0) as f64;
         Some((p0.lerp(p1, s), q0.slerp(q1, s).normalize()))
     }
-}
-
-fn create_dir(path: &Path) -> anyhow::Result<()> {
-    fs::create_dir_all(path).with_context(|| format!("{}: cannot create folder", path.display()))
-}
-
-fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
-    fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))
 }
 
 #[cfg(test)]
