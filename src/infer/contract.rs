@@ -325,6 +325,30 @@ fn dtype_name(elem_type: i32) -> String {
     .to_owned()
 }
 
+/// Reads `path` and checks it against the student's contract for a `width` x `height` input:
+/// the protobuf (tract builds from it) and what was accepted. Every runtime's `load` starts here.
+pub(crate) fn read_checked(
+    path: &Path,
+    width: u32,
+    height: u32,
+    channels: Option<InputChannels>,
+) -> Result<(pb::ModelProto, AcceptedModel), ModelError> {
+    let proto = read_proto(path)?;
+    let accepted = check(
+        path,
+        &ModelSignature::from_proto(&proto),
+        width,
+        height,
+        channels,
+    )?;
+    Ok((proto, accepted))
+}
+
+/// The student's output shape, [1,1,H,W].
+pub(crate) fn student_output_shape(width: u32, height: u32) -> [usize; 4] {
+    [1, 1, height as usize, width as usize]
+}
+
 /// Reads just the ONNX protobuf of a model file, with errors that name the file.
 pub fn read_proto(path: &Path) -> Result<pb::ModelProto, ModelError> {
     use tract_onnx::prelude::Framework;

@@ -16,7 +16,7 @@ use openvino::{
     Tensor,
 };
 
-use super::contract::{self, AcceptedModel, InputChannels, ModelSignature};
+use super::contract::{self, AcceptedModel, InputChannels};
 use super::library::{self, WheelLibrary};
 use super::tract_runner::model_id;
 use super::{DepthRunner, InferError, ModelError, OpenvinoSettings};
@@ -92,11 +92,8 @@ impl OpenvinoRunner {
         threads: usize,
         settings: &OpenvinoSettings,
     ) -> Result<Self, ModelError> {
-        let proto = contract::read_proto(path)?;
-        let signature = ModelSignature::from_proto(&proto);
-        let accepted = contract::check(path, &signature, width, height, channels)?;
-        drop(proto);
-        let output_shape = [1, 1, height as usize, width as usize];
+        let (_, accepted) = contract::read_checked(path, width, height, channels)?;
+        let output_shape = contract::student_output_shape(width, height);
         Self::load_checked(
             path,
             accepted,

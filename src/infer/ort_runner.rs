@@ -12,7 +12,7 @@ use ort::session::builder::GraphOptimizationLevel;
 use ort::session::{IoBinding, Session};
 use ort::value::Tensor;
 
-use super::contract::{self, AcceptedModel, InputChannels, ModelSignature};
+use super::contract::{self, AcceptedModel, InputChannels};
 use super::library::{self, WheelLibrary};
 use super::tract_runner::model_id;
 use super::{DepthRunner, InferError, ModelError, OrtOptimization, OrtSettings};
@@ -107,11 +107,8 @@ impl OrtRunner {
         threads: usize,
         settings: &OrtSettings,
     ) -> Result<Self, ModelError> {
-        let proto = contract::read_proto(path)?;
-        let signature = ModelSignature::from_proto(&proto);
-        let accepted = contract::check(path, &signature, width, height, channels)?;
-        drop(proto);
-        let output_shape = [1, 1, height as usize, width as usize];
+        let (_, accepted) = contract::read_checked(path, width, height, channels)?;
+        let output_shape = contract::student_output_shape(width, height);
         Self::load_checked(
             path,
             accepted,

@@ -6,7 +6,7 @@ use std::sync::{Arc, Once};
 
 use tract_onnx::prelude::*;
 
-use super::contract::{self, AcceptedModel, InputChannels, ModelSignature};
+use super::contract::{self, AcceptedModel, InputChannels};
 use super::{DepthRunner, InferError, ModelError};
 
 pub struct TractRunner {
@@ -41,10 +41,8 @@ impl TractRunner {
         channels: Option<InputChannels>,
         threads: usize,
     ) -> Result<Self, ModelError> {
-        let proto = contract::read_proto(path)?;
-        let signature = ModelSignature::from_proto(&proto);
-        let accepted = contract::check(path, &signature, width, height, channels)?;
-        let output_shape = [1, 1, height as usize, width as usize];
+        let (proto, accepted) = contract::read_checked(path, width, height, channels)?;
+        let output_shape = contract::student_output_shape(width, height);
         Self::load_checked(
             path,
             &proto,
