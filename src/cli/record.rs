@@ -146,46 +146,9 @@ struct CameraState {
     frames: Mutex<RecentFrames>,
 }
 
-/// The encodings of a profile and its four schemas as (name, data).
-struct ProfileSchemas {
-    message_encoding: &'static str,
-    schema_encoding: &'static str,
-    image: (String, Vec<u8>),
-    points: (String, Vec<u8>),
-    calibration: (String, Vec<u8>),
-    transform: (String, Vec<u8>),
-}
-
 fn foxglove_schema<T: Encode>() -> anyhow::Result<(String, Vec<u8>)> {
     let schema = T::get_schema().context("a Foxglove schema without a definition")?;
     Ok((schema.name, schema.data.into_owned()))
-}
-
-impl ProfileSchemas {
-    fn of(profile: Profile) -> anyhow::Result<Self> {
-        use foxglove::schemas::{CameraCalibration, FrameTransform, PointCloud, RawImage};
-        Ok(match profile {
-            Profile::Foxglove => Self {
-                message_encoding: "protobuf",
-                schema_encoding: "protobuf",
-                image: foxglove_schema::<RawImage>()?,
-                points: foxglove_schema::<PointCloud>()?,
-                calibration: foxglove_schema::<CameraCalibration>()?,
-                transform: foxglove_schema::<FrameTransform>()?,
-            },
-            Profile::Ros2 => {
-                let text = |s: ros2::Ros2Schema| (s.name.to_owned(), s.text.into_bytes());
-                Self {
-                    message_encoding: "cdr",
-                    schema_encoding: "ros2msg",
-                    image: text(ros2::image_schema()),
-                    points: text(ros2::point_cloud2_schema()),
-                    calibration: text(ros2::camera_info_schema()),
-                    transform: text(ros2::tf_message_schema()),
-                }
-            }
-        })
-    }
 }
 
 /// The topics of a camera in a profile: image, depth, points, calibration, transform.
@@ -314,18 +277,43 @@ struct SchemaIds {
 
 impl SchemaIds {
     fn add(writer: &mut McapWriter, profile: Profile) -> anyhow::Result<Self> {
-        let schemas = ProfileSchemas::of(profile)?;
-        let mut add = |(name, data): &(String, Vec<u8>)| {
+        use foxglove::schemas::{CameraCalibration, FrameTransform, PointCloud, RawImage};
+        // Image, points, calibration, transform: (name, data) each.
+        let (message_encoding, schema_encoding, [image, points, calibration, transform]) =
+            match profile {
+                Profile::Foxglove => (
+                    "protobuf",
+                    "protobuf",
+                    [
+                        foxglove_schema::<RawImage>()?,
+                        foxglove_schema::<PointCloud>()?,
+                        foxglove_schema::<CameraCalibration>()?,
+                        foxglove_schema::<FrameTransform>()?,
+                    ],
+                ),
+                Profile::Ros2 => (
+                    "cdr",
+                    "ros2msg",
+                    [
+                        ros2::image_schema(),
+                        ros2::point_cloud2_schema(),
+                        ros2::camera_info_schema(),
+                        ros2::tf_message_schema(),
+                    ]
+                    .map(|s| (s.name.to_owned(), s.text.into_bytes())),
+                ),
+            };
+        let mut add = |(name, data): (String, Vec<u8>)| {
             writer
-                .add_schema(name, schemas.schema_encoding, data)
+                .add_schema(&name, schema_encoding, &data)
                 .context("cannot write an MCAP schema")
         };
         Ok(Self {
-            message_encoding: schemas.message_encoding,
-            image: add(&schemas.image)?,
-            points: add(&schemas.points)?,
-            calibration: add(&schemas.calibration)?,
-            transform: add(&schemas.transform)?,
+            message_encoding,
+            image: add(image)?,
+            points: add(points)?,
+            calibration: add(calibration)?,
+            transform: add(transform)?,
         })
     }
 }
@@ -461,27 +449,18 @@ impl Receiving {
                 .is_some_and(|idle| last_message.elapsed() >= idle)
     }
 
-    fn send(&self, channel: u16, timestamp_ns: u64, payload: Vec<u8>) -> bool {
-        let encoded = Encoded {
-            channel,
-            timestamp_ns,
-            payload,
-        };
-        self.sender.send(encoded).is_ok()
-    }
-
     fn pump<K: Recordable>(&self, mut subscriber: Subscriber<K>) -> anyhow::Result<StreamReport> {
         let mut report = StreamReport {
             topic: self.topic.clone(),
             ..StreamReport::default()
         };
         let mut last_message = Instant::now();
-        while !self.done(report.received, last_message) {
+        let mut out = Vec::new();
+        'receiving: while !self.done(report.received, last_message) {
             let Some(message) = skip_invalid(subscriber.recv(Duration::from_millis(100)))? else {
                 continue;
             };
             last_message = Instant::now();
-            let mut out = Vec::new();
             let recorded = K::encode(&message, &self.state, &mut out)?;
             drop(message);
             if !recorded {
@@ -489,9 +468,9 @@ impl Receiving {
                 continue;
             }
             report.received += 1;
-            for (channel, timestamp_ns, payload) in out {
-                if !self.send(channel, timestamp_ns, payload) {
-                    return Ok(report);
+            for encoded in out.drain(..) {
+                if self.sender.send(encoded).is_err() {
+                    break 'receiving; // the writer has stopped
                 }
             }
         }
@@ -500,8 +479,16 @@ impl Receiving {
     }
 }
 
-/// Messages to write: (channel, timestamp, payload).
-type Outgoing = Vec<(u16, u64, Vec<u8>)>;
+/// Messages to write.
+type Outgoing = Vec<Encoded>;
+
+fn encoded(channel: u16, timestamp_ns: u64, payload: Vec<u8>) -> Encoded {
+    Encoded {
+        channel,
+        timestamp_ns,
+        payload,
+    }
+}
 
 /// How one stream's messages become recorded messages.
 trait Recordable: StreamKind + Sized {
@@ -587,7 +574,7 @@ impl Recordable for FrameStream {
             h.stride_bytes.max(h.width),
             message.data(),
         )?;
-        out.push((state.channels.image, timestamp_ns, image));
+        out.push(encoded(state.channels.image, timestamp_ns, image));
         let camera = state.camera.as_str();
         let info = match state.profile {
             Profile::Foxglove => {
@@ -595,7 +582,7 @@ impl Recordable for FrameStream {
             }
             Profile::Ros2 => ros2::camera_info(&calibration, camera, timestamp_ns),
         };
-        out.push((state.channels.calibration, timestamp_ns, info));
+        out.push(encoded(state.channels.calibration, timestamp_ns, info));
         let mut written = state.transform_written.lock().expect("transform lock");
         let due = match *written {
             None => true,
@@ -610,7 +597,7 @@ impl Recordable for FrameStream {
                 }
                 Profile::Ros2 => ros2::tf_message(&[(camera, &calibration)], timestamp_ns),
             };
-            out.push((state.channels.transform, timestamp_ns, transform));
+            out.push(encoded(state.channels.transform, timestamp_ns, transform));
         }
         Ok(true)
     }
@@ -643,7 +630,7 @@ impl Recordable for DepthStream {
             h.width * 4,
             &bytes,
         )?;
-        out.push((channel, timestamp_ns, payload));
+        out.push(encoded(channel, timestamp_ns, payload));
         Ok(true)
     }
 }
@@ -685,7 +672,7 @@ impl Recordable for CloudStream {
             }
         };
         drop(frames);
-        out.push((channel, timestamp_ns, payload));
+        out.push(encoded(channel, timestamp_ns, payload));
         Ok(true)
     }
 }
