@@ -23,6 +23,8 @@ from __future__ import annotations
 import argparse
 import glob
 import json
+import math
+import os
 import pathlib
 import re
 import sys
@@ -37,15 +39,50 @@ DISP_B = 0.01
 MIN_FACE_PIXELS = 200
 FLOOR_LABEL = 5
 WALL_LABELS = (1, 2, 3, 4)
+# The label scheme of the synthetic data (docs/dataset.md): 1..=6 room faces, 7.. furniture box
+# faces, STRUCTURE_FIRST_LABEL.. structural boxes (room class), BODY_FIRST_LABEL.. body parts.
+STRUCTURE_FIRST_LABEL = 40000
+BODY_FIRST_LABEL = 60000
+MIN_DEPTH_M = 1e-3
+# A class or band enters an image's scores with at least this many evaluated pixels.
+MIN_REGION_PIXELS = 100
+# Depth bands of the ground truth, metres: near < 1 <= mid <= 3 < far.
+NEAR_BELOW_M = 1.0
+FAR_ABOVE_M = 3.0
+# Depth edges: a true edge is a label change with a depth jump above 10 %; a predicted edge a
+# local maximum of the log-depth central-difference magnitude above half of that.
+EDGE_JUMP_LOG = math.log(1.1)
+EDGE_MIN_TRUE_PIXELS = 50
+EDGE_CAP_PX = 10.0
+EDGE_RECALL_PX = 2.0
+PICTURE_ERROR_MAX = 0.5
 
 
-def depth_metrics(gt: np.ndarray, pred: np.ndarray, max_depth_m: float) -> dict[str, float] | None:
-    mask = np.isfinite(gt) & (gt > 0) & (gt <= max_depth_m) & np.isfinite(pred) & (pred > 0)
+def scale_prediction(gt: np.ndarray, pred: np.ndarray,
+                     max_depth_m: float) -> tuple[np.ndarray, float] | None:
+    """The median-scaled, clamped prediction in float64, NaN where the pixel is not evaluated
+    (evaluated: 0 < gt <= max_depth and a finite prediction), and the ratio. None when no pixel
+    is evaluated or the prediction's median is not positive (as `fisheye-depth eval`)."""
+    with np.errstate(invalid="ignore"):
+        mask = np.isfinite(pred) & (gt > 0) & (gt <= max_depth_m)
     if not mask.any():
         return None
     g = gt[mask].astype(np.float64)
     p = pred[mask].astype(np.float64)
-    p = np.clip(p * (np.median(g) / np.median(p)), 1e-3, max_depth_m)
+    pred_median = float(np.median(p))
+    ratio = float(np.median(g)) / pred_median if pred_median != 0 else math.inf
+    if not (pred_median > 0 and math.isfinite(ratio)):
+        return None
+    scaled = np.full(gt.shape, np.nan)
+    scaled[mask] = np.clip(p * ratio, MIN_DEPTH_M, max_depth_m)
+    return scaled, ratio
+
+
+def errors(gt: np.ndarray, scaled: np.ndarray) -> dict[str, float]:
+    """Monodepth2's compute_errors over the pixels where `scaled` is finite."""
+    mask = np.isfinite(scaled)
+    g = gt[mask].astype(np.float64)
+    p = scaled[mask]
     thresh = np.maximum(g / p, p / g)
     return {
         "abs_rel": float(np.mean(np.abs(g - p) / g)),
@@ -56,6 +93,142 @@ def depth_metrics(gt: np.ndarray, pred: np.ndarray, max_depth_m: float) -> dict[
         "a2": float(np.mean(thresh < 1.25**2)),
         "a3": float(np.mean(thresh < 1.25**3)),
     }
+
+
+def depth_metrics(gt: np.ndarray, pred: np.ndarray, max_depth_m: float) -> dict[str, float] | None:
+    scaled = scale_prediction(gt, pred, max_depth_m)
+    return None if scaled is None else errors(gt, scaled[0])
+
+
+def class_masks(labels: np.ndarray) -> dict[str, np.ndarray]:
+    """Pixels of each surface class: room (faces 1-6 and structural boxes), furniture, body."""
+    return {
+        "room": ((labels >= 1) & (labels <= 6))
+        | ((labels >= STRUCTURE_FIRST_LABEL) & (labels < BODY_FIRST_LABEL)),
+        "furniture": (labels >= 7) & (labels < STRUCTURE_FIRST_LABEL),
+        "body": labels >= BODY_FIRST_LABEL,
+    }
+
+
+def band_masks(gt: np.ndarray) -> dict[str, np.ndarray]:
+    """Pixels of each ground-truth depth band: near < 1 m <= mid <= 3 m < far."""
+    with np.errstate(invalid="ignore"):
+        return {
+            "near": gt < NEAR_BELOW_M,
+            "mid": (gt >= NEAR_BELOW_M) & (gt <= FAR_ABOVE_M),
+            "far": gt > FAR_ABOVE_M,
+        }
+
+
+def region_abs_rel(gt: np.ndarray, scaled: np.ndarray,
+                   masks: dict[str, np.ndarray]) -> dict[str, float]:
+    """abs_rel of each region with at least MIN_REGION_PIXELS evaluated pixels."""
+    evaluated = np.isfinite(scaled)
+    out = {}
+    for name, mask in masks.items():
+        m = mask & evaluated
+        if m.sum() >= MIN_REGION_PIXELS:
+            g = gt[m].astype(np.float64)
+            out[name] = float(np.mean(np.abs(g - scaled[m]) / g))
+    return out
+
+
+def true_edges(gt: np.ndarray, labels: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Both pixels of every 4-neighbour pair that are valid, differ in label and whose true
+    depths differ by more than 10 % (|ln(gt_p / gt_q)| > ln 1.1)."""
+    log_gt = np.log(np.where(valid, gt, 1.0).astype(np.float64))
+    edges = np.zeros(gt.shape, bool)
+    for axis in (0, 1):
+        a = [slice(None), slice(None)]
+        b = [slice(None), slice(None)]
+        a[axis], b[axis] = slice(None, -1), slice(1, None)
+        a, b = tuple(a), tuple(b)
+        jump = (valid[a] & valid[b] & (labels[a] != labels[b])
+                & (np.abs(log_gt[a] - log_gt[b]) > EDGE_JUMP_LOG))
+        edges[a] |= jump
+        edges[b] |= jump
+    return edges
+
+
+def predicted_edges(scaled: np.ndarray) -> np.ndarray:
+    """Valid pixels whose log-depth central-difference magnitude m = |(gx, gy)| exceeds
+    ln(1.1) / 2 and is >= both neighbours' m along x when |gx| >= |gy|, else along y.
+    gx = ln p(x+1) - ln p(x-1) where both are valid, else 0 (also on the image border); gy
+    likewise; m = 0 outside the valid pixels."""
+    valid = np.isfinite(scaled)
+    log_p = np.log(np.where(valid, scaled, 1.0))
+    h, w = scaled.shape
+    gx = np.zeros((h, w))
+    gy = np.zeros((h, w))
+    gx[:, 1:-1] = np.where(valid[:, 2:] & valid[:, :-2], log_p[:, 2:] - log_p[:, :-2], 0.0)
+    gy[1:-1, :] = np.where(valid[2:, :] & valid[:-2, :], log_p[2:, :] - log_p[:-2, :], 0.0)
+    m = np.where(valid, np.hypot(gx, gy), 0.0)
+    padded = np.pad(m, 1)
+    left, right = padded[1:-1, :-2], padded[1:-1, 2:]
+    up, down = padded[:-2, 1:-1], padded[2:, 1:-1]
+    along_x = np.abs(gx) >= np.abs(gy)
+    maximum = np.where(along_x, (m >= left) & (m >= right), (m >= up) & (m >= down))
+    return valid & (m > EDGE_JUMP_LOG / 2) & maximum
+
+
+def distance_to(mask: np.ndarray) -> np.ndarray:
+    """Exact Euclidean distance of every pixel to the nearest pixel of `mask` (inf when empty)."""
+    if not mask.any():
+        return np.full(mask.shape, np.inf)
+    src = np.where(mask, 0, 255).astype(np.uint8)
+    return cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
+
+
+def edge_scores(gt: np.ndarray, scaled: np.ndarray, labels: np.ndarray) -> dict[str, float] | None:
+    """completeness_px, accuracy_px (NaN without a predicted edge near a true one) and recall of
+    one image; None with fewer than EDGE_MIN_TRUE_PIXELS true edge pixels."""
+    valid = np.isfinite(scaled)
+    truth = true_edges(gt, labels, valid)
+    if truth.sum() < EDGE_MIN_TRUE_PIXELS:
+        return None
+    pred = predicted_edges(scaled)
+    to_pred = distance_to(pred)[truth]
+    to_truth = distance_to(truth)[pred]
+    near = to_truth[to_truth <= EDGE_CAP_PX]
+    return {
+        "completeness_px": float(np.mean(np.minimum(to_pred, EDGE_CAP_PX))),
+        "accuracy_px": float(np.mean(near)) if near.size else float("nan"),
+        "recall": float(np.mean(to_pred <= EDGE_RECALL_PX)),
+    }
+
+
+def content_metrics(gt: np.ndarray, scaled: np.ndarray,
+                    labels: np.ndarray | None) -> dict:
+    """The per-image content scores: classes and edges need labels, bands do not."""
+    out = {"bands": region_abs_rel(gt, scaled, band_masks(gt)), "classes": {}, "edges": None}
+    if labels is not None:
+        out["classes"] = region_abs_rel(gt, scaled, class_masks(labels))
+        out["edges"] = edge_scores(gt, scaled, labels)
+    return out
+
+
+def _colour(values: np.ndarray, lo: float, hi: float, valid: np.ndarray) -> np.ndarray:
+    t = np.clip((np.where(valid, values, lo) - lo) / max(hi - lo, 1e-12), 0.0, 1.0)
+    bgr = cv2.applyColorMap(np.round(t * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
+    bgr[~valid] = 0
+    return bgr
+
+
+def picture(image: np.ndarray | None, gt: np.ndarray, scaled: np.ndarray) -> np.ndarray:
+    """frame | true inverse depth | predicted inverse depth | abs_rel error (BGR, 4W x H): the
+    two depths on one turbo scale (the 2nd..98th percentile of the true inverse depth), the
+    error on 0..0.5; pixels that are not evaluated are black."""
+    h, w = gt.shape
+    valid = np.isfinite(scaled)
+    frame = np.zeros((h, w, 3), np.uint8)
+    if image is not None and image.shape[:2] == (h, w):
+        frame = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image
+    inv_gt = np.where(valid, 1.0 / np.where(valid, gt, 1.0), np.nan)
+    inv_pred = np.where(valid, 1.0 / np.where(valid, scaled, 1.0), np.nan)
+    lo, hi = (np.percentile(inv_gt[valid], [2, 98]) if valid.any() else (0.0, 1.0))
+    error = np.where(valid, np.abs(gt - np.where(valid, scaled, 0.0)) / np.where(valid, gt, 1.0), 0)
+    return np.concatenate([frame, _colour(inv_gt, lo, hi, valid), _colour(inv_pred, lo, hi, valid),
+                           _colour(error, 0.0, PICTURE_ERROR_MAX, valid)], axis=1)
 
 
 def _plane(points: np.ndarray) -> tuple[np.ndarray, float]:
@@ -72,7 +245,7 @@ def geometry_metrics(depth: np.ndarray, gt: np.ndarray, labels: np.ndarray,
     flatness, angles = [], []
     normals_pred, normals_gt = {}, {}
     for label in np.unique(labels):
-        if label == 0:
+        if label == 0 or label >= BODY_FIRST_LABEL:
             continue
         mask = (labels == label) & np.isfinite(depth) & np.isfinite(gt) & (depth > 0)
         if mask.sum() < MIN_FACE_PIXELS:
@@ -157,45 +330,108 @@ def teacher_pseudo_depth(teacher: np.ndarray) -> np.ndarray:
     return (1.0 / disparity).astype(np.float32)
 
 
+class _Bucket:
+    """The per-image scores of a set of images."""
+
+    def __init__(self) -> None:
+        self.depth: list[dict] = []
+        self.flatness: list[float] = []
+        self.angle: list[float] = []
+        self.classes: dict[str, list[float]] = {"room": [], "furniture": [], "body": []}
+        self.bands: dict[str, list[float]] = {"near": [], "mid": [], "far": []}
+        self.edges: list[dict] = []
+
+    def add(self, metrics: dict, content: dict) -> None:
+        self.depth.append(metrics)
+        for name, value in content["classes"].items():
+            self.classes[name].append(value)
+        for name, value in content["bands"].items():
+            self.bands[name].append(value)
+        if content["edges"] is not None:
+            self.edges.append(content["edges"])
+
+
+def _mean(values: list[float]) -> float:
+    return float(np.mean(values)) if values else float("nan")
+
+
+def _summarise(buckets: list[_Bucket]) -> dict:
+    depth = [m for b in buckets for m in b.depth]
+    out = {k: float(np.mean([m[k] for m in depth])) for k in depth[0]} if depth else {}
+    flat = [f for b in buckets for f in b.flatness]
+    ang = [a for b in buckets for a in b.angle]
+    out["flatness"] = _mean(flat)
+    out["wall_floor_angle_error_deg"] = _mean(ang)
+    out["images"] = len(depth)
+
+    def regions(attr: str) -> dict:
+        names = getattr(buckets[0], attr) if buckets else {}
+        return {n: {"abs_rel": _mean(v := [x for b in buckets for x in getattr(b, attr)[n]]),
+                    "images": len(v)} for n in names}
+
+    out["classes"] = regions("classes")
+    out["bands"] = regions("bands")
+    edges = [e for b in buckets for e in b.edges]
+    accuracy = [e["accuracy_px"] for e in edges if math.isfinite(e["accuracy_px"])]
+    out["edges"] = {"completeness_px": _mean([e["completeness_px"] for e in edges]),
+                    "accuracy_px": _mean(accuracy),
+                    "recall": _mean([e["recall"] for e in edges]),
+                    "images": len(edges), "accuracy_images": len(accuracy)}
+    return out
+
+
 def evaluate(roots: list[pathlib.Path], predict, every: int, max_depth_m: float,
-             pred_out: pathlib.Path | None = None) -> dict:
-    per_condition: dict[str, dict[str, list]] = {}
+             pred_out: pathlib.Path | None = None, pictures: pathlib.Path | None = None,
+             pictures_every: int = 10) -> dict:
+    """Scores `predict(image, cam, stem, gt) -> depth` on every `every`th frame of each root;
+    `pictures` receives every `pictures_every`th evaluated image of a sequence as a PNG."""
+    per_condition: dict[str, _Bucket] = {}
+    per_sequence: dict[str, list[float]] = {}
+    skipped = 0
     for root in roots:
         cam = root / "mav0/cam0"
         camera, _ = read_sensor_yaml(cam / "sensor.yaml")
         rays, _ = camera.z_plane_rays()
         condition = _condition(root)
-        bucket = per_condition.setdefault(condition, {"depth": [], "flatness": [], "angle": []})
+        bucket = per_condition.setdefault(condition, _Bucket())
+        sequence = per_sequence.setdefault(root.name, [])
+        evaluated = 0
         for ts, name in _frames(root, every):
             stem = pathlib.Path(name).stem
             image = cv2.imread(str(cam / "data" / name), cv2.IMREAD_GRAYSCALE)
             gt = np.load(cam / "depth" / f"{stem}.npy")
-            labels = cv2.imread(str(cam / "labels" / f"{stem}.png"), cv2.IMREAD_UNCHANGED)
+            labels_path = cam / "labels" / f"{stem}.png"
+            labels = (cv2.imread(str(labels_path), cv2.IMREAD_UNCHANGED)
+                      if labels_path.is_file() else None)
             depth = predict(image, cam, stem, gt)
             depth = np.where(np.isfinite(gt), depth, np.nan).astype(np.float32)
             if pred_out is not None:
                 out_dir = pred_out / root.name / "depth"
                 out_dir.mkdir(parents=True, exist_ok=True)
                 np.save(out_dir / f"{stem}.npy", depth)
-            metrics = depth_metrics(gt, depth, max_depth_m)
-            if metrics is not None:
-                bucket["depth"].append(metrics)
-            geo = geometry_metrics(depth, gt, labels, rays)
-            bucket["flatness"].extend(geo["flatness"])
-            bucket["angle"].extend(geo["wall_floor_angle_deg"])
+            scaled = scale_prediction(gt, depth, max_depth_m)
+            if scaled is None:
+                skipped += 1
+                continue
+            metrics = errors(gt, scaled[0])
+            content = content_metrics(gt, scaled[0], labels)
+            bucket.add(metrics, content)
+            sequence.append(metrics["abs_rel"])
+            if labels is not None:
+                geo = geometry_metrics(depth, gt, labels, rays)
+                bucket.flatness.extend(geo["flatness"])
+                bucket.angle.extend(geo["wall_floor_angle_deg"])
+            if pictures is not None and evaluated % pictures_every == 0:
+                out_dir = pictures / root.name
+                out_dir.mkdir(parents=True, exist_ok=True)
+                cv2.imwrite(str(out_dir / f"{stem}.png"), picture(image, gt, scaled[0]))
+            evaluated += 1
 
-    def summarise(buckets: list[dict]) -> dict:
-        depth = [m for b in buckets for m in b["depth"]]
-        out = {k: float(np.mean([m[k] for m in depth])) for k in depth[0]} if depth else {}
-        flat = [f for b in buckets for f in b["flatness"]]
-        ang = [a for b in buckets for a in b["angle"]]
-        out["flatness"] = float(np.mean(flat)) if flat else float("nan")
-        out["wall_floor_angle_error_deg"] = float(np.mean(ang)) if ang else float("nan")
-        out["images"] = len(depth)
-        return out
-
-    result = summarise(list(per_condition.values()))
-    result["conditions"] = {c: summarise([b]) for c, b in sorted(per_condition.items())}
+    result = _summarise(list(per_condition.values()))
+    result["conditions"] = {c: _summarise([b]) for c, b in sorted(per_condition.items())}
+    result["sequences"] = {n: {"abs_rel": _mean(v), "images": len(v)}
+                           for n, v in sorted(per_sequence.items())}
+    result["skipped_images"] = skipped
     result["max_depth_m"] = max_depth_m
     return result
 
@@ -210,13 +446,24 @@ def main(argv: list[str]) -> int:
                      "in inverse depth (MiDaS's protocol), or the training pseudo-depth")
     src.add_argument("--constant", action="store_true",
                      help="score a constant depth (the floor any depth map must beat)")
+    src.add_argument("--prior", type=pathlib.Path,
+                     help="score a per-pixel prior of fisheye_distill.prior (.npy [H, W]): the "
+                     "lens's average room, blind to the scene")
     p.add_argument("--every", type=int, default=6, help="every Nth frame")
     p.add_argument("--max-depth", type=float, default=20.0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--pred-out", type=pathlib.Path, help="also write predictions here")
     p.add_argument("--json", type=pathlib.Path)
+    p.add_argument("--pictures", type=pathlib.Path,
+                   help="write DIR/<sequence>/<timestamp>.png: frame | true | predicted inverse "
+                   "depth | abs_rel error")
+    p.add_argument("--pictures-every", type=int, default=10,
+                   help="a picture of every Nth evaluated frame of a sequence")
     a = p.parse_args(argv)
-    roots = sorted({pathlib.Path(x) for pattern in a.data for x in glob.glob(pattern)})
+    roots = sorted({pathlib.Path(x) for pattern in a.data
+                    for x in glob.glob(os.path.expanduser(pattern))})
+    if not roots:
+        p.error(f"--data {a.data}: no dataset folder matches")
     if a.constant:
         def predict(image, cam, stem, gt):
             return np.ones_like(gt)
@@ -226,12 +473,20 @@ def main(argv: list[str]) -> int:
             if a.teacher == "lstsq":
                 return teacher_as_depth(teacher, gt, a.max_depth)
             return teacher_pseudo_depth(teacher)
+    elif a.prior:
+        prior = np.load(a.prior).astype(np.float32)
+
+        def predict(image, cam, stem, gt):
+            if prior.shape != gt.shape:
+                raise SystemExit(f"{a.prior}: shape {prior.shape}, the frames are {gt.shape}")
+            return prior
     else:
         student = OnnxStudent(a.model, a.threads)
 
         def predict(image, cam, stem, gt):
             return student.depth(image)
-    result = evaluate(roots, predict, a.every, a.max_depth, a.pred_out)
+    result = evaluate(roots, predict, a.every, a.max_depth, a.pred_out, a.pictures,
+                      max(a.pictures_every, 1))
     text = json.dumps(result, indent=1)
     if a.json:
         a.json.write_text(text)
