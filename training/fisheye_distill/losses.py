@@ -173,3 +173,32 @@ def distillation_weight(step: int, initial: float = 1.0, base: float = DECAY_BAS
         return initial
     lam = step // period_steps
     return initial * base ** (2 * lam)
+
+
+GRADIENT_SCALES = 4
+
+
+def gradient_matching_loss(student_disparity: torch.Tensor, teacher: torch.Tensor,
+                           scales: int = GRADIENT_SCALES) -> torch.Tensor:
+    """MiDaS's multi-scale gradient matching on the scale-and-shift normalised disparities:
+    R = norm(d_student) - norm(teacher); at each of `scales` resolutions (every 2^k-th pixel),
+    mean |dx R| + |dy R| over the pairs where the teacher is finite. L_sd compares the values,
+    which a smooth map close to the average room already matches for most pixels; this term
+    compares the differences between neighbours, so it is carried by the teacher's edges and
+    slopes: the objects."""
+    valid = torch.isfinite(teacher)
+    residual = (median_mad_normalise(student_disparity, valid)
+                - median_mad_normalise(torch.nan_to_num(teacher), valid))
+    mask = valid.to(residual.dtype)
+    total = residual.new_zeros(())
+    for k in range(scales):
+        step = 2**k
+        r = residual[:, :, ::step, ::step]
+        m = mask[:, :, ::step, ::step]
+        mx = m[:, :, :, 1:] * m[:, :, :, :-1]
+        my = m[:, :, 1:, :] * m[:, :, :-1, :]
+        gx = (r[:, :, :, 1:] - r[:, :, :, :-1]).abs() * mx
+        gy = (r[:, :, 1:, :] - r[:, :, :-1, :]).abs() * my
+        count = (mx.sum() + my.sum()).clamp_min(1.0)
+        total = total + (gx.sum() + gy.sum()) / count
+    return total / scales

@@ -30,6 +30,7 @@ from torch.nn import functional as F
 from torch.nn.parallel import DistributedDataParallel
 
 from . import losses
+from .augment import augment, unflip
 from .data import Sequence, load_sequence, snippets
 from .networks import (
     DISP_A,
@@ -67,6 +68,13 @@ class Settings:
     # Depth the untrained student starts at (the last conv's bias): a plausible room distance,
     # so that the photometric term with metric poses sees useful parallax from the first step.
     initial_depth_m: float = 2.5
+    # MiDaS's multi-scale gradient matching on the normalised disparities (0: off): the term
+    # that carries the teacher's edges (losses.gradient_matching_loss).
+    gradient_weight: float = 0.0
+    # Output scales the losses are computed at (Monodepth2: all four).
+    loss_scales: tuple[int, ...] = SCALES
+    # Vary the network's input (augment.py): exposure, gamma, noise, blur, vignetting, flips.
+    augment: bool = False
 
 
 POSE_SOURCES = ("dataset", "posenet")
@@ -121,7 +129,16 @@ class Trainer:
             for name, module in self.depth.decoder.convs.items():
                 if name.startswith("dispconv_"):
                     module.conv.bias.fill_(initial_logit(settings.initial_depth_m))
-        if init is not None:
+        if init is not None and init.suffix == ".onnx":
+            # A shipped student: BatchNorm is folded into its convs, so it stays frozen.
+            from .import_onnx import student_from_onnx
+
+            self.depth.load_state_dict(student_from_onnx(init).state_dict())
+            if not settings.freeze_bn:
+                raise FrozenBatchNormError(
+                    f"--init {init}: an ONNX student has its BatchNorm folded into the "
+                    "convolutions; train it with --freeze-bn")
+        elif init is not None:
             state = torch.load(init, map_location="cpu", weights_only=True)
             self.depth.load_state_dict(state["depth"])
             if "pose" in state:
@@ -143,6 +160,7 @@ class Trainer:
             params += list(self.pose.parameters())
         self.optimizer = torch.optim.Adam(params, lr=settings.lr)
         self.step = 0
+        self.augment_rng = torch.Generator().manual_seed(settings.seed + 7919)
 
     def train_mode(self) -> None:
         self.depth.train()
@@ -154,7 +172,12 @@ class Trainer:
     def losses(self, batch: Batch) -> dict[str, torch.Tensor]:
         s = self.settings
         h, w = batch.target.shape[2:]
-        disparities = self.depth_model(batch.target)
+        if s.augment:
+            net_input, flipped = augment(batch.target, self.augment_rng)
+            disparities = {k: unflip(v, flipped)
+                           for k, v in self.depth_model(net_input).items()}
+        else:
+            disparities = self.depth_model(batch.target)
         if s.poses == "dataset":
             if batch.poses is None:
                 raise ValueError("poses = dataset but the batch carries no poses")
@@ -167,8 +190,8 @@ class Trainer:
         teacher_depth = losses.teacher_pseudo_depth(batch.teacher)
         w_distill = losses.distillation_weight(
             self.step, s.distill_weight, period_steps=s.decay_period_steps, decay=s.decay)
-        parts = {k: batch.target.new_zeros(()) for k in ("ph", "sm", "od", "sd")}
-        for scale in SCALES:
+        parts = {k: batch.target.new_zeros(()) for k in ("ph", "sm", "od", "sd", "gm")}
+        for scale in s.loss_scales:
             sigmoid = disparities[scale]
             # Monodepth2: each scale's disparity is upsampled to the input size, so all scales
             # are judged against the full-resolution images.
@@ -188,9 +211,13 @@ class Trainer:
             if s.scale_invariant:
                 parts["sd"] = parts["sd"] + losses.scale_invariant_loss(
                     DISP_A * sigmoid_full + DISP_B, batch.teacher)
-        parts = {k: v / len(SCALES) for k, v in parts.items()}
+            if s.gradient_weight > 0:
+                parts["gm"] = parts["gm"] + losses.gradient_matching_loss(
+                    DISP_A * sigmoid_full + DISP_B, batch.teacher)
+        parts = {k: v / len(s.loss_scales) for k, v in parts.items()}
         parts["total"] = (parts["ph"] + s.smoothness_weight * parts["sm"]
-                          + w_distill * (parts["od"] + parts["sd"]))
+                          + w_distill * (parts["od"] + parts["sd"]
+                                         + s.gradient_weight * parts["gm"]))
         parts["w_distill"] = torch.tensor(w_distill)
         return parts
 
@@ -209,7 +236,8 @@ class Trainer:
         torch.save({"depth": self.depth.state_dict(), "pose": self.pose.state_dict(),
                     "optimizer": self.optimizer.state_dict(),
                     "settings": dataclasses.asdict(self.settings), "step": self.step,
-                    "sampler": sampler_state}, partial)
+                    "sampler": sampler_state, "augment_rng": self.augment_rng.get_state()},
+                   partial)
         partial.replace(path)
 
     def load(self, path: pathlib.Path):
@@ -219,6 +247,8 @@ class Trainer:
         self.pose.load_state_dict(state["pose"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.step = int(state["step"])
+        if "augment_rng" in state:
+            self.augment_rng.set_state(state["augment_rng"])
         return state.get("sampler")
 
     def predictor(self):
@@ -279,6 +309,14 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
     p.add_argument("--initial-depth", type=float, default=d.initial_depth_m)
     p.add_argument("--freeze-bn", action="store_true",
                    help="freeze BatchNorm (the paper's setting); needs --init")
+    p.add_argument("--gradient-weight", type=float, default=d.gradient_weight,
+                   help="weight of the multi-scale gradient matching against the teacher "
+                   "(decays with the other distillation terms; 0: off)")
+    p.add_argument("--loss-scales", default=",".join(str(x) for x in d.loss_scales),
+                   help="output scales the losses use, e.g. 0 or 0,1,2,3")
+    p.add_argument("--augment", action="store_true",
+                   help="vary the network's input: exposure, gamma, noise, blur, vignetting, "
+                   "flips (augment.py)")
     p.add_argument("--lr", type=float, default=d.lr)
     p.add_argument("--lr-drop-at", type=float, default=0.8,
                    help="share of the run after which the learning rate is a tenth "
@@ -292,8 +330,20 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
         static_threshold=a.static_threshold, route=a.route, scale_invariant=not a.no_sid,
         ordinal=not a.no_ord, decay=not a.no_decay, distill_weight=a.distill_weight,
         decay_period_steps=period, freeze_bn=a.freeze_bn, lr=a.lr, batch=a.batch,
-        seed=a.seed, poses=a.poses, initial_depth_m=a.initial_depth)
+        seed=a.seed, poses=a.poses, initial_depth_m=a.initial_depth,
+        gradient_weight=a.gradient_weight, augment=a.augment,
+        loss_scales=_parse_scales(a.loss_scales, p))
     return a, settings
+
+
+def _parse_scales(text: str, parser: argparse.ArgumentParser) -> tuple[int, ...]:
+    try:
+        scales = tuple(sorted({int(x) for x in text.split(",") if x.strip()}))
+    except ValueError:
+        parser.error(f"--loss-scales: expected comma-separated scales from {SCALES}, found {text!r}")
+    if not scales or any(x not in SCALES for x in scales):
+        parser.error(f"--loss-scales: expected comma-separated scales from {SCALES}, found {text!r}")
+    return scales
 
 
 def parameter_digest(module: torch.nn.Module) -> str:
@@ -387,6 +437,10 @@ def main(argv: list[str]) -> int:
                   "abs_rel": result.get("abs_rel"), "a1": result.get("a1"),
                   "wall_floor_angle_error_deg": result["wall_floor_angle_error_deg"],
                   "conditions": {c: v.get("abs_rel") for c, v in result["conditions"].items()}}
+        # The content metrics (evaluate.py): per surface class, depth band, depth edges, room.
+        for key in ("classes", "bands", "edges", "sequences"):
+            if key in result:
+                record[key] = result[key]
         curve.write(json.dumps(record) + "\n")
         curve.flush()
         print(f"step {trainer.step}: held-out abs_rel {record['abs_rel']:.4f}", flush=True)

@@ -1,0 +1,124 @@
+"""A shipped student's ONNX file back into the training network, so a new run can start from the
+weights the service runs instead of from scratch (`train --init models/student-r18-320x192.onnx`).
+
+The ONNX graph (export.build_onnx) holds BatchNorm folded into the convolutions: each conv's
+weight is `w * g / sqrt(v + eps)` and its bias `beta - m * g / sqrt(v + eps)`. Here the folded
+weight goes back into the conv and the folded bias into the BatchNorm after it, whose statistics
+are set to the identity (mean 0, variance 1 - eps, gain 1), so the network in eval mode computes
+exactly what the file computes. Its BatchNorm layers must then stay frozen (their statistics are
+not the activations' statistics any more): the trainer freezes them for an ONNX init.
+
+Only scale 0's disparity head is in the file; the heads of scales 1-3 keep their fresh
+initialisation (`train --loss-scales 0` leaves them out of the loss).
+
+  python -m fisheye_distill.import_onnx models/student-r18-320x192.onnx --out init.pt
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+import numpy as np
+import onnx
+import torch
+from onnx import numpy_helper
+
+from .networks import DepthStudent
+
+
+class StudentImportError(ValueError):
+    """The file is not a student this module can read (names the file and the tensor)."""
+
+
+def _initialisers(model: onnx.ModelProto) -> dict[str, np.ndarray]:
+    """Float32 initialisers by name; float16-stored ones (`<name>.fp16` + Cast) under `<name>`."""
+    out = {}
+    for init in model.graph.initializer:
+        array = numpy_helper.to_array(init)
+        name = init.name
+        if name.endswith(".fp16"):
+            name = name[: -len(".fp16")]
+        out[name] = array.astype(np.float32)
+    return out
+
+
+def student_from_onnx(path: pathlib.Path) -> DepthStudent:
+    """The DepthStudent whose eval-mode scale-0 output equals the file's output."""
+    try:
+        model = onnx.load(str(path))
+    except Exception as error:  # onnx raises several types for a corrupt file
+        raise StudentImportError(f"{path}: not an ONNX model ({error})") from error
+    weights = _initialisers(model)
+    student = DepthStudent()
+    state = student.state_dict()
+    eps = {name: m.eps for name, m in student.named_modules()
+           if isinstance(m, torch.nn.BatchNorm2d)}
+
+    def take(name: str, shape: torch.Size) -> torch.Tensor:
+        if name not in weights:
+            raise StudentImportError(f"{path}: no initialiser `{name}` (expected the student of "
+                               "fisheye_distill.export)")
+        array = weights[name]
+        if tuple(array.shape) != tuple(shape):
+            raise StudentImportError(f"{path}: initialiser `{name}` has shape {tuple(array.shape)}, "
+                               f"expected {tuple(shape)}")
+        return torch.from_numpy(array.copy())
+
+    new_state = {}
+    for key, tensor in state.items():
+        module, _, field = key.rpartition(".")
+        if module in eps:
+            # A BatchNorm: its conv is the sibling named conv<N> (or downsample.0 for
+            # downsample.1); the folded bias of that conv goes here.
+            conv = _conv_of_bn(module)
+            if field == "bias":
+                new_state[key] = take(f"{conv}.bias", tensor.shape)
+            elif field == "weight":
+                new_state[key] = torch.ones_like(tensor)
+            elif field == "running_mean":
+                new_state[key] = torch.zeros_like(tensor)
+            elif field == "running_var":
+                new_state[key] = torch.full_like(tensor, 1.0 - eps[module])
+            else:  # num_batches_tracked
+                new_state[key] = tensor
+        elif module.startswith("decoder.convs.dispconv_") and not module.startswith(
+                "decoder.convs.dispconv_0"):
+            new_state[key] = tensor  # not in the file: scale 0 only
+        elif module.startswith("decoder.convs."):
+            # The decoder's ConvBlock / Conv3x3 wrap their conv as `.conv`; the file names the
+            # block (decoder.convs.upconv_4_0.weight).
+            new_state[key] = take(f"{module.removesuffix('.conv')}.{field}", tensor.shape)
+        else:
+            new_state[key] = take(key, tensor.shape)
+    student.load_state_dict(new_state)
+    return student
+
+
+def _conv_of_bn(bn: str) -> str:
+    if bn.endswith("downsample.1"):
+        return bn[: -len("1")] + "0"
+    head, _, last = bn.rpartition(".")
+    if not last.startswith("bn"):
+        raise StudentImportError(f"unexpected BatchNorm name {bn}")
+    return f"{head}.conv{last[2:]}"
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("onnx", type=pathlib.Path)
+    p.add_argument("--out", type=pathlib.Path, required=True, help="checkpoint with `depth`")
+    a = p.parse_args(argv)
+    try:
+        student = student_from_onnx(a.onnx)
+    except StudentImportError as error:
+        print(error, file=sys.stderr)
+        return 2
+    torch.save({"depth": student.state_dict(), "step": 0, "from_onnx": str(a.onnx)}, a.out)
+    print(f"wrote {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
