@@ -51,6 +51,7 @@ fn synthetic_source() -> Box<dyn FrameSource> {
         room: 1,
         condition: Condition::Normal,
         supersample: false,
+        ..SynthSettings::default()
     };
     Box::new(SyntheticSource::new(
         &config.cameras[0].model,

@@ -146,6 +146,7 @@ pub fn open(
             room: seed,
             condition,
             supersample: false,
+            ..SynthSettings::default()
         };
         return Ok(Box::new(SyntheticSource::new(camera, settings, frames)));
     }

@@ -13,8 +13,8 @@ use fisheye_depth::camera::KannalaBrandt;
 use fisheye_depth::config::Config;
 use fisheye_depth::npy;
 use fisheye_depth::synth::{
-    timestamp_ns, Condition, FrameOut, SynthSettings, SyntheticRig, Teacher, TeacherDistortion,
-    FRAME_RATE_HZ,
+    timestamp_ns, Condition, FrameOut, SceneKind, SynthSettings, SyntheticRig, Teacher,
+    TeacherDistortion, FRAME_RATE_HZ,
 };
 
 use super::dataset_files::{
@@ -41,6 +41,10 @@ pub struct SynthArgs {
     pub seed: u64,
     #[arg(long, value_enum, default_value_t = Condition::Normal)]
     pub condition: Condition,
+    /// `standard` rooms, or `varied` ones: L-shaped rooms, corridors, pillars, clutter, walks
+    /// close to things, looking down, and arms and hands in front of the cameras.
+    #[arg(long, value_enum, default_value_t = SceneKind::Standard)]
+    pub scene: SceneKind,
     /// Seeds the room layout (default: the seed).
     #[arg(long)]
     pub room: Option<u64>,
@@ -72,6 +76,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
         room: args.room.unwrap_or(args.seed),
         condition: args.condition,
         supersample: args.supersample,
+        scene: args.scene,
     };
     let mav = args.out.join("mav0");
     let mut outputs = Vec::new();
@@ -87,10 +92,14 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
                 body_from_camera,
                 FRAME_RATE_HZ,
                 &format!(
-                    "synthetic fisheye camera {name} (fisheye-depth synth, room {}, seed {}, condition {})",
+                    "synthetic fisheye camera {name} (fisheye-depth synth, room {}, seed {}, condition {}{})",
                     settings.room,
                     settings.seed,
-                    settings.condition.name()
+                    settings.condition.name(),
+                    match settings.scene {
+                        SceneKind::Standard => String::new(),
+                        scene => format!(", scene {}", scene.name()),
+                    }
                 ),
             ),
         )?;
@@ -255,9 +264,14 @@ fn write_frame(
 
 fn dataset_toml(settings: &SynthSettings, args: &SynthArgs, outputs: &[OutputCamera]) -> String {
     let names: Vec<String> = outputs.iter().map(|c| format!("\"{}\"", c.name)).collect();
+    // Standard datasets stay as they always were (no `scene` key).
+    let scene = match settings.scene {
+        SceneKind::Standard => String::new(),
+        scene => format!("scene = \"{}\"\n", scene.name()),
+    };
     format!(
             "# Synthetic sequence written by `fisheye-depth synth` (see docs/dataset.md).\n\
-             condition = \"{}\"\nseed = {}\nroom = {}\nframes = {}\nframe-rate-hz = {FRAME_RATE_HZ}\n\
+             condition = \"{}\"\n{scene}seed = {}\nroom = {}\nframes = {}\nframe-rate-hz = {FRAME_RATE_HZ}\n\
              stereo = {}\nsupersample = {}\ncameras = [{}]\n\
              # teacher/ holds a stand-in teacher (relative inverse depth with per-image scale, shift\n\
              # and gamma, blurred and noisy), not a network's output.\n",

@@ -6,17 +6,20 @@
 //! Everything is seeded with a self-contained generator ([`prng`]): the same settings give the
 //! same frames, byte for byte.
 
+pub mod body;
 pub mod prng;
 pub mod render;
 pub mod scene;
 pub mod teacher;
 pub mod texture;
 pub mod trajectory;
+mod varied;
 
 use glam::DAffine3;
 
+pub use body::{Arms, BodyPart};
 pub use render::{Exposure, FrameOut, Renderer, NORMAL_EXPOSURE_US};
-pub use scene::Room;
+pub use scene::{Room, SceneKind};
 pub use teacher::{Teacher, TeacherDistortion};
 pub use trajectory::Trajectory;
 
@@ -111,6 +114,8 @@ pub struct SynthSettings {
     pub condition: Condition,
     /// Render the image with 2x2 jittered rays per pixel (anti-aliased, ~4x slower).
     pub supersample: bool,
+    /// Standard rooms, or varied ones with clutter, close walks and arms.
+    pub scene: SceneKind,
 }
 
 impl Default for SynthSettings {
@@ -120,6 +125,7 @@ impl Default for SynthSettings {
             room: 0,
             condition: Condition::Normal,
             supersample: false,
+            scene: SceneKind::Standard,
         }
     }
 }
@@ -137,18 +143,43 @@ pub struct SyntheticRig {
     settings: SynthSettings,
     room: Room,
     trajectory: Trajectory,
+    /// The arms of a varied scene.
+    arms: Option<Arms>,
+    /// This frame's body parts in the world (reused).
+    body_parts: Vec<BodyPart>,
     cameras: Vec<(Renderer, DAffine3)>,
 }
+
+/// Cameras keep at least this far from every surface in varied scenes (metres).
+pub const CAMERA_CLEARANCE_M: f64 = 0.15;
+/// The head origin keeps at least this far from every surface in varied scenes (metres).
+pub const HEAD_CLEARANCE_M: f64 = 0.25;
 
 impl SyntheticRig {
     /// A rig of `cameras` (each with its pose in the body frame) in the room of `settings.room`.
     pub fn new(cameras: &[(KannalaBrandt, DAffine3)], settings: SynthSettings) -> Self {
-        let room = Room::generate(settings.room);
-        let trajectory = Trajectory::new(&room, settings.seed);
+        let (room, trajectory) = match settings.scene {
+            SceneKind::Standard => {
+                let room = Room::generate(settings.room);
+                let trajectory = Trajectory::new(&room, settings.seed);
+                (room, trajectory)
+            }
+            SceneKind::Varied => {
+                let room = Room::generate_varied(settings.room);
+                let rig_radius = cameras
+                    .iter()
+                    .map(|(_, body_from_camera)| body_from_camera.translation.length())
+                    .fold(0.0, f64::max);
+                let clearance = HEAD_CLEARANCE_M.max(CAMERA_CLEARANCE_M + rig_radius);
+                let trajectory = Trajectory::varied(&room, settings.seed, clearance);
+                (room, trajectory)
+            }
+        };
         Self::with_room(cameras, settings, room, trajectory)
     }
 
-    /// A rig in a given room on a given trajectory (for tests and custom scenes).
+    /// A rig in a given room on a given trajectory (for tests and custom scenes); a varied
+    /// scene adds the arms of `settings.seed`.
     pub fn with_room(
         cameras: &[(KannalaBrandt, DAffine3)],
         settings: SynthSettings,
@@ -168,6 +199,8 @@ impl SyntheticRig {
             settings,
             room,
             trajectory,
+            arms: (settings.scene == SceneKind::Varied).then(|| Arms::new(settings.seed)),
+            body_parts: Vec::with_capacity(body::MAX_BODY_PARTS),
             cameras,
         }
     }
@@ -180,6 +213,9 @@ impl SyntheticRig {
     }
     pub fn trajectory(&self) -> &Trajectory {
         &self.trajectory
+    }
+    pub fn arms(&self) -> Option<&Arms> {
+        self.arms.as_ref()
     }
     pub fn camera_count(&self) -> usize {
         self.cameras.len()
@@ -215,10 +251,19 @@ impl SyntheticRig {
                 })?;
         let world_from_camera = world_from_body * *body_from_camera;
         let condition = self.settings.condition;
+        self.body_parts.clear();
+        if let Some(arms) = &self.arms {
+            arms.parts_at(
+                timestamp_ns(frame) as f64 * 1e-9,
+                &world_from_body,
+                &mut self.body_parts,
+            );
+        }
         // Each camera and frame has its own noise stream.
         let stream = frame.wrapping_mul(16).wrapping_add(camera as u64);
-        renderer.render(
+        renderer.render_with_bodies(
             &self.room,
+            &self.body_parts,
             &world_from_camera,
             condition,
             (self.settings.seed, stream),

@@ -3,11 +3,15 @@
 //! a 2x2 jittered set of rays per pixel (supersampling), then exposed under a [`Condition`].
 //!
 //! Speed: rays are grouped in 16x16 tiles, each bounded by a cone; per frame every tile keeps
-//! only the boxes whose bounding sphere meets its cone, so a ray is tested against a handful of
-//! boxes instead of all of them.
+//! only the boxes (and body parts) whose bounding sphere meets its cone, so a ray is tested
+//! against a handful of them instead of all.
+//!
+//! Besides the room's boxes a frame may hold curved body parts (capsules, [`BodyPart`]): they
+//! are culled like the boxes, hit exactly and shaded with their true normal.
 
 use glam::{DAffine3, DVec2, DVec3};
 
+use super::body::{BodyPart, MAX_BODY_PARTS};
 use super::prng::SplitMix64;
 use super::scene::{face_uv, Material, Room, ROOM_FIRST_LABEL};
 use super::texture;
@@ -108,7 +112,8 @@ pub struct Renderer {
     candidates: Vec<Candidate>,
     /// Bounding spheres of the boxes for culling, several per elongated box.
     spheres: Vec<CullSphere>,
-    /// Distance from the camera to the nearest point of each box this frame.
+    /// Distance from the camera to the nearest point of each box, then of each body part, this
+    /// frame.
     box_nearest_m: Vec<f64>,
     tile_offsets: Vec<usize>,
     radiance: Vec<f32>,
@@ -131,6 +136,7 @@ struct LampGroup {
 
 #[derive(Clone, Copy)]
 struct Candidate {
+    /// Index of a box, or of a body part plus the number of boxes.
     box_index: u16,
     /// No point of the box is closer to the camera than this (metres).
     nearest_m: f64,
@@ -157,7 +163,8 @@ const CULL_PIECE_ASPECT: f64 = 2.0;
 struct Hit {
     distance: f64,
     label: u16,
-    /// Index of the box hit, `usize::MAX` for the room shell.
+    /// Index of the box hit, `usize::MAX` for the room shell, the number of boxes plus the body
+    /// part's index for a body part.
     box_index: usize,
     axis: usize,
     /// 0 for the face at the box's (or room's) minimum along `axis`, 1 at its maximum.
@@ -241,6 +248,20 @@ impl Renderer {
         noise_stream: (u64, u64),
         out: FrameOut<'_>,
     ) -> Result<(), SynthError> {
+        self.render_with_bodies(room, &[], world_from_camera, condition, noise_stream, out)
+    }
+
+    /// Like [`Renderer::render`], with the body parts `bodies` (in the world frame, at most
+    /// [`MAX_BODY_PARTS`] for an allocation-free frame) in the room too.
+    pub fn render_with_bodies(
+        &mut self,
+        room: &Room,
+        bodies: &[BodyPart],
+        world_from_camera: &DAffine3,
+        condition: Condition,
+        noise_stream: (u64, u64),
+        out: FrameOut<'_>,
+    ) -> Result<(), SynthError> {
         let pixel_count = self.width * self.height;
         check_len("image", out.image.len(), pixel_count)?;
         if let Some(depth) = &out.depth_m {
@@ -249,7 +270,7 @@ impl Renderer {
         if let Some(labels) = &out.labels {
             check_len("labels", labels.len(), pixel_count)?;
         }
-        self.cull(room, world_from_camera);
+        self.cull(room, bodies, world_from_camera);
         self.lamp_groups.clear();
         for lamps in room.lamps.chunks(4) {
             let mut group = LampGroup::default();
@@ -293,7 +314,7 @@ impl Renderer {
                         continue;
                     }
                     let direction = rotation * ray;
-                    let hit = cast(room, candidates, origin, direction);
+                    let hit = cast(room, bodies, candidates, origin, direction);
                     if let Some(depth) = depth_m.as_deref_mut() {
                         depth[index] = if depth_valid {
                             (hit.distance * ray.z) as f32
@@ -305,15 +326,15 @@ impl Renderer {
                         labels[index] = if depth_valid { hit.label } else { 0 };
                     }
                     *radiance = if self.sub_rays.is_empty() {
-                        shade(room, lamps, &hit, origin, direction, textured)
+                        shade(room, bodies, lamps, &hit, origin, direction, textured)
                     } else {
                         let mut sum = 0.0;
                         for sub in &self.sub_rays[index * 4..index * 4 + 4] {
                             let sub =
                                 DVec3::new(f64::from(sub[0]), f64::from(sub[1]), f64::from(sub[2]));
                             let direction = rotation * sub;
-                            let hit = cast(room, candidates, origin, direction);
-                            sum += shade(room, lamps, &hit, origin, direction, textured);
+                            let hit = cast(room, bodies, candidates, origin, direction);
+                            sum += shade(room, bodies, lamps, &hit, origin, direction, textured);
                         }
                         sum * 0.25
                     };
@@ -326,10 +347,14 @@ impl Renderer {
 
     /// Keeps, per tile, the boxes one of whose bounding spheres meets the tile's cone of rays,
     /// nearest first.
-    fn cull(&mut self, room: &Room, world_from_camera: &DAffine3) {
+    fn cull(&mut self, room: &Room, bodies: &[BodyPart], world_from_camera: &DAffine3) {
         let origin = world_from_camera.translation;
         self.spheres.clear();
         self.box_nearest_m.clear();
+        // Room for the body parts of any later frame, so that they never make it allocate.
+        self.spheres.reserve(room.boxes.len() * 4 + MAX_BODY_PARTS);
+        self.box_nearest_m
+            .reserve(room.boxes.len() + MAX_BODY_PARTS);
         for (index, scene_box) in room.boxes.iter().enumerate() {
             let extent = scene_box.max - scene_box.min;
             let axis = if extent.x >= extent.y && extent.x >= extent.z {
@@ -371,7 +396,32 @@ impl Renderer {
             let closest = origin.clamp(scene_box.min, scene_box.max);
             self.box_nearest_m.push((closest - origin).length());
         }
+        for (index, part) in bodies.iter().enumerate() {
+            let (centre, radius) = part.bounding_sphere();
+            let to_centre = centre - origin;
+            let distance_sq = to_centre.length_squared();
+            let distance = distance_sq.sqrt();
+            let contains_camera = distance_sq <= radius * radius;
+            let sin_radius = if contains_camera {
+                1.0
+            } else {
+                radius / distance
+            };
+            self.spheres.push(CullSphere {
+                to_centre,
+                distance,
+                sin_radius,
+                cos_radius: (1.0 - sin_radius * sin_radius).sqrt(),
+                contains_camera,
+                box_index: (room.boxes.len() + index) as u16,
+            });
+            self.box_nearest_m
+                .push(part.signed_distance(origin).max(0.0));
+        }
         self.candidates.clear();
+        if !bodies.is_empty() {
+            self.candidates.reserve(self.tiles.len() * MAX_BODY_PARTS);
+        }
         self.tile_offsets.clear();
         self.tile_offsets.push(0);
         for tile in &self.tiles {
@@ -555,7 +605,13 @@ fn greater(a: f64, b: f64) -> f64 {
 
 /// The nearest surface along a ray from inside the room.
 #[inline]
-fn cast(room: &Room, candidates: &[Candidate], origin: DVec3, direction: DVec3) -> Hit {
+fn cast(
+    room: &Room,
+    bodies: &[BodyPart],
+    candidates: &[Candidate],
+    origin: DVec3,
+    direction: DVec3,
+) -> Hit {
     let mut best = Hit {
         distance: f64::INFINITY,
         label: 0,
@@ -600,7 +656,21 @@ fn cast(room: &Room, candidates: &[Candidate], origin: DVec3, direction: DVec3) 
             break;
         }
         let index = candidate.box_index;
-        let scene_box = &room.boxes[usize::from(index)];
+        let Some(scene_box) = room.boxes.get(usize::from(index)) else {
+            let part = &bodies[usize::from(index) - room.boxes.len()];
+            if let Some(distance) = part.intersect(origin, direction) {
+                if distance > MIN_HIT_DISTANCE_M && distance < best.distance {
+                    best = Hit {
+                        distance,
+                        label: part.label,
+                        box_index: usize::from(index),
+                        axis: 0,
+                        side: 0,
+                    };
+                }
+            }
+            continue;
+        };
         let t_min = (scene_box.min - origin) * inverse;
         let t_max = (scene_box.max - origin) * inverse;
         let near = DVec3::new(
@@ -645,6 +715,7 @@ fn cast(room: &Room, candidates: &[Candidate], origin: DVec3, direction: DVec3) 
 /// square falloff and Lambert's cosine); emissive surfaces give their own radiance.
 fn shade(
     room: &Room,
+    bodies: &[BodyPart],
     lamps: &[LampGroup],
     hit: &Hit,
     origin: DVec3,
@@ -655,6 +726,10 @@ fn shade(
         return 0.0;
     }
     let point = origin + direction * hit.distance;
+    if hit.box_index != usize::MAX && hit.box_index >= room.boxes.len() {
+        let part = &bodies[hit.box_index - room.boxes.len()];
+        return shade_curved(part, lamps, point, textured);
+    }
     let (material, normal_sign) = if hit.box_index == usize::MAX {
         // Room faces look inwards.
         (
@@ -709,6 +784,41 @@ fn shade(
             *contribution = group.power[slot] * facing / (distance_sq * distance_sq.sqrt());
         }
         irradiance += contribution[0] + contribution[1] + contribution[2] + contribution[3];
+    }
+    albedo * irradiance
+}
+
+/// Shading of a curved body part with its true normal: the same ambient, softened
+/// inverse-square falloff and Lambert's cosine as the boxes; a skin tone with mild
+/// low-frequency blotches fixed to the part.
+fn shade_curved(part: &BodyPart, lamps: &[LampGroup], point: DVec3, textured: bool) -> f32 {
+    let normal = part.normal(point);
+    let albedo = if textured {
+        let local = point - part.a;
+        let along = local.dot(part.u.cross(part.v));
+        let uv = DVec2::new(
+            local.dot(part.u) * 7.0 + along * 3.0,
+            local.dot(part.v) * 7.0 + along * 5.0,
+        );
+        part.albedo
+            * (0.86
+                + 0.2 * texture::value_noise(41, uv)
+                + 0.06 * texture::value_noise(42, uv * 6.0))
+    } else {
+        part.albedo
+    };
+    let (px, py, pz) = (point.x as f32, point.y as f32, point.z as f32);
+    let (nx, ny, nz) = (normal.x as f32, normal.y as f32, normal.z as f32);
+    let softening_sq = (LAMP_SOFTENING_M * LAMP_SOFTENING_M) as f32;
+    let mut irradiance = AMBIENT;
+    for group in lamps {
+        for slot in 0..4 {
+            let (dx, dy, dz) = (group.x[slot] - px, group.y[slot] - py, group.z[slot] - pz);
+            // The lamp's offset along the normal (distance times the cosine).
+            let facing = (dx * nx + dy * ny + dz * nz).max(0.0);
+            let distance_sq = dx * dx + dy * dy + dz * dz + softening_sq;
+            irradiance += group.power[slot] * facing / (distance_sq * distance_sq.sqrt());
+        }
     }
     albedo * irradiance
 }
@@ -775,7 +885,7 @@ mod tests {
         let room = Room::generate(0);
         let pose = Trajectory::new(&room, 0).world_from_body(0.0);
         let mut renderer = Renderer::new(&camera, false);
-        renderer.cull(&room, &pose);
+        renderer.cull(&room, &[], &pose);
         let mean = renderer.candidates.len() as f64 / renderer.tiles.len() as f64;
         assert!(mean < room.boxes.len() as f64 * 0.5, "{mean}");
     }

@@ -10,8 +10,37 @@ use super::prng::SplitMix64;
 
 /// Label of the first room face; room faces are `1..=6` (0 means "no surface").
 pub const ROOM_FIRST_LABEL: u16 = 1;
+/// Label of the first furniture face (six per box, up to [`STRUCTURE_FIRST_LABEL`]).
+pub const FURNITURE_FIRST_LABEL: u16 = ROOM_FIRST_LABEL + 6;
+/// Label of the first face of the structural boxes of varied scenes (the partitions that make
+/// L-shaped rooms, pillars): six per box, planar like the room's faces.
+pub const STRUCTURE_FIRST_LABEL: u16 = 40_000;
+/// Label of the first body part (arms, hands) of varied scenes: one label per capsule or
+/// sphere. Labels from here on are curved, NOT planar: plane fits must skip them.
+pub const BODY_FIRST_LABEL: u16 = 60_000;
+
+/// What a synthetic sequence shows: `synth --scene` and [`super::SynthSettings::scene`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, clap::ValueEnum)]
+pub enum SceneKind {
+    /// One furnished box room, the walk in its free middle (the original scenes).
+    #[default]
+    Standard,
+    /// L-shaped rooms, corridors, pillars, free-standing clutter, walks close to things,
+    /// looking down, and arms and hands in front of the cameras (docs/dataset.md).
+    Varied,
+}
+
+impl SceneKind {
+    /// The name used on the command line and in dataset files.
+    pub fn name(self) -> &'static str {
+        match self {
+            SceneKind::Standard => "standard",
+            SceneKind::Varied => "varied",
+        }
+    }
+}
 /// Floor lamps per room at most (each is a light every pixel's shading sums).
-const MAX_FLOOR_LAMPS: usize = 2;
+pub(super) const MAX_FLOOR_LAMPS: usize = 2;
 /// Distance from the walls within which furniture stands; the walk stays clear of it.
 pub const FURNITURE_BAND_M: f64 = 1.0;
 
@@ -145,7 +174,7 @@ impl Room {
         );
         let mut builder = Builder {
             boxes: Vec::new(),
-            next_label: ROOM_FIRST_LABEL + 6,
+            next_label: FURNITURE_FIRST_LABEL,
             size,
         };
         let mut decals = Vec::new();
@@ -243,7 +272,7 @@ impl Room {
 
 /// One to three pictures on a wall above the furniture; the first picture of the room is a
 /// checkerboard.
-fn add_pictures(
+pub(super) fn add_pictures(
     wall: usize,
     size: DVec3,
     rng: &mut SplitMix64,
@@ -278,7 +307,7 @@ fn add_pictures(
 
 /// The stretch of a wall along which furniture may stand; walls 2 and 3 leave the corners to
 /// walls 0 and 1, so furniture of neighbouring walls never overlaps.
-fn along_range(wall: usize, size: DVec3) -> (f64, f64) {
+pub(super) fn along_range(wall: usize, size: DVec3) -> (f64, f64) {
     if wall < 2 {
         (0.05, size.y - 0.05)
     } else {
@@ -286,14 +315,14 @@ fn along_range(wall: usize, size: DVec3) -> (f64, f64) {
     }
 }
 
-struct Builder {
-    boxes: Vec<SceneBox>,
-    next_label: u16,
-    size: DVec3,
+pub(super) struct Builder {
+    pub(super) boxes: Vec<SceneBox>,
+    pub(super) next_label: u16,
+    pub(super) size: DVec3,
 }
 
 impl Builder {
-    fn push(&mut self, min: DVec3, max: DVec3, material: Material) {
+    pub(super) fn push(&mut self, min: DVec3, max: DVec3, material: Material) {
         self.boxes.push(SceneBox {
             min,
             max,
@@ -304,7 +333,7 @@ impl Builder {
     }
 
     /// A box given in wall coordinates: `along` the wall, `out` from it, `z` up.
-    fn push_wall(
+    pub(super) fn push_wall(
         &mut self,
         wall: usize,
         along: (f64, f64),
@@ -333,7 +362,7 @@ impl Builder {
         self.push(lo, hi, material);
     }
 
-    fn door(&mut self, wall: usize, along: f64) {
+    pub(super) fn door(&mut self, wall: usize, along: f64) {
         let wood = Material::Wood {
             albedo: 0.45,
             rings_per_m: 9.0,
@@ -348,7 +377,7 @@ impl Builder {
         );
     }
 
-    fn table(&mut self, wall: usize, along: f64, width: f64, rng: &mut SplitMix64) {
+    pub(super) fn table(&mut self, wall: usize, along: f64, width: f64, rng: &mut SplitMix64) {
         let depth = rng.range(0.5, 0.85);
         let height = rng.range(0.7, 0.78);
         let wood = Material::Wood {
@@ -396,7 +425,7 @@ impl Builder {
         }
     }
 
-    fn shelf(&mut self, wall: usize, along: f64, width: f64, rng: &mut SplitMix64) {
+    pub(super) fn shelf(&mut self, wall: usize, along: f64, width: f64, rng: &mut SplitMix64) {
         let depth = rng.range(0.3, 0.45);
         let height = rng.range(1.4, 2.1).min(self.size.z - 0.2);
         let wood = Material::Wood {
@@ -451,7 +480,7 @@ impl Builder {
         }
     }
 
-    fn box_stack(&mut self, wall: usize, along: f64, width: f64, rng: &mut SplitMix64) {
+    pub(super) fn box_stack(&mut self, wall: usize, along: f64, width: f64, rng: &mut SplitMix64) {
         let mut z = 0.0;
         let levels = 1 + rng.below(3);
         let mut w = width.min(0.7);
@@ -473,7 +502,7 @@ impl Builder {
     }
 
     /// A floor lamp; returns the position of its light.
-    fn floor_lamp(&mut self, wall: usize, along: f64) -> DVec3 {
+    pub(super) fn floor_lamp(&mut self, wall: usize, along: f64) -> DVec3 {
         let centre_out = 0.3;
         self.push_wall(
             wall,

@@ -11,6 +11,8 @@ use super::scene::Room;
 
 /// Eye height of a standing person (metres).
 pub const EYE_HEIGHT_M: f64 = 1.6;
+/// Frames (30 Hz, 10 minutes) at which [`Trajectory::varied`] checks the head's clearance.
+pub const CLEARANCE_CHECKED_FRAMES: u64 = 18_000;
 /// The bound on |yaw rate| the trajectory is built to respect.
 pub const MAX_YAW_RATE_RAD_S: f64 = 60.0 * std::f64::consts::PI / 180.0;
 
@@ -49,6 +51,9 @@ pub struct Trajectory {
     yaw: [Wave; 2],
     pitch0: f64,
     pitch: [Wave; 2],
+    /// Looking down at desks and the floor now and then (varied scenes; amplitude 0 otherwise):
+    /// `amplitude * max(0, sin)^3` added to the pitch.
+    look_down: Wave,
     roll: Wave,
 }
 
@@ -110,7 +115,105 @@ impl Trajectory {
                 Wave::random(&mut rng, (0.05, 0.05), (0.3, 0.5)),
             ],
             roll: Wave::random(&mut rng, (0.04, 0.04), (0.05, 0.15)),
+            look_down: Wave {
+                amplitude: 0.0,
+                angular_frequency: 0.0,
+                phase: 0.0,
+            },
         }
+    }
+
+    /// A trajectory of a varied scene: walks over the room's whole walk rectangle (so the head
+    /// passes close to the furniture, the clutter and the walls), looks further down and up,
+    /// and keeps the head origin at least `clearance_m` from every surface at every frame of
+    /// the first [`CLEARANCE_CHECKED_FRAMES`]: a walk that comes closer is shrunk towards the
+    /// walk centre and checked again (a bounded, deterministic number of times; the last try
+    /// stands still at the centre).
+    pub fn varied(room: &Room, seed: u64, clearance_m: f64) -> Self {
+        const TRIES: u32 = 24;
+        let mut rng = SplitMix64::for_stream(seed, 4);
+        let ax = room.walk_semi_axes.x * 0.97;
+        let ay = room.walk_semi_axes.y * 0.97;
+        let walk_x = [
+            Wave::random(&mut rng, (0.65 * ax, 0.65 * ax), (0.03, 0.06)),
+            Wave::random(&mut rng, (0.35 * ax, 0.35 * ax), (0.08, 0.14)),
+        ];
+        let walk_y = [
+            Wave::random(&mut rng, (0.65 * ay, 0.65 * ay), (0.03, 0.06)),
+            Wave::random(&mut rng, (0.35 * ay, 0.35 * ay), (0.08, 0.14)),
+        ];
+        let bob = Wave::random(&mut rng, (0.015, 0.015), (1.6, 2.0));
+        let yaw_drift_rad_s = rng.range(-0.25, 0.25);
+        let mut yaw = [
+            Wave::random(&mut rng, (0.8, 1.6), (0.06, 0.12)),
+            Wave::random(&mut rng, (0.15, 0.35), (0.25, 0.45)),
+        ];
+        let budget = MAX_YAW_RATE_RAD_S - yaw_drift_rad_s.abs();
+        let yaw_rate = yaw[0].max_rate() + yaw[1].max_rate();
+        if yaw_rate > budget {
+            for wave in &mut yaw {
+                wave.amplitude *= budget / yaw_rate;
+            }
+        }
+        let mut trajectory = Self {
+            centre: DVec3::new(
+                room.walk_centre.x,
+                room.walk_centre.y,
+                EYE_HEIGHT_M + rng.range(-0.1, 0.06),
+            ),
+            walk_x,
+            walk_y,
+            bob,
+            yaw0: rng.range(0.0, TAU),
+            yaw_drift_rad_s,
+            yaw,
+            // Positive pitch looks down: at most about 0.15 + 0.25 + 0.05 + 0.5 rad = 54 deg.
+            pitch0: rng.range(-0.05, 0.15),
+            pitch: [
+                Wave::random(&mut rng, (0.1, 0.25), (0.05, 0.12)),
+                Wave::random(&mut rng, (0.05, 0.05), (0.3, 0.5)),
+            ],
+            roll: Wave::random(&mut rng, (0.04, 0.06), (0.05, 0.15)),
+            look_down: Wave::random(&mut rng, (0.25, 0.5), (0.03, 0.07)),
+        };
+        for attempt in 1..=TRIES {
+            if trajectory.clear_of(room, clearance_m) {
+                break;
+            }
+            let scale = if attempt == TRIES {
+                0.0
+            } else {
+                0.88_f64.powi(attempt as i32)
+            };
+            for (wave, full) in trajectory
+                .walk_x
+                .iter_mut()
+                .zip(walk_x)
+                .chain(trajectory.walk_y.iter_mut().zip(walk_y))
+            {
+                wave.amplitude = full.amplitude * scale;
+            }
+        }
+        trajectory
+    }
+
+    /// Whether the head origin keeps `clearance_m` from every surface of `room` at the frames
+    /// the clearance check covers.
+    pub fn clear_of(&self, room: &Room, clearance_m: f64) -> bool {
+        (0..CLEARANCE_CHECKED_FRAMES).all(|frame| {
+            let time_s = super::timestamp_ns(frame) as f64 * 1e-9;
+            room.clearance(self.position(time_s)) >= clearance_m
+        })
+    }
+
+    /// Position of the head origin at `time_s`.
+    pub fn position(&self, time_s: f64) -> DVec3 {
+        self.centre
+            + DVec3::new(
+                self.walk_x[0].at(time_s) + self.walk_x[1].at(time_s),
+                self.walk_y[0].at(time_s) + self.walk_y[1].at(time_s),
+                self.bob.at(time_s),
+            )
     }
 
     /// Yaw rate bound of this trajectory (rad/s).
@@ -120,17 +223,18 @@ impl Trajectory {
 
     /// Pose of the head (body frame: x right, y down, z forward) in the world at `time_s`.
     pub fn world_from_body(&self, time_s: f64) -> DAffine3 {
-        let position = self.centre
-            + DVec3::new(
-                self.walk_x[0].at(time_s) + self.walk_x[1].at(time_s),
-                self.walk_y[0].at(time_s) + self.walk_y[1].at(time_s),
-                self.bob.at(time_s),
-            );
+        let position = self.position(time_s);
         let yaw = self.yaw0
             + self.yaw_drift_rad_s * time_s
             + self.yaw[0].at(time_s)
             + self.yaw[1].at(time_s);
-        let pitch = self.pitch0 + self.pitch[0].at(time_s) + self.pitch[1].at(time_s);
+        let mut pitch = self.pitch0 + self.pitch[0].at(time_s) + self.pitch[1].at(time_s);
+        if self.look_down.amplitude > 0.0 {
+            let wave = (self.look_down.angular_frequency * time_s + self.look_down.phase)
+                .sin()
+                .max(0.0);
+            pitch += self.look_down.amplitude * wave * wave * wave;
+        }
         let roll = self.roll.at(time_s);
         DAffine3::from_mat3_translation(look_rotation(yaw, pitch, roll), position)
     }

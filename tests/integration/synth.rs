@@ -10,9 +10,9 @@ use fisheye_depth::camera::{KannalaBrandt, KannalaBrandtParams, RayTable};
 use fisheye_depth::capture::synthetic::SyntheticSource;
 use fisheye_depth::config::Config;
 use fisheye_depth::npy::{self, NpyError};
-use fisheye_depth::synth::scene::ROOM_FIRST_LABEL;
+use fisheye_depth::synth::scene::{BODY_FIRST_LABEL, ROOM_FIRST_LABEL, STRUCTURE_FIRST_LABEL};
 use fisheye_depth::synth::trajectory::look_rotation;
-use fisheye_depth::synth::{Condition, FrameOut, Renderer, Room, SynthSettings};
+use fisheye_depth::synth::{Condition, FrameOut, Renderer, Room, SceneKind, SynthSettings};
 
 fn default_camera() -> KannalaBrandt {
     Config::synthetic_default().cameras[0].model
@@ -171,6 +171,7 @@ fn the_same_seed_gives_the_same_bytes_and_another_seed_differs() {
             room: 2,
             condition,
             supersample: condition == Condition::Normal,
+            ..SynthSettings::default()
         };
         let (image, depth) = frame_bytes(settings);
         let (again_image, again_depth) = frame_bytes(settings);
@@ -273,6 +274,90 @@ fn the_synth_command_writes_a_complete_stereo_sequence() {
     assert_eq!(dataset["condition"].as_str(), Some("low-light"));
     assert_eq!(dataset["frames"].as_integer(), Some(2));
     assert_eq!(dataset["room"].as_integer(), Some(3));
+}
+
+/// A varied sequence: hands in front of the camera in some frames (exact, positive depth, labels
+/// from BODY_FIRST_LABEL), structural boxes somewhere, the camera never close to a surface, and
+/// every planar label still planar.
+#[test]
+fn varied_scenes_show_hands_and_structure_with_exact_depth() {
+    let camera = default_camera();
+    let table = RayTable::new(&camera);
+    let pixel_count = camera.width() as usize * camera.height() as usize;
+    let (mut image, mut depth, mut labels) = (
+        vec![0; pixel_count],
+        vec![0.0; pixel_count],
+        vec![0; pixel_count],
+    );
+    let (mut frames_with_hands, mut hand_pixels_near, mut structure_pixels) = (0, 0, 0);
+    let mut frames = 0;
+    // Rooms 0..6 hold L-shapes and pillars (the structure's labels); every 10th frame of 20 s.
+    for seed in 0..6 {
+        let settings = SynthSettings {
+            seed,
+            room: seed,
+            scene: SceneKind::Varied,
+            ..SynthSettings::default()
+        };
+        let mut source = SyntheticSource::new(&camera, settings, Some(600));
+        let room = source.rig().room().clone();
+        let mut frame = 0;
+        while let Some(truth) = source
+            .next_with_truth(&mut image, Some(&mut depth), Some(&mut labels))
+            .expect("frame")
+        {
+            frame += 1;
+            if frame % 10 != 1 {
+                continue;
+            }
+            frames += 1;
+            assert!(
+                room.clearance(truth.world_from_camera.translation) >= 0.15,
+                "seed {seed} frame {frame}: the camera is too close to a surface"
+            );
+            let mut hands = false;
+            let mut regions: std::collections::HashMap<u16, Vec<DVec3>> =
+                std::collections::HashMap::new();
+            for index in 0..pixel_count {
+                let label = labels[index];
+                let z = depth[index];
+                if label == 0 {
+                    assert!(z.is_nan());
+                    continue;
+                }
+                assert!(z.is_finite() && z > 0.0, "label {label}: depth {z}");
+                if label >= BODY_FIRST_LABEL {
+                    hands = true;
+                    if (0.2..=0.8).contains(&z) {
+                        hand_pixels_near += 1;
+                    }
+                } else {
+                    if label >= STRUCTURE_FIRST_LABEL {
+                        structure_pixels += 1;
+                    }
+                    if frame % 100 == 1 {
+                        let ray = table.z_plane_rays()[index];
+                        let ray =
+                            DVec3::new(f64::from(ray[0]), f64::from(ray[1]), f64::from(ray[2]));
+                        regions.entry(label).or_default().push(ray * f64::from(z));
+                    }
+                }
+            }
+            frames_with_hands += usize::from(hands);
+            for (label, points) in &regions {
+                if points.len() >= 50 {
+                    let residual = plane_residual(points);
+                    assert!(residual < 1e-5, "label {label}: residual {residual:e}");
+                }
+            }
+        }
+    }
+    assert!(
+        frames_with_hands * 10 > frames,
+        "hands in {frames_with_hands} of {frames} frames"
+    );
+    assert!(hand_pixels_near > 1000, "{hand_pixels_near}");
+    assert!(structure_pixels > 1000, "{structure_pixels}");
 }
 
 #[test]
