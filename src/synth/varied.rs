@@ -151,11 +151,16 @@ impl Room {
 
         // Wall furniture, as in the standard rooms; an item that would stand in the structure
         // is left out.
-        let door_wall = (bare_wall + 1 + rng.below(3) as usize) % 4;
-        let door_along = {
-            let (start, end) = along_range(door_wall, size);
-            rng.range(start + 0.2, (end - 1.1).max(start + 0.3))
+        // A corridor's door is on one of its long walls.
+        let door_wall = if !corridor {
+            (bare_wall + 1 + rng.below(3) as usize) % 4
+        } else if size.x > size.y {
+            2 + rng.below(2) as usize
+        } else {
+            rng.below(2) as usize
         };
+        let (door_start, door_end) = along_range(door_wall, size);
+        let door_along = rng.range(door_start + 0.2, (door_end - 1.1).max(door_start + 0.3));
         let mut lamps = Vec::new();
         let mut decals = Vec::new();
         let blocked = |boxes: &[SceneBox], structure: &[SceneBox]| {
@@ -169,7 +174,7 @@ impl Room {
         };
         let start = builder.boxes.len();
         open_door(&mut builder, door_wall, door_along);
-        if blocked(&builder.boxes[start..], &structure) {
+        if door_along + 1.0 > door_end || blocked(&builder.boxes[start..], &structure) {
             builder.boxes.truncate(start);
             builder.next_label = FURNITURE_FIRST_LABEL;
         }
@@ -515,11 +520,11 @@ mod tests {
             labels.sort_unstable();
             labels.dedup();
             assert_eq!(labels.len(), room.boxes.len(), "{seed}: labels repeat");
-            // The walk's centre is free.
+            // The walk's centre is free (the last try of a walk stands there).
+            let centre_clearance = room.clearance(room.walk_centre.extend(1.6));
             assert!(
-                room.clearance(room.walk_centre.extend(1.6)) > 0.4,
-                "{seed}: {}",
-                room.clearance(room.walk_centre.extend(1.6))
+                centre_clearance > crate::synth::HEAD_CLEARANCE_M + 0.05,
+                "{seed}: {centre_clearance}"
             );
         }
         assert!(corridors >= 4, "{corridors}");
