@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context as _};
 use clap::Args;
+use fisheye_depth::eval::content::RegionSummary;
 use fisheye_depth::eval::{self, EvalReport, EvalSettings, EvalSummary, SequencePair};
 
 #[derive(Debug, Args)]
@@ -29,6 +30,18 @@ pub struct EvalArgs {
     /// A labelled surface enters the geometry scores with at least this many evaluated pixels.
     #[arg(long, default_value_t = EvalSettings::default().min_surface_pixels)]
     pub min_surface_pixels: usize,
+    /// A surface class or depth band enters an image's scores with at least this many pixels.
+    #[arg(long, default_value_t = EvalSettings::default().min_region_pixels)]
+    pub min_region_pixels: usize,
+    /// An image enters the depth-edge scores with at least this many true edge pixels.
+    #[arg(long, default_value_t = EvalSettings::default().min_edge_pixels)]
+    pub min_edge_pixels: usize,
+    /// Write DIR/<sequence>/<timestamp_ns>.png: frame | true | predicted inverse depth | abs_rel.
+    #[arg(long, value_name = "DIR")]
+    pub pictures: Option<PathBuf>,
+    /// A picture of every Nth evaluated image of each sequence (N >= 1).
+    #[arg(long, value_name = "N", default_value_t = EvalSettings::default().pictures_every)]
+    pub pictures_every: usize,
 }
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
@@ -52,6 +65,10 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
         max_depth_m: args.max_depth,
         min_surface_pixels: args.min_surface_pixels,
         camera: args.camera.clone(),
+        min_region_pixels: args.min_region_pixels,
+        min_edge_pixels: args.min_edge_pixels,
+        pictures: args.pictures.clone(),
+        pictures_every: args.pictures_every,
     };
     let report = eval::evaluate(&pairs, &settings).context("evaluation failed")?;
     print!("{}", table(&report));
@@ -105,6 +122,7 @@ fn table(report: &EvalReport) -> String {
     for (name, summary) in &report.conditions {
         row(name, summary);
     }
+    content_block(&mut text, report);
     let _ = writeln!(
         text,
         "scaling ratios | median {:.3} | std {:.3}   (max depth {} m; {} skipped, {} ground-truth frames without prediction)",
@@ -115,4 +133,61 @@ fn table(report: &EvalReport) -> String {
         report.unpaired_ground_truth
     );
     text
+}
+
+/// The content scores: abs_rel per surface class and depth band, depth edges, worst sequence.
+fn content_block(text: &mut String, report: &EvalReport) {
+    let region = |r: &RegionSummary| {
+        r.abs_rel
+            .map_or_else(|| "-".to_owned(), |v| format!("{v:.4} ({})", r.images))
+    };
+    let optional = |v: Option<f64>, digits: usize| {
+        v.map_or_else(|| "-".to_owned(), |v| format!("{v:.digits$}"))
+    };
+    let _ = writeln!(
+        text,
+        "{:<14} {:>15} {:>15} {:>15} {:>15} {:>15} {:>15} {:>8} {:>8} {:>7}",
+        "abs_rel (n)",
+        "room",
+        "furniture",
+        "body",
+        "near <1m",
+        "mid 1-3m",
+        "far >3m",
+        "edge_cmp",
+        "edge_acc",
+        "recall"
+    );
+    let mut row = |name: &str, s: &EvalSummary| {
+        let _ = writeln!(
+            text,
+            "{name:<14} {:>15} {:>15} {:>15} {:>15} {:>15} {:>15} {:>8} {:>8} {:>7}",
+            region(&s.classes.room),
+            region(&s.classes.furniture),
+            region(&s.classes.body),
+            region(&s.bands.near),
+            region(&s.bands.mid),
+            region(&s.bands.far),
+            optional(s.edges.completeness_px, 2),
+            optional(s.edges.accuracy_px, 2),
+            optional(s.edges.recall, 3),
+        );
+    };
+    row("all", &report.overall);
+    for (name, summary) in &report.conditions {
+        row(name, summary);
+    }
+    if let Some((name, worst)) = report
+        .sequences
+        .iter()
+        .max_by(|a, b| a.1.abs_rel.total_cmp(&b.1.abs_rel))
+    {
+        let _ = writeln!(
+            text,
+            "worst sequence: {name} abs_rel {:.4} ({} images) of {} sequences",
+            worst.abs_rel,
+            worst.images,
+            report.sequences.len()
+        );
+    }
 }

@@ -159,7 +159,11 @@ pub fn image_geometry(
         .zip(rays.z_plane_rays())
     {
         let ray = DVec3::new(f64::from(ray[0]), f64::from(ray[1]), f64::from(ray[2]));
-        if label == 0 || !predicted.is_finite() || !ray.is_finite() {
+        // Body parts (labels from BODY_FIRST_LABEL) are not planar: no plane is fitted to them.
+        if !super::content::SurfaceClass::is_planar(label)
+            || !predicted.is_finite()
+            || !ray.is_finite()
+        {
             continue;
         }
         let surface = surfaces.entry(label).or_default();

@@ -1,15 +1,19 @@
 //! Evaluation of predicted depth against ground truth: Monodepth2's median-scaled metrics
-//! ([`metrics`]), the planar geometry of labelled surfaces ([`geometry`]), and the pairing of an
-//! `infer` output folder with a `synth` dataset by timestamp ([`dataset`]).
+//! ([`metrics`]), the planar geometry of labelled surfaces ([`geometry`]), whether the
+//! prediction sees the scene's content (abs_rel per surface class and depth band, depth edges:
+//! [`content`]), pictures to look at ([`pictures`]), and the pairing of an `infer` output folder
+//! with a `synth` dataset by timestamp ([`dataset`]).
 //!
 //! Pairing: every ground-truth frame is looked up in the prediction folder; frames without a
 //! prediction are counted (`unpaired_ground_truth`) and left out, a prediction without ground
 //! truth or a size mismatch is an error. Images with no evaluable pixel are counted
 //! (`skipped_images`).
 
+pub mod content;
 pub mod dataset;
 pub mod geometry;
 pub mod metrics;
+pub mod pictures;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -19,6 +23,7 @@ use serde::Serialize;
 use crate::calibration::CalibrationError;
 use crate::camera::RayTable;
 use crate::npy::{self, NpyError};
+use content::{BandSummary, ClassSummary, ContentMean, EdgeSummary, ImageContent};
 use dataset::GroundTruthCamera;
 pub use geometry::ImageGeometry;
 pub use metrics::DepthMetrics;
@@ -34,6 +39,8 @@ pub enum EvalError {
     },
     #[error(transparent)]
     Npy(#[from] NpyError),
+    #[error("cannot write a picture")]
+    Picture(#[source] crate::output::OutputError),
     #[error(transparent)]
     Calibration(Box<CalibrationError>),
     #[error("{path}: missing; expected {expected}")]
@@ -95,6 +102,14 @@ pub struct EvalSettings {
     pub min_surface_pixels: usize,
     /// The camera folder of the ground-truth dataset (`mav0/<camera>`).
     pub camera: String,
+    /// A surface class or depth band enters an image's scores with at least this many pixels.
+    pub min_region_pixels: usize,
+    /// An image enters the edge scores with at least this many true edge pixels.
+    pub min_edge_pixels: usize,
+    /// Write `DIR/<sequence>/<timestamp_ns>.png` pictures ([`pictures`]) here.
+    pub pictures: Option<PathBuf>,
+    /// A picture of every Nth evaluated image of a sequence (the first included).
+    pub pictures_every: usize,
 }
 
 impl Default for EvalSettings {
@@ -103,6 +118,10 @@ impl Default for EvalSettings {
             max_depth_m: 20.0,
             min_surface_pixels: 500,
             camera: "cam0".to_owned(),
+            min_region_pixels: 100,
+            min_edge_pixels: 50,
+            pictures: None,
+            pictures_every: 10,
         }
     }
 }
@@ -124,6 +143,7 @@ pub struct ImageResult {
     pub valid_pixels: usize,
     /// `None` when the frame has no labels.
     pub geometry: Option<ImageGeometry>,
+    pub content: ImageContent,
 }
 
 /// Scores of a set of images: metrics averaged over images.
@@ -142,6 +162,19 @@ pub struct EvalSummary {
     /// Mean over images of the per-image mean wall-floor angle error; `None` without walls.
     pub wall_floor_angle_error_deg: Option<f64>,
     pub wall_floor_angle_images: usize,
+    /// abs_rel per surface class (labelled images only).
+    pub classes: ClassSummary,
+    /// abs_rel per ground-truth depth band.
+    pub bands: BandSummary,
+    /// Depth-edge completeness, accuracy and recall (labelled images only).
+    pub edges: EdgeSummary,
+}
+
+/// The mean abs_rel of one sequence.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct SequenceSummary {
+    pub abs_rel: f64,
+    pub images: usize,
 }
 
 /// The whole evaluation, as `eval --json` writes it.
@@ -151,8 +184,12 @@ pub struct EvalReport {
     pub overall: EvalSummary,
     pub max_depth: f64,
     pub min_surface_pixels: usize,
+    pub min_region_pixels: usize,
+    pub min_edge_pixels: usize,
     /// Per condition (`dataset.toml`'s `condition`), for datasets that name one.
     pub conditions: BTreeMap<String, EvalSummary>,
+    /// Per sequence: the ground-truth folder's name (a name given twice pools its images).
+    pub sequences: BTreeMap<String, SequenceSummary>,
     /// Paired frames with no evaluable pixel (or a prediction with a non-positive median).
     pub skipped_images: usize,
     /// Ground-truth frames without a prediction.
@@ -166,12 +203,14 @@ pub struct SummaryBuilder {
     ratios: Vec<f64>,
     flatness: Vec<f64>,
     angle_errors: Vec<f64>,
+    content: ContentMean,
 }
 
 impl SummaryBuilder {
     pub fn add(&mut self, image: &ImageResult) {
         self.depth.add(&image.depth);
         self.ratios.push(image.scale_ratio);
+        self.content.add(&image.content);
         if let Some(geometry) = &image.geometry {
             self.flatness.extend(geometry.flatness_rel);
             self.angle_errors
@@ -195,6 +234,9 @@ impl SummaryBuilder {
             flatness_images: self.flatness.len(),
             wall_floor_angle_error_deg: mean(&self.angle_errors),
             wall_floor_angle_images: self.angle_errors.len(),
+            classes: self.content.classes(),
+            bands: self.content.bands(),
+            edges: self.content.edges(),
         })
     }
 }
@@ -209,7 +251,26 @@ pub fn evaluate_image(
     settings: &EvalSettings,
 ) -> Option<ImageResult> {
     let scaled = metrics::scale_prediction(prediction_m, ground_truth_m, settings.max_depth_m)?;
+    score_scaled(&scaled, ground_truth_m, labels, rays, settings)
+}
+
+/// Scores an already scaled prediction ([`metrics::scale_prediction`]).
+fn score_scaled(
+    scaled: &metrics::ScaledPrediction,
+    ground_truth_m: &[f32],
+    labels: Option<&[u16]>,
+    rays: &RayTable,
+    settings: &EvalSettings,
+) -> Option<ImageResult> {
     let depth = metrics::compute_errors(&scaled.depth_m, ground_truth_m)?;
+    let content = content::image_content(
+        &scaled.depth_m,
+        ground_truth_m,
+        labels,
+        rays.width() as usize,
+        settings.min_region_pixels,
+        settings.min_edge_pixels,
+    );
     let geometry = labels.map(|labels| {
         geometry::image_geometry(
             &scaled.depth_m,
@@ -224,6 +285,7 @@ pub fn evaluate_image(
         scale_ratio: scaled.scale_ratio,
         valid_pixels: scaled.valid_pixels,
         geometry,
+        content,
     })
 }
 
@@ -238,11 +300,23 @@ pub fn evaluate(pairs: &[SequencePair], settings: &EvalSettings) -> Result<EvalR
     }
     let mut overall = SummaryBuilder::default();
     let mut conditions: BTreeMap<String, SummaryBuilder> = BTreeMap::new();
+    let mut sequences: BTreeMap<String, (f64, usize)> = BTreeMap::new();
     let mut skipped_images = 0;
     let mut unpaired_ground_truth = 0;
+    if settings.pictures_every == 0 {
+        return Err(EvalError::BadSetting {
+            field: "pictures-every",
+            expected: "at least 1",
+            found: "0".to_owned(),
+        });
+    }
     for pair in pairs {
+        let name = sequence_name(&pair.ground_truth);
         let counts = evaluate_sequence(pair, settings, |condition, image| {
             overall.add(image);
+            let sequence = sequences.entry(name.clone()).or_default();
+            sequence.0 += image.depth.abs_rel;
+            sequence.1 += 1;
             if let Some(condition) = condition {
                 conditions
                     .entry(condition.name().to_owned())
@@ -268,13 +342,32 @@ pub fn evaluate(pairs: &[SequencePair], settings: &EvalSettings) -> Result<EvalR
         overall,
         max_depth: settings.max_depth_m,
         min_surface_pixels: settings.min_surface_pixels,
+        min_region_pixels: settings.min_region_pixels,
+        min_edge_pixels: settings.min_edge_pixels,
         conditions: conditions
             .into_iter()
             .filter_map(|(name, builder)| builder.finish().map(|summary| (name, summary)))
             .collect(),
+        sequences: sequences
+            .into_iter()
+            .map(|(name, (sum, images))| {
+                let abs_rel = sum / images as f64;
+                (name, SequenceSummary { abs_rel, images })
+            })
+            .collect(),
         skipped_images,
         unpaired_ground_truth,
     })
+}
+
+/// A sequence's name in the report: its ground-truth folder's name.
+fn sequence_name(ground_truth: &Path) -> String {
+    ground_truth
+        .components()
+        .next_back()
+        .map_or_else(String::new, |c| {
+            c.as_os_str().to_string_lossy().into_owned()
+        })
 }
 
 /// What a sequence contributed besides its images.
@@ -313,6 +406,11 @@ pub fn evaluate_sequence(
     let size = (truth.rays.height() as usize, truth.rays.width() as usize);
     let sensor = truth.dir.join("sensor.yaml");
     let mut counts = SequenceCounts::default();
+    let picture_dir = settings
+        .pictures
+        .as_ref()
+        .map(|dir| dir.join(sequence_name(&pair.ground_truth)));
+    let mut evaluated = 0usize;
     for (&timestamp_ns, truth_path) in &truth.depth_maps {
         let Some(prediction_path) = predictions.get(&timestamp_ns) else {
             counts.unpaired_ground_truth += 1;
@@ -331,16 +429,40 @@ pub fn evaluate_sequence(
         } else {
             None
         };
-        match evaluate_image(
-            &prediction,
-            &ground_truth,
-            labels.as_deref(),
-            &truth.rays,
-            settings,
-        ) {
-            Some(image) => sink(truth.condition, &image),
-            None => counts.skipped_images += 1,
+        let scored = metrics::scale_prediction(&prediction, &ground_truth, settings.max_depth_m)
+            .and_then(|scaled| {
+                let image = score_scaled(
+                    &scaled,
+                    &ground_truth,
+                    labels.as_deref(),
+                    &truth.rays,
+                    settings,
+                )?;
+                Some((scaled, image))
+            });
+        let Some((scaled, image)) = scored else {
+            counts.skipped_images += 1;
+            continue;
+        };
+        sink(truth.condition, &image);
+        if let Some(dir) = &picture_dir {
+            if evaluated.is_multiple_of(settings.pictures_every) {
+                let frame = pictures::read_frame(
+                    &truth.dir.join("data").join(format!("{timestamp_ns}.png")),
+                    size.1,
+                    size.0,
+                );
+                pictures::write(
+                    &dir.join(format!("{timestamp_ns}.png")),
+                    frame.as_deref(),
+                    &ground_truth,
+                    &scaled.depth_m,
+                    size.1,
+                )
+                .map_err(EvalError::Picture)?;
+            }
         }
+        evaluated += 1;
     }
     Ok(counts)
 }

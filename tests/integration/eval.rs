@@ -29,7 +29,9 @@ fn golden_settings(expected: &Value) -> EvalSettings {
     EvalSettings {
         max_depth_m: expected["max_depth"].as_f64().expect("max_depth"),
         min_surface_pixels: expected["min_surface_pixels"].as_u64().expect("min") as usize,
-        camera: "cam0".to_owned(),
+        min_region_pixels: expected["min_region_pixels"].as_u64().expect("min") as usize,
+        min_edge_pixels: expected["min_edge_pixels"].as_u64().expect("min") as usize,
+        ..EvalSettings::default()
     }
 }
 
@@ -98,7 +100,7 @@ fn every_image_matches_the_numpy_reference() {
     let expected = golden();
     let settings = golden_settings(&expected);
     let images = expected["per_image"].as_array().expect("per_image");
-    assert_eq!(images.len(), 3);
+    assert_eq!(images.len(), 4);
     for image in images {
         let sequence = image["sequence"].as_str().expect("sequence");
         let timestamp_ns = image["timestamp_ns"].as_u64().expect("timestamp");
@@ -341,4 +343,79 @@ fn synth_then_eval_of_the_truth_against_itself_is_perfect() {
             < 1e-3
     );
     assert_eq!(report["conditions"]["textureless"]["images"], 2);
+}
+
+#[test]
+fn eval_writes_a_picture_per_evaluated_image() {
+    let out = tempfile::tempdir().expect("temp dir");
+    let expected = golden();
+    let pictures = out.path().join("pictures");
+    let mut command = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"));
+    command.arg("eval");
+    for pair in golden_pairs() {
+        command
+            .arg("--pred")
+            .arg(&pair.prediction)
+            .arg("--gt")
+            .arg(&pair.ground_truth);
+    }
+    let output = command
+        .args(["--min-region-pixels", "4", "--min-edge-pixels", "4"])
+        .args(["--pictures-every", "1", "--pictures"])
+        .arg(&pictures)
+        .output()
+        .expect("run eval");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let table = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        table.contains("furniture") && table.contains("worst sequence: gt-normal"),
+        "{table}"
+    );
+    // The evaluated images (normal 66666666 has no valid pixel: skipped, no picture).
+    let mut written: Vec<String> = Vec::new();
+    for sequence in ["gt-low-light", "gt-normal"] {
+        for entry in std::fs::read_dir(pictures.join(sequence)).expect("sequence folder") {
+            let path = entry.expect("entry").path();
+            let picture = image::open(&path).expect("PNG");
+            assert_eq!((picture.width(), picture.height()), (4 * 8, 6), "{path:?}");
+            written.push(format!(
+                "{sequence}/{}",
+                path.file_name().expect("name").to_string_lossy()
+            ));
+        }
+    }
+    written.sort();
+    assert_eq!(
+        written,
+        [
+            "gt-low-light/0.png",
+            "gt-low-light/66666666.png",
+            "gt-normal/0.png",
+            "gt-normal/33333333.png"
+        ]
+    );
+    assert_eq!(expected["report"]["images"], 4);
+    // Every second evaluated image: the first of each sequence.
+    let sparse = out.path().join("sparse");
+    let mut command = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"));
+    let pair = &golden_pairs()[0];
+    let status = command
+        .arg("eval")
+        .arg("--pred")
+        .arg(&pair.prediction)
+        .arg("--gt")
+        .arg(&pair.ground_truth)
+        .args(["--pictures-every", "2", "--pictures"])
+        .arg(&sparse)
+        .output()
+        .expect("run eval");
+    assert!(status.status.success());
+    let count = std::fs::read_dir(sparse.join("gt-normal"))
+        .expect("folder")
+        .count();
+    assert_eq!(count, 1);
 }

@@ -120,14 +120,14 @@ def band_masks(gt: np.ndarray) -> dict[str, np.ndarray]:
         }
 
 
-def region_abs_rel(gt: np.ndarray, scaled: np.ndarray,
-                   masks: dict[str, np.ndarray]) -> dict[str, float]:
-    """abs_rel of each region with at least MIN_REGION_PIXELS evaluated pixels."""
+def region_abs_rel(gt: np.ndarray, scaled: np.ndarray, masks: dict[str, np.ndarray],
+                   min_pixels: int = MIN_REGION_PIXELS) -> dict[str, float]:
+    """abs_rel of each region with at least `min_pixels` evaluated pixels."""
     evaluated = np.isfinite(scaled)
     out = {}
     for name, mask in masks.items():
         m = mask & evaluated
-        if m.sum() >= MIN_REGION_PIXELS:
+        if m.sum() >= max(min_pixels, 1):
             g = gt[m].astype(np.float64)
             out[name] = float(np.mean(np.abs(g - scaled[m]) / g))
     return out
@@ -179,12 +179,13 @@ def distance_to(mask: np.ndarray) -> np.ndarray:
     return cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
 
 
-def edge_scores(gt: np.ndarray, scaled: np.ndarray, labels: np.ndarray) -> dict[str, float] | None:
+def edge_scores(gt: np.ndarray, scaled: np.ndarray, labels: np.ndarray,
+                min_true_pixels: int = EDGE_MIN_TRUE_PIXELS) -> dict[str, float] | None:
     """completeness_px, accuracy_px (NaN without a predicted edge near a true one) and recall of
-    one image; None with fewer than EDGE_MIN_TRUE_PIXELS true edge pixels."""
+    one image; None with fewer than `min_true_pixels` true edge pixels."""
     valid = np.isfinite(scaled)
     truth = true_edges(gt, labels, valid)
-    if truth.sum() < EDGE_MIN_TRUE_PIXELS:
+    if truth.sum() < max(min_true_pixels, 1):
         return None
     pred = predicted_edges(scaled)
     to_pred = distance_to(pred)[truth]
@@ -197,13 +198,15 @@ def edge_scores(gt: np.ndarray, scaled: np.ndarray, labels: np.ndarray) -> dict[
     }
 
 
-def content_metrics(gt: np.ndarray, scaled: np.ndarray,
-                    labels: np.ndarray | None) -> dict:
+def content_metrics(gt: np.ndarray, scaled: np.ndarray, labels: np.ndarray | None,
+                    min_region_pixels: int = MIN_REGION_PIXELS,
+                    min_edge_pixels: int = EDGE_MIN_TRUE_PIXELS) -> dict:
     """The per-image content scores: classes and edges need labels, bands do not."""
-    out = {"bands": region_abs_rel(gt, scaled, band_masks(gt)), "classes": {}, "edges": None}
+    out = {"bands": region_abs_rel(gt, scaled, band_masks(gt), min_region_pixels),
+           "classes": {}, "edges": None}
     if labels is not None:
-        out["classes"] = region_abs_rel(gt, scaled, class_masks(labels))
-        out["edges"] = edge_scores(gt, scaled, labels)
+        out["classes"] = region_abs_rel(gt, scaled, class_masks(labels), min_region_pixels)
+        out["edges"] = edge_scores(gt, scaled, labels, min_edge_pixels)
     return out
 
 

@@ -21,6 +21,11 @@ Definitions (Monodepth2's evaluate_depth.py, in float64):
     angle(gt wall, gt floor)| in degrees (normals unsigned, 0..90), mean over walls (labels 1..4,
     floor 5) per image; both then averaged over the images that have them.
 
+  - content (classes, bands, edges): the functions of training/fisheye_distill/evaluate.py,
+    the training side's NumPy evaluator, which must agree with src/eval/content.rs (run with
+    the training venv, or any Python with numpy and opencv-python-headless); the golden uses
+    small pixel minimums (MIN_REGION_PIXELS, MIN_EDGE_PIXELS) so that 8x6 images qualify.
+
 The camera is an 8x6 equidistant Kannala-Brandt camera (k1..k4 = 0), whose z = 1 rays are
 (mx, my) tan(theta) / theta with theta = |(mx, my)|, computed here in closed form.
 """
@@ -35,11 +40,15 @@ import cv2
 import numpy as np
 
 OUT = Path(__file__).resolve().parent
+sys.path.insert(0, str(OUT.parents[2] / "training"))
+from fisheye_distill import evaluate as reference  # noqa: E402
 WIDTH, HEIGHT = 8, 6
 FX = FY = 4.0
 CX, CY = 3.5, 2.5
 MAX_DEPTH = 20.0
 MIN_SURFACE_PIXELS = 6
+MIN_REGION_PIXELS = 4
+MIN_EDGE_PIXELS = 4
 MIN_DEPTH = 1e-3
 FLOOR, WALLS = 5, (1, 2, 3, 4)
 
@@ -113,7 +122,10 @@ def angle_deg(a, b):
 
 def geometry(scaled, gt, labels):
     flatness, fits = [], {}
+    # Body parts (labels >= 60000) are not planar and get no plane.
     for label in sorted(set(labels[np.isfinite(scaled)].tolist()) - {0}):
+        if label >= reference.BODY_FIRST_LABEL:
+            continue
         mask = (labels == label) & np.isfinite(scaled)
         if mask.sum() < max(MIN_SURFACE_PIXELS, 3):
             continue
@@ -164,6 +176,17 @@ def frames():
 
     # low-light 1: ground truth without a prediction (counted as unpaired).
     result.append(("low-light", 33333333, depth, labels, None))
+
+    # low-light 2: a box face (label 7) at 1.5 m and a hand (label 60000, not planar) at 0.8 m
+    # in front of the corner; the prediction draws the box one column too far right and bends
+    # the hand.
+    gt, gt_labels = depth.copy(), labels.copy()
+    gt[1:4, 2:5], gt_labels[1:4, 2:5] = 1.5, 7
+    gt[4:6, 5:7], gt_labels[4:6, 5:7] = 0.8, 60000
+    pred = depth.copy()
+    pred[1:4, 3:6] = 1.5
+    pred[4:6, 5:7] = [[0.7, 0.9], [0.8, 1.0]]
+    result.append(("low-light", 66666666, gt, gt_labels, pred))
     return result
 
 
@@ -193,6 +216,33 @@ def summary(images):
         "flatness_images": len(flat),
         "wall_floor_angle_error_deg": float(np.mean(angle)) if angle else None,
         "wall_floor_angle_images": len(angle),
+        "classes": regions(images, "classes", ("room", "furniture", "body")),
+        "bands": regions(images, "bands", ("near", "mid", "far")),
+        "edges": edge_summary(images),
+    }
+
+
+def mean_or_none(values):
+    return float(np.mean(values)) if values else None
+
+
+def regions(images, key, names):
+    out = {}
+    for name in names:
+        values = [i[key][name] for i in images if name in i[key]]
+        out[name] = {"abs_rel": mean_or_none(values), "images": len(values)}
+    return out
+
+
+def edge_summary(images):
+    edges = [i["edges"] for i in images if i["edges"] is not None]
+    accuracy = [e["accuracy_px"] for e in edges if math.isfinite(e["accuracy_px"])]
+    return {
+        "completeness_px": mean_or_none([e["completeness_px"] for e in edges]),
+        "accuracy_px": mean_or_none(accuracy),
+        "recall": mean_or_none([e["recall"] for e in edges]),
+        "images": len(edges),
+        "accuracy_images": len(accuracy),
     }
 
 
@@ -227,6 +277,8 @@ def main():
         ratio, depth_scaled, mask = scaled
         errors = compute_errors(gt64[mask], depth_scaled[mask])
         flatness, angle = geometry(depth_scaled, gt64, labels)
+        content = reference.content_metrics(gt64, depth_scaled, labels, MIN_REGION_PIXELS,
+                                            MIN_EDGE_PIXELS)
         per_image.append(
             {
                 "sequence": sequence,
@@ -236,6 +288,9 @@ def main():
                 "valid_pixels": int(mask.sum()),
                 "flatness_rel": flatness,
                 "wall_floor_angle_error_deg": angle,
+                "classes": content["classes"],
+                "bands": content["bands"],
+                "edges": content["edges"],
             }
         )
     expected = {
@@ -243,18 +298,31 @@ def main():
         f"Python {sys.version.split()[0]}",
         "max_depth": MAX_DEPTH,
         "min_surface_pixels": MIN_SURFACE_PIXELS,
+        "min_region_pixels": MIN_REGION_PIXELS,
+        "min_edge_pixels": MIN_EDGE_PIXELS,
         "report": {
             **summary(per_image),
             "max_depth": MAX_DEPTH,
             "min_surface_pixels": MIN_SURFACE_PIXELS,
+            "min_region_pixels": MIN_REGION_PIXELS,
+            "min_edge_pixels": MIN_EDGE_PIXELS,
             "conditions": {
                 name: summary([i for i in per_image if i["sequence"] == name])
+                for name in ("low-light", "normal")
+            },
+            "sequences": {
+                f"gt-{name}": {
+                    "abs_rel": float(np.mean(v := [i["abs_rel"] for i in per_image
+                                                   if i["sequence"] == name])),
+                    "images": len(v),
+                }
                 for name in ("low-light", "normal")
             },
             "skipped_images": skipped,
             "unpaired_ground_truth": unpaired,
         },
-        "per_image": per_image,
+        "per_image": [{k: v for k, v in i.items() if k not in ("classes", "bands", "edges")}
+                      for i in per_image],
     }
     (OUT / "expected.json").write_text(json.dumps(expected, indent=1) + "\n")
 
