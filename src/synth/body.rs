@@ -109,6 +109,7 @@ impl BodyPart {
     }
 
     /// The part moved by `transform` (a rigid motion).
+    #[must_use]
     pub fn transformed(&self, transform: &DAffine3) -> Self {
         Self {
             a: transform.transform_point3(self.a),
@@ -125,7 +126,7 @@ impl BodyPart {
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Reach {
     start_s: f64,
-    reach_in_s: f64,
+    entering_s: f64,
     hold_s: f64,
     withdraw_s: f64,
     /// Palm centre while holding, in the body frame.
@@ -139,7 +140,7 @@ struct Reach {
 
 impl Reach {
     fn end_s(&self) -> f64 {
-        self.start_s + self.reach_in_s + self.hold_s + self.withdraw_s
+        self.start_s + self.entering_s + self.hold_s + self.withdraw_s
     }
 
     /// How far the arm is out at `time_s`: 0 at rest, 1 holding, smooth in between.
@@ -147,12 +148,12 @@ impl Reach {
         let t = time_s - self.start_s;
         let w = if t <= 0.0 || time_s >= self.end_s() {
             0.0
-        } else if t < self.reach_in_s {
-            t / self.reach_in_s
-        } else if t < self.reach_in_s + self.hold_s {
+        } else if t < self.entering_s {
+            t / self.entering_s
+        } else if t < self.entering_s + self.hold_s {
             1.0
         } else {
-            1.0 - (t - self.reach_in_s - self.hold_s) / self.withdraw_s
+            1.0 - (t - self.entering_s - self.hold_s) / self.withdraw_s
         };
         w * w * (3.0 - 2.0 * w)
     }
@@ -185,7 +186,7 @@ impl Arms {
                 5..=7 => &[1],
                 _ => &[0, 1],
             };
-            let reach_in_s = rng.range(0.8, 1.6);
+            let entering_s = rng.range(0.8, 1.6);
             let hold_s = rng.range(1.0, 3.5);
             let withdraw_s = rng.range(0.8, 1.6);
             for &side in sides {
@@ -201,7 +202,7 @@ impl Arms {
                     DVec3::new(sign * rng.range(-0.5, 0.3), rng.range(-0.2, 0.4), 1.0).normalize();
                 reaches[side].push(Reach {
                     start_s: time_s,
-                    reach_in_s,
+                    entering_s,
                     hold_s,
                     withdraw_s,
                     target,
@@ -214,7 +215,7 @@ impl Arms {
                     pointing,
                 });
             }
-            time_s += reach_in_s + hold_s + withdraw_s + rng.range(3.0, 10.0);
+            time_s += entering_s + hold_s + withdraw_s + rng.range(3.0, 10.0);
         }
         Self {
             albedo,

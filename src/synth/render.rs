@@ -347,6 +347,9 @@ impl Renderer {
 
     /// Keeps, per tile, the boxes one of whose bounding spheres meets the tile's cone of rays,
     /// nearest first.
+    // One pass over boxes and body parts, then one over tiles: splitting it would pass the
+    // scratch buffers around for no clarity.
+    #[allow(clippy::too_many_lines)]
     fn cull(&mut self, room: &Room, bodies: &[BodyPart], world_from_camera: &DAffine3) {
         let origin = world_from_camera.translation;
         self.spheres.clear();

@@ -55,6 +55,9 @@ impl Footprint {
 impl Room {
     /// A varied room; the same `room_seed` always gives the same room (a different stream from
     /// [`Room::generate`], which stays as it was).
+    // The draws are one seeded sequence: the order of the steps is the room's identity, so they
+    // stay in one function (splitting it is planned with the rest of the synth refactor).
+    #[allow(clippy::too_many_lines)]
     pub fn generate_varied(room_seed: u64) -> Self {
         let mut rng = SplitMix64::for_stream(room_seed, 3);
         let corridor = rng.next_f64() < 0.2;
@@ -545,6 +548,6 @@ mod tests {
         // Above the box's top edge: sqrt(0.3^2 + 0.2^2).
         let expected = (0.3_f64 * 0.3 + 0.2 * 0.2).sqrt();
         assert!((room.clearance(DVec3::new(1.2, 1.5, 1.2)) - expected).abs() < 1e-12);
-        assert_eq!(room.clearance(DVec3::new(1.7, 1.5, 0.5)), 0.0);
+        assert!(room.clearance(DVec3::new(1.7, 1.5, 0.5)).abs() < 1e-12);
     }
 }
