@@ -98,7 +98,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<ExitCode> {
                     settings.condition.name(),
                     match settings.scene {
                         SceneKind::Standard => String::new(),
-                        scene => format!(", scene {}", scene.name()),
+                        scene @ SceneKind::Varied => format!(", scene {}", scene.name()),
                     }
                 ),
             ),
@@ -267,7 +267,7 @@ fn dataset_toml(settings: &SynthSettings, args: &SynthArgs, outputs: &[OutputCam
     // Standard datasets stay as they always were (no `scene` key).
     let scene = match settings.scene {
         SceneKind::Standard => String::new(),
-        scene => format!("scene = \"{}\"\n", scene.name()),
+        scene @ SceneKind::Varied => format!("scene = \"{}\"\n", scene.name()),
     };
     format!(
             "# Synthetic sequence written by `fisheye-depth synth` (see docs/dataset.md).\n\
