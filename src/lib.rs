@@ -11,6 +11,7 @@ pub mod cloud;
 pub mod config;
 pub mod errors;
 pub mod eval;
+pub mod files;
 pub mod fuzzing;
 pub mod infer;
 pub mod interop;

@@ -203,7 +203,7 @@ pub fn read_f32(path: &Path) -> Result<(Vec<usize>, Vec<f32>), NpyError> {
         path: path.to_owned(),
         source,
     };
-    let file = std::fs::File::open(path).map_err(io)?;
+    let file = crate::files::open_regular(path).map_err(io)?;
     let file_len = file.metadata().map_err(io)?.len();
     decode_f32(std::io::BufReader::new(file), file_len, path)
 }

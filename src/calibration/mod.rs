@@ -202,7 +202,7 @@ fn read_text(path: &Path) -> Result<String, CalibrationError> {
         path: path.to_owned(),
         error,
     };
-    let file = std::fs::File::open(path).map_err(io)?;
+    let file = crate::files::open_regular(path).map_err(io)?;
     let mut text = String::new();
     // One byte past the cap tells a file at the cap from a longer one.
     file.take(MAX_FILE_BYTES + 1)

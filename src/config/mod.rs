@@ -135,13 +135,20 @@ fn field_error(
     }
 }
 
+/// A config longer than this is refused before it is parsed (real ones are a few KiB).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
 impl Config {
-    /// Reads and validates a config file.
+    /// Reads and validates a config file: a regular file (a FIFO is refused, not waited on) of
+    /// at most [`MAX_CONFIG_BYTES`].
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Io {
-            path: path.to_owned(),
-            error,
-        })?;
+        let text =
+            crate::files::read_regular_to_string(path, MAX_CONFIG_BYTES).map_err(|error| {
+                ConfigError::Io {
+                    path: path.to_owned(),
+                    error,
+                }
+            })?;
         Self::parse(&text, path)
     }
 

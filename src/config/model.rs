@@ -107,7 +107,7 @@ pub(super) fn input_size(
         }
     };
     for (name, value) in [("input-width", size.0), ("input-height", size.1)] {
-        if value == 0 || value > 8192 {
+        if value == 0 || value > crate::infer::contract::MAX_INPUT_SIDE {
             return Err(bad(name, "a size in pixels, 1..=8192", value.to_string()));
         }
     }

@@ -12,6 +12,11 @@ use super::ModelError;
 
 pub const MIN_OPSET: i64 = 13;
 
+/// The largest network input side, in pixels, a model may declare or a config may ask for
+/// (`[model]` and `[teacher]` `input-width` / `input-height`): the runtime allocates for the
+/// declared size, and fails without an error (an abort) where it cannot.
+pub const MAX_INPUT_SIDE: u32 = 8192;
+
 /// One declared input or output of a model, as the file states it.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct TensorSignature {
@@ -219,6 +224,29 @@ pub fn check(
         None => return Err(refuse("the file names no ONNX opset".to_owned())),
     }
     let (input, output) = single_float_io(signature, &refuse)?;
+    // Before anything is sized from them: a declared side past the bound is refused, and so is
+    // a network size past it (taken from such a declaration by `input_size_of`).
+    for tensor in [input, output] {
+        for (axis, dim) in tensor.shape.iter().enumerate().skip(2) {
+            if dim.is_some_and(|d| d > i64::from(MAX_INPUT_SIDE)) {
+                return Err(refuse(format!(
+                    "`{}` declares {} {} pixels, more than the {MAX_INPUT_SIDE} a side may have",
+                    tensor.name,
+                    if axis == 2 {
+                        "a height of"
+                    } else {
+                        "a width of"
+                    },
+                    dim.unwrap_or_default()
+                )));
+            }
+        }
+    }
+    if width == 0 || height == 0 || width > MAX_INPUT_SIDE || height > MAX_INPUT_SIDE {
+        return Err(refuse(format!(
+            "a network input of {width}x{height} pixels, expected 1..={MAX_INPUT_SIDE} a side"
+        )));
+    }
     for tensor in [input, output] {
         if tensor.shape.len() != 4 {
             return Err(refuse(format!(
@@ -352,10 +380,20 @@ pub(crate) fn student_output_shape(width: u32, height: u32) -> [usize; 4] {
 /// Reads just the ONNX protobuf of a model file, with errors that name the file.
 pub fn read_proto(path: &Path) -> Result<pb::ModelProto, ModelError> {
     use tract_onnx::prelude::Framework;
-    if !path.is_file() {
-        return Err(ModelError::Missing {
-            path: path.to_owned(),
-        });
+    // A FIFO or a device is refused here: tract would block on it or map it.
+    match crate::files::check_regular(path) {
+        Ok(()) => {}
+        Err(error) if error.kind() == std::io::ErrorKind::NotFound => {
+            return Err(ModelError::Missing {
+                path: path.to_owned(),
+            })
+        }
+        Err(source) => {
+            return Err(ModelError::Unreadable {
+                path: path.to_owned(),
+                source,
+            })
+        }
     }
     tract_onnx::onnx()
         .proto_model_for_path(path)
@@ -380,6 +418,39 @@ mod tests {
                 .collect(),
             ..Default::default()
         }
+    }
+
+    fn signature(height: i64, width: i64) -> ModelSignature {
+        let tensor = |name: &str, channels| TensorSignature {
+            name: name.to_owned(),
+            dtype: "float32".to_owned(),
+            shape: vec![Some(1), Some(channels), Some(height), Some(width)],
+        };
+        ModelSignature {
+            opset: Some(13),
+            doc: String::new(),
+            inputs: vec![tensor("image", 3)],
+            outputs: vec![tensor("disparity", 1)],
+            trained_size: None,
+        }
+    }
+
+    #[test]
+    fn a_declared_input_past_the_bound_is_refused_before_anything_is_sized() {
+        let path = Path::new("huge.onnx");
+        let huge = signature(200_000, 200_000);
+        // The size the daemon would take from the file is the declared one.
+        assert_eq!(huge.declared_input_size(), Some((200_000, 200_000)));
+        let error = check(path, &huge, 200_000, 200_000, None).expect_err("refused");
+        let text = error.to_string();
+        for wanted in ["huge.onnx", "`image`", "height of 200000", "8192"] {
+            assert!(text.contains(wanted), "{wanted}: {text}");
+        }
+        let error = check(path, &signature(192, 320), 9000, 192, None).expect_err("refused");
+        assert!(error.to_string().contains("9000x192"), "{error}");
+        assert!(check(path, &signature(192, 320), 320, 192, None).is_ok());
+        let at_bound = signature(8192, 8192);
+        assert!(check(path, &at_bound, 8192, 8192, None).is_ok());
     }
 
     #[test]

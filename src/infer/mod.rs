@@ -270,6 +270,12 @@ pub enum ModelError {
         "{path}: model file not found (run ./scripts/setup.sh to generate the default student)"
     )]
     Missing { path: PathBuf },
+    #[error("{path}: cannot read the model file")]
+    Unreadable {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{path}: not a readable ONNX model: {message}")]
     Corrupt { path: PathBuf, message: String },
     #[error("{path}: does not fit the student's contract: {problem}. Found {found}; expected {expected}")]
@@ -377,6 +383,7 @@ impl ModelError {
         matches!(
             self,
             Self::Missing { .. }
+                | Self::Unreadable { .. }
                 | Self::Corrupt { .. }
                 | Self::Contract { .. }
                 | Self::TeacherContract { .. }

@@ -75,7 +75,7 @@ pub fn read_ply_points(path: &Path) -> Result<Vec<[f32; 3]>, PlyError> {
         path: path.to_owned(),
         problem: problem.to_owned(),
     };
-    let file = std::fs::File::open(path).map_err(|error| PlyError::Io {
+    let file = crate::files::open_regular(path).map_err(|error| PlyError::Io {
         path: path.to_owned(),
         error,
     })?;

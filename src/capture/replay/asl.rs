@@ -8,6 +8,9 @@ use super::{not_found_or_io, report_skipped, ReplayError, ReplayOptions};
 use crate::calibration::{Rig, RigCamera};
 use crate::capture::{FrameSource, Next, SourceError};
 
+/// A `data.csv` longer than this is refused (a million frames take about 50 MB).
+const MAX_CSV_BYTES: u64 = 256 << 20;
+
 /// Replays one camera of an ASL folder.
 #[derive(Debug)]
 pub struct AslSource {
@@ -42,8 +45,8 @@ impl AslSource {
             path: path.join("mav0").join(&camera_name).join("data.csv"),
         })?;
         let csv_path = camera_folder.join("data.csv");
-        let csv_bytes =
-            std::fs::read(&csv_path).map_err(|source| ReplayError::io(&csv_path, source))?;
+        let csv_bytes = crate::files::read_regular(&csv_path, MAX_CSV_BYTES)
+            .map_err(|source| ReplayError::io(&csv_path, source))?;
         let rows = parse_data_csv(&csv_bytes).map_err(|error| ReplayError::CsvRow {
             path: csv_path.clone(),
             line: error.line,

@@ -36,8 +36,8 @@ impl ImageFileDecoder {
 
     fn load(&mut self, path: &Path) -> Result<(), ReplayError> {
         self.file_bytes.clear();
-        let mut file =
-            std::fs::File::open(path).map_err(|source| super::not_found_or_io(path, source))?;
+        let mut file = crate::files::open_regular(path)
+            .map_err(|source| super::not_found_or_io(path, source))?;
         file.read_to_end(&mut self.file_bytes)
             .map_err(|source| ReplayError::io(path, source))?;
         Ok(())

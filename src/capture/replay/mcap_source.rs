@@ -182,7 +182,8 @@ fn channels_from_summary(file: &mut File) -> Option<Vec<ChannelInfo>> {
 /// before its declared uncompressed size (found by the `mcap_file` fuzz target), so such a
 /// chunk must never reach the linear reader.
 fn check_compressed_chunks(path: &Path) -> Result<(), ReplayError> {
-    let mut file = File::open(path).map_err(|source| not_found_or_io(path, source))?;
+    let mut file =
+        crate::files::open_regular(path).map_err(|source| not_found_or_io(path, source))?;
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_record_length_limit(MAX_RECORD_BYTES)
@@ -206,6 +207,18 @@ fn check_compressed_chunks(path: &Path) -> Result<(), ReplayError> {
             continue;
         };
         let declared = header.uncompressed_size;
+        // The chunk's own claim is no bound: a small compressed chunk may declare (and
+        // decompress to) any size, so the claim itself is held to the record limit first.
+        if !header.compression.is_empty() && declared > MAX_RECORD_BYTES as u64 {
+            return Err(ReplayError::Mcap {
+                path: path.to_owned(),
+                source: mcap::McapError::DecompressionError(format!(
+                    "a {} chunk declares uncompressed_size {declared}, more than the \
+                     {MAX_RECORD_BYTES} bytes a record may have",
+                    header.compression
+                )),
+            });
+        }
         decompressed.clear();
         let read = match header.compression.as_str() {
             "" => {
@@ -282,7 +295,8 @@ fn check_chunk_records(mut records: &[u8], path: &Path) -> Result<(), ReplayErro
 
 /// The channels from one pass over the whole file.
 fn channels_from_scan(path: &Path) -> Result<Vec<ChannelInfo>, ReplayError> {
-    let mut file = File::open(path).map_err(|source| not_found_or_io(path, source))?;
+    let mut file =
+        crate::files::open_regular(path).map_err(|source| not_found_or_io(path, source))?;
     let mut reader = linear_reader();
     let mut schema_names: HashMap<u16, String> = HashMap::new();
     let mut channels: Vec<(ChannelInfo, u16)> = Vec::new();
@@ -337,7 +351,8 @@ fn split_message(record: &[u8]) -> Option<(u16, u64, &[u8])> {
 impl McapSource {
     pub fn open(path: &Path, options: &ReplayOptions) -> Result<Self, ReplayError> {
         check_compressed_chunks(path)?;
-        let mut file = File::open(path).map_err(|source| not_found_or_io(path, source))?;
+        let mut file =
+            crate::files::open_regular(path).map_err(|source| not_found_or_io(path, source))?;
         let all_channels = match channels_from_summary(&mut file) {
             Some(channels) => channels,
             None => channels_from_scan(path)?,

@@ -49,7 +49,8 @@ pub struct RawY8Source<R = File> {
 
 impl RawY8Source<File> {
     pub fn open(path: &Path, options: &ReplayOptions) -> Result<Self, ReplayError> {
-        let file = File::open(path).map_err(|source| not_found_or_io(path, source))?;
+        let file =
+            crate::files::open_regular(path).map_err(|source| not_found_or_io(path, source))?;
         Self::from_reader(file, path, options)
     }
 }
@@ -130,7 +131,7 @@ impl<R: Read + Seek + Send> FrameSource for RawY8Source<R> {
             self.next_index += 1;
             return Ok(Next::Frame(FrameMeta {
                 sequence: index,
-                timestamp_ns: index * self.period_ns,
+                timestamp_ns: index.saturating_mul(self.period_ns),
                 ..FrameMeta::default()
             }));
         }
