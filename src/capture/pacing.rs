@@ -5,6 +5,7 @@
 //! timestamps and sleeps.
 
 use std::str::FromStr;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use super::{FrameMeta, FrameSource, Next, SourceError};
@@ -89,9 +90,82 @@ impl Clock for SystemClock {
     }
 }
 
+/// The slowest and fastest rate a replay may be played at or a camera asked for
+/// (`--rate-hz`, `rate-hz`, `frame-rate-hz`): slower would sleep for minutes a frame, faster
+/// is no camera.
+pub const MIN_RATE_HZ: f64 = 0.1;
+pub const MAX_RATE_HZ: f64 = 1000.0;
+/// The range above, as error messages word it.
+pub const RATE_RANGE: &str = "a rate in 0.1..=1000 Hz";
+
+/// Whether `rate_hz` lies in [`MIN_RATE_HZ`]..=[`MAX_RATE_HZ`] (NaN does not).
+pub fn valid_rate_hz(rate_hz: f64) -> bool {
+    (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz)
+}
+
 /// A wait longer than this (a gap in the recording) is not slept through: the schedule is
-/// re-anchored at the late frame instead, with a warning.
-pub const MAX_WAIT: Duration = Duration::from_secs(5);
+/// re-anchored at the late frame instead, with a warning. It is the period of the slowest
+/// rate ([`MIN_RATE_HZ`]), so a slow but steady replay is still paced.
+pub const MAX_WAIT: Duration = Duration::from_secs(10);
+
+/// The longest single sleep of pacing: a stop flag is looked at between slices, so SIGINT
+/// never waits for a frame that is due later.
+pub const SLEEP_SLICE: Duration = Duration::from_millis(50);
+
+/// Sleeps `wait` in slices of at most [`SLEEP_SLICE`], returning early once `stop` is set;
+/// `false` when it did.
+pub fn sleep_unless_stopped(wait: Duration, stop: &AtomicBool) -> bool {
+    let until = Instant::now().checked_add(wait);
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return false;
+        }
+        let now = Instant::now();
+        let left = until.map_or(SLEEP_SLICE, |until| until.saturating_duration_since(now));
+        if left.is_zero() {
+            return true;
+        }
+        std::thread::sleep(left.min(SLEEP_SLICE));
+    }
+}
+
+/// Realtime pacing by source timestamps, as the capture loop does it: each frame is due at its
+/// timestamp's distance from the anchor (the first frame, or the last re-anchored one); a frame
+/// due more than [`MAX_WAIT`] ahead (a gap in the recording) becomes the new anchor and goes out
+/// at once, and so does a frame stamped before the anchor.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Schedule {
+    anchor: Option<(Instant, u64)>,
+}
+
+impl Schedule {
+    /// Starts over: the next frame becomes the anchor (after a rewind).
+    pub fn reset(&mut self) {
+        self.anchor = None;
+    }
+
+    /// How long after `now` the frame stamped `timestamp_ns` is due; `None`: at once.
+    pub fn wait_for(&mut self, timestamp_ns: u64, now: Instant) -> Option<Duration> {
+        let Some((anchor_instant, anchor_timestamp_ns)) = self.anchor else {
+            self.anchor = Some((now, timestamp_ns));
+            return None;
+        };
+        let offset = Duration::from_nanos(timestamp_ns.saturating_sub(anchor_timestamp_ns));
+        let wait = anchor_instant
+            .checked_add(offset)
+            .map_or(Duration::MAX, |due| due.saturating_duration_since(now));
+        if wait > MAX_WAIT {
+            tracing::warn!(
+                wait_ms = wait.as_millis() as u64,
+                timestamp_ns,
+                "gap in the recording's timestamps; delivering the next frame now"
+            );
+            self.anchor = Some((now, timestamp_ns));
+            return None;
+        }
+        (!wait.is_zero()).then_some(wait)
+    }
+}
 
 /// Frame period used to space loops when neither a rate nor two timestamps give one (30 Hz).
 const FALLBACK_PERIOD_NS: u64 = 33_333_333;
@@ -154,11 +228,7 @@ impl<S: FrameSource, C: Clock> Paced<S, C> {
     }
 
     fn period_ns(&self) -> u64 {
-        if let Some(rate_hz) = self
-            .pacing
-            .rate_hz
-            .filter(|rate| rate.is_finite() && *rate > 0.0)
-        {
+        if let Some(rate_hz) = self.pacing.rate_hz.filter(|rate| valid_rate_hz(*rate)) {
             return (1e9 / rate_hz).round().max(1.0) as u64;
         }
         match self.first_timestamp_ns {
@@ -199,11 +269,7 @@ impl<S: FrameSource, C: Clock> Paced<S, C> {
             self.frames_since_anchor = 1;
             return;
         };
-        let offset_ns = match self
-            .pacing
-            .rate_hz
-            .filter(|rate| rate.is_finite() && *rate > 0.0)
-        {
+        let offset_ns = match self.pacing.rate_hz.filter(|rate| valid_rate_hz(*rate)) {
             Some(rate_hz) => (self.frames_since_anchor as f64 * 1e9 / rate_hz) as u64,
             // A timestamp earlier than the anchor is due at once.
             None => timestamp_ns.saturating_sub(anchor_timestamp_ns),
@@ -424,6 +490,54 @@ mod tests {
         let mut paced = Paced::with_clock(source, Pacing::default(), clock());
         drain(&mut paced, 10);
         assert!(paced.clock.sleeps.is_empty());
+    }
+
+    #[test]
+    fn the_capture_schedule_caps_gaps_and_lets_early_frames_go() {
+        let start = Instant::now();
+        let mut schedule = Schedule::default();
+        assert_eq!(
+            schedule.wait_for(1_000, start),
+            None,
+            "the first frame anchors"
+        );
+        let second = 1_000 + 50_000_000;
+        assert_eq!(
+            schedule.wait_for(second, start),
+            Some(Duration::from_millis(50))
+        );
+        // An hour ahead: not slept through, re-anchored there.
+        let late = second + 3_600_000_000_000;
+        assert_eq!(schedule.wait_for(late, start), None);
+        assert_eq!(
+            schedule.wait_for(late + 10_000_000, start),
+            Some(Duration::from_millis(10))
+        );
+        // A timestamp before the anchor, or a u64::MAX one, never overflows.
+        assert_eq!(schedule.wait_for(0, start), None);
+        assert_eq!(schedule.wait_for(u64::MAX, start), None);
+        schedule.reset();
+        assert_eq!(schedule.wait_for(5, start), None);
+    }
+
+    #[test]
+    fn a_pacing_sleep_ends_when_the_stop_flag_is_set() {
+        let stop = AtomicBool::new(true);
+        // Returns at its first look at the flag: an hour-long wait is not slept.
+        assert!(!sleep_unless_stopped(Duration::from_secs(3600), &stop));
+        assert!(!sleep_unless_stopped(Duration::MAX, &stop));
+        let running = AtomicBool::new(false);
+        assert!(sleep_unless_stopped(Duration::from_millis(1), &running));
+    }
+
+    #[test]
+    fn rates_are_bounded() {
+        for good in [MIN_RATE_HZ, 30.0, MAX_RATE_HZ] {
+            assert!(valid_rate_hz(good), "{good}");
+        }
+        for bad in [0.0, 1e-300, 0.09, 1000.5, f64::NAN, f64::INFINITY, -1.0] {
+            assert!(!valid_rate_hz(bad), "{bad}");
+        }
     }
 
     #[test]

@@ -273,6 +273,7 @@ fn serve(
                             frames_out = report.frames_out,
                             skipped = report.skipped,
                             errors = report.errors,
+                            non_finite_outputs = report.non_finite_outputs,
                             "inference stopped"
                         );
                     })?,

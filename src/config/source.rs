@@ -131,7 +131,7 @@ pub fn parse_camera_folder(text: &str) -> Result<usize, String> {
 
 /// A rate of frames per second the replay and V4L2 accept.
 fn valid_rate(rate: f64) -> bool {
-    rate.is_finite() && rate > 0.0 && rate <= 1000.0
+    crate::capture::pacing::valid_rate_hz(rate)
 }
 
 pub(super) fn validate_source(
@@ -193,7 +193,7 @@ pub(super) fn validate_source(
         if !valid_rate(rate) {
             return Err(bad(
                 "frame-rate-hz",
-                "a rate in 0..=1000 Hz",
+                crate::capture::pacing::RATE_RANGE,
                 rate.to_string(),
             ));
         }
@@ -253,7 +253,11 @@ fn validate_recording(
         .map_err(|found| bad("asl-camera", "`cam0` .. `cam63`", found))?;
     if let Some(rate) = raw.rate_hz {
         if !valid_rate(rate) {
-            return Err(bad("rate-hz", "a rate in 0..=1000 Hz", rate.to_string()));
+            return Err(bad(
+                "rate-hz",
+                crate::capture::pacing::RATE_RANGE,
+                rate.to_string(),
+            ));
         }
     }
     Ok(CameraSource::Recording(RecordingSource {

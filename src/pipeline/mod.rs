@@ -16,6 +16,7 @@ use fisheye_depth_wire::{Calibration, FrameHeader};
 
 use crate::calibration::RigCamera;
 use crate::camera::RayTable;
+use crate::capture::pacing::{sleep_unless_stopped, Schedule};
 use crate::capture::retry::{Backoff, RetrySettings};
 use crate::capture::{FrameSource, Next};
 use crate::cloud::unproject_depth;
@@ -146,8 +147,7 @@ pub enum CaptureStep {
 #[derive(Debug)]
 pub struct CaptureState {
     pub report: CaptureReport,
-    started: Instant,
-    first_timestamp_ns: Option<u64>,
+    schedule: Schedule,
     width: u32,
     height: u32,
     retry: Backoff,
@@ -161,9 +161,11 @@ impl CaptureLoop {
             if self.max_frames.is_some_and(|n| state.report.frames >= n) {
                 break;
             }
-            match self.step(&mut state) {
+            match self.step_until(&mut state, stop) {
                 CaptureStep::Sent => rewound_without_frame = false,
-                CaptureStep::Failed { retry_in } => std::thread::sleep(retry_in),
+                CaptureStep::Failed { retry_in } => {
+                    sleep_unless_stopped(retry_in, stop);
+                }
                 // A source that ends again right after a rewind has no frames at all.
                 CaptureStep::Rewound if rewound_without_frame => break,
                 CaptureStep::Rewound => rewound_without_frame = true,
@@ -181,8 +183,7 @@ impl CaptureLoop {
         }
         CaptureState {
             report: CaptureReport::default(),
-            started: Instant::now(),
-            first_timestamp_ns: None,
+            schedule: Schedule::default(),
             width: self.source.width(),
             height: self.source.height(),
             retry: Backoff::from(self.source_retry),
@@ -210,6 +211,11 @@ impl CaptureLoop {
     /// One frame: loan a sample, let the source write the pixels straight into it, pace (and
     /// under lock-step wait until the worker asks), stamp the header, send.
     pub fn step(&mut self, state: &mut CaptureState) -> CaptureStep {
+        self.step_until(state, &AtomicBool::new(false))
+    }
+
+    /// [`Self::step`], with a pacing wait cut short once `stop` is set.
+    pub fn step_until(&mut self, state: &mut CaptureState, stop: &AtomicBool) -> CaptureStep {
         let mut loan = match self.frames.loan() {
             Ok(loan) => loan,
             Err(error) => return self.failed(state, "cannot loan a frame sample", &error),
@@ -222,8 +228,7 @@ impl CaptureLoop {
             }
             Ok(Next::EndOfStream) => {
                 if self.repeat && self.source.rewind().is_ok() {
-                    state.first_timestamp_ns = None;
-                    state.started = Instant::now();
+                    state.schedule.reset();
                     return CaptureStep::Rewound;
                 }
                 tracing::info!(camera = %self.camera, frames = state.report.frames, "source ended");
@@ -235,10 +240,10 @@ impl CaptureLoop {
         };
         let live = self.source.is_live();
         if self.pacing == Pacing::Realtime && !live {
-            let first = *state.first_timestamp_ns.get_or_insert(meta.timestamp_ns);
-            let due = Duration::from_nanos(meta.timestamp_ns.saturating_sub(first));
-            if let Some(wait) = due.checked_sub(state.started.elapsed()) {
-                std::thread::sleep(wait);
+            // A gap in the recording is capped (re-anchored), and the sleep looks at `stop`
+            // between slices; a stopped wait still sends the frame, and the loop then ends.
+            if let Some(wait) = state.schedule.wait_for(meta.timestamp_ns, Instant::now()) {
+                sleep_unless_stopped(wait, stop);
             }
         }
         // The frame is ready; it is stamped when it goes, so the wait is not counted as latency.
@@ -304,7 +309,33 @@ pub struct WorkerReport {
     pub frames_out: u64,
     pub skipped: u64,
     pub errors: u64,
+    /// Network outputs that were NaN or infinite, summed over the frames sent (their pixels
+    /// went out invalid, NaN).
+    pub non_finite_outputs: u64,
+    /// Frames sent whose network output held a NaN or infinite value.
+    pub frames_with_non_finite: u64,
     pub stages: StageStats,
+}
+
+impl WorkerReport {
+    /// Counts a frame's non-finite network outputs, warning at the 1st, 2nd, 4th, 8th, ...
+    /// such frame (a model that emits NaN on every frame does not flood the log).
+    fn count_non_finite(&mut self, camera: &str, outputs: usize) {
+        if outputs == 0 {
+            return;
+        }
+        self.non_finite_outputs += outputs as u64;
+        self.frames_with_non_finite += 1;
+        if self.frames_with_non_finite.is_power_of_two() {
+            tracing::warn!(
+                camera,
+                outputs,
+                frames_so_far = self.frames_with_non_finite,
+                "the model's output holds NaN or infinite values; those pixels are sent invalid \
+                 (is the model exported right?)"
+            );
+        }
+    }
 }
 
 /// Runs one camera's inference worker.
@@ -370,6 +401,7 @@ impl InferenceWorker {
                     fps_in = format!("{:.1}", (frames_seen - window_start.0) as f64 / seconds),
                     fps_out = format!("{:.1}", (report.frames_out - window_start.1) as f64 / seconds),
                     skipped_total = skipped,
+                    non_finite_total = report.non_finite_outputs,
                     stages = %report.stages.summary(),
                     "stats"
                 );
@@ -430,7 +462,8 @@ impl InferenceWorker {
             inference_start_ns,
             &mut report.stages,
         ) {
-            Ok(()) => {
+            Ok(non_finite) => {
+                report.count_non_finite(&self.camera, non_finite);
                 report.frames_out += 1;
                 self.progress.tick();
                 let end_to_end =
@@ -455,9 +488,9 @@ impl InferenceWorker {
         pixels: &[u8],
         inference_start_ns: u64,
         stages: &mut StageStats,
-    ) -> Result<(), FrameError> {
+    ) -> Result<usize, FrameError> {
         let mut depth = self.depth.loan()?;
-        let (timings, _stats) = self.estimator.estimate(pixels, depth.payload_mut())?;
+        let (timings, stats) = self.estimator.estimate(pixels, depth.payload_mut())?;
         let depth_kind = self.estimator.settings().depth_kind;
         let model_id = self.estimator.runner().model_id();
         let cloud_started = Instant::now();
@@ -500,6 +533,6 @@ impl InferenceWorker {
         stages.postprocess.push(timings.postprocess);
         stages.cloud.push(cloud_time);
         stages.publish.push(publish_started.elapsed());
-        Ok(())
+        Ok(stats.non_finite_outputs)
     }
 }

@@ -46,7 +46,7 @@ impl ImageFolderSource {
             .into_iter()
             .enumerate()
             .map(|(index, image_path)| ImageEntry {
-                timestamp_ns: index as u64 * period_ns,
+                timestamp_ns: (index as u64).saturating_mul(period_ns),
                 path: image_path,
             })
             .collect();

@@ -149,13 +149,13 @@ impl ReplayOptions {
 
     /// The frame period for formats timed by [`Self::rate_hz`].
     pub(crate) fn frame_period_ns(&self, path: &Path) -> Result<u64, ReplayError> {
-        if self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1e9 {
+        if crate::capture::pacing::valid_rate_hz(self.rate_hz) {
             Ok((1e9 / self.rate_hz).round() as u64)
         } else {
             Err(ReplayError::BadOption {
                 path: path.to_owned(),
                 option: "rate-hz",
-                expected: "a frame rate above 0 and at most 1e9 Hz",
+                expected: crate::capture::pacing::RATE_RANGE,
                 found: self.rate_hz.to_string(),
             })
         }
