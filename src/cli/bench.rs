@@ -87,6 +87,13 @@ pub struct BenchArgs {
 /// The most memory the preloaded frames of one camera take by default.
 const PRELOAD_MAX_BYTES: usize = 128 << 20;
 
+/// The most memory `--preload` may ask for per camera (it is reserved at once).
+const PRELOAD_LIMIT_BYTES: usize = 4 << 30;
+
+/// The most latency samples a thread reserves room for (8 or 16 bytes each); a longer run
+/// keeps the first ones.
+const MAX_SAMPLES: usize = 1 << 20;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PacingArg {
     Max,
@@ -158,6 +165,51 @@ struct WorkerRun {
     report: WorkerReport,
     allocations: AllocationCounts,
     elapsed: Duration,
+    /// Why the worker gave up before its frames were done (the model failed
+    /// [`MAX_FAILURES_IN_A_ROW`] frames in a row), if it did.
+    gave_up: Option<String>,
+}
+
+/// A worker whose frames fail this many times in a row (a model that fails on every frame)
+/// gives up and the bench ends with an error, instead of waiting for ever for frames that
+/// never succeed.
+const MAX_FAILURES_IN_A_ROW: u32 = 20;
+
+/// Steps `worker` until `wanted` frames were processed, `stop` is set, or
+/// [`MAX_FAILURES_IN_A_ROW`] steps in a row failed (then `Err` with a reason, and `stop` is set
+/// so that every other thread ends too). `processed` counts each success.
+fn step_until_done(
+    worker: &mut InferenceWorker,
+    frames: &mut fisheye_depth_client::FrameSubscriber,
+    report: &mut WorkerReport,
+    wanted: u64,
+    stop: &AtomicBool,
+    mut processed: impl FnMut(),
+) -> Result<(), String> {
+    let mut done = 0;
+    let mut failed_in_a_row = 0;
+    while done < wanted && !stop.load(Ordering::Relaxed) {
+        match worker.step(frames, RECEIVE_WAIT, report) {
+            WorkerStep::Processed => {
+                done += 1;
+                failed_in_a_row = 0;
+                processed();
+            }
+            WorkerStep::Idle => {}
+            WorkerStep::Failed => {
+                failed_in_a_row += 1;
+                if failed_in_a_row >= MAX_FAILURES_IN_A_ROW {
+                    stop.store(true, Ordering::Relaxed);
+                    return Err(format!(
+                        "camera `{}`: {failed_in_a_row} frames in a row failed (the warnings \
+                         above say why); {done} of {wanted} done",
+                        worker.camera
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Opens camera `index`'s source for the bench; a source that is not live is preloaded into a
@@ -179,9 +231,21 @@ fn bench_source(
         args.seed + index as u64,
     )?;
     let frame_bytes = (camera.model.width() as usize * camera.model.height() as usize).max(1);
-    let frames = args.preload.unwrap_or_else(|| {
-        ((args.warmup + args.frames) as usize).min((PRELOAD_MAX_BYTES / frame_bytes).max(1))
-    });
+    let frames = match args.preload {
+        Some(frames) if frames.saturating_mul(frame_bytes) > PRELOAD_LIMIT_BYTES => bail!(
+            "--preload {frames}: {frames} frames of {}x{} would take {} MiB per camera; at most \
+             {} frames ({} MiB) fit",
+            camera.model.width(),
+            camera.model.height(),
+            frames.saturating_mul(frame_bytes) >> 20,
+            PRELOAD_LIMIT_BYTES / frame_bytes,
+            PRELOAD_LIMIT_BYTES >> 20
+        ),
+        Some(frames) => frames,
+        None => usize::try_from(args.warmup.saturating_add(args.frames))
+            .unwrap_or(usize::MAX)
+            .min((PRELOAD_MAX_BYTES / frame_bytes).max(1)),
+    };
     if source.is_live() || frames == 0 {
         return Ok((name, source, 0));
     }
@@ -213,6 +277,13 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     }
     if args.subscribers == 0 {
         bail!("--subscribers must be at least 1 (the end-to-end stage is measured there)");
+    }
+    if args.warmup.checked_add(args.frames).is_none() {
+        bail!(
+            "--warmup {} and --frames {} add up past what can be counted",
+            args.warmup,
+            args.frames
+        );
     }
     let mut config = load_config(
         args.config.as_deref(),
@@ -334,7 +405,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                 camera.name.clone(),
                 Arc::clone(&stop),
             );
-            let capacity = (args.warmup + args.frames) as usize + 16;
+            let capacity = usize::try_from(args.warmup + args.frames)
+                .unwrap_or(usize::MAX)
+                .saturating_add(16)
+                .min(MAX_SAMPLES);
             let warmup = args.warmup;
             subscriber_threads.push((
                 index,
@@ -354,33 +428,45 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                 .name(format!("bench-capture-{name}"))
                 .spawn(move || run_capture(capture, &stop_capture, &measuring_capture))?,
         );
-        let (processed, warmed_up) = (Arc::clone(&processed), Arc::clone(&warmed_up));
+        let (processed, warmed_up, stop_worker) = (
+            Arc::clone(&processed),
+            Arc::clone(&warmed_up),
+            Arc::clone(&stop),
+        );
         let (warmup, measured) = (args.warmup, args.frames);
         worker_threads.push(
             std::thread::Builder::new()
                 .name(format!("bench-infer-{name}"))
                 .spawn(move || -> WorkerRun {
                     let mut report = WorkerReport::default();
-                    let mut done = 0;
-                    while done < warmup {
-                        if worker.step(&mut frames, RECEIVE_WAIT, &mut report)
-                            == WorkerStep::Processed
-                        {
-                            done += 1;
-                        }
-                    }
+                    let warm = step_until_done(
+                        &mut worker,
+                        &mut frames,
+                        &mut report,
+                        warmup,
+                        &stop_worker,
+                        || {},
+                    );
                     report = WorkerReport::default();
                     let skipped_before = frames.stats().skipped + frames.stats().lost;
+                    // Every worker meets the main thread here, failed or not.
                     warmed_up.wait();
                     let started = Instant::now();
                     let (start, runtime_start) = (thread_counts(), counts.counts());
-                    while report.frames_out < measured {
-                        if worker.step(&mut frames, RECEIVE_WAIT, &mut report)
-                            == WorkerStep::Processed
-                        {
-                            processed.fetch_add(1, Ordering::Relaxed);
-                        }
-                    }
+                    let gave_up = warm
+                        .and_then(|()| {
+                            step_until_done(
+                                &mut worker,
+                                &mut frames,
+                                &mut report,
+                                measured,
+                                &stop_worker,
+                                || {
+                                    processed.fetch_add(1, Ordering::Relaxed);
+                                },
+                            )
+                        })
+                        .err();
                     let elapsed = started.elapsed();
                     // The runner's allocations on this thread are the runtime's, not ours.
                     let ours = thread_counts()
@@ -396,6 +482,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                         report,
                         allocations: ours,
                         elapsed,
+                        gave_up,
                     }
                 })?,
         );
@@ -420,6 +507,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     }
     let mut workers = Vec::new();
     let mut runs = Vec::new();
+    let mut gave_up = Vec::new();
     // Allocations of our own threads (capture, worker outside the runtime, subscribers).
     let mut ours = AllocationCounts::default();
     for thread in worker_threads {
@@ -427,6 +515,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             .join()
             .map_err(|_| anyhow::anyhow!("an inference worker panicked"))?;
         ours += run.allocations;
+        gave_up.extend(run.gave_up);
         runs.push(CameraRun {
             camera: run.worker.camera.clone(),
             worker: run.report,
@@ -467,6 +556,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                 run.delivered += 1;
             }
         }
+    }
+    if !gave_up.is_empty() {
+        bail!("the bench gave up: {}", gave_up.join("; "));
     }
     // The bare runtime, with the pipeline's threads gone: the same runners, their inputs
     // still holding the last frame each.
@@ -551,6 +643,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         "large_allocs_per_frame_outside_runtime": per_frame(ours.large_allocations),
         "frames_captured": captured_frames,
         "frames_skipped": runs.iter().map(|r| r.worker.skipped).sum::<u64>(),
+        "non_finite_outputs": runs.iter().map(|r| r.worker.non_finite_outputs).sum::<u64>(),
+        "frames_with_non_finite": runs.iter().map(|r| r.worker.frames_with_non_finite).sum::<u64>(),
         "deliveries_expected": expected_deliveries,
         "deliveries_received": delivered,
         "subscriber_lost": runs.iter().map(|r| r.subscriber_lost).sum::<u64>(),
@@ -581,6 +675,7 @@ fn camera_summary(run: &mut CameraRun) -> serde_json::Value {
         "inference_p50_ms": p50(stage_samples(run, "inference")),
         "end_to_end_p50_ms": p50(stage_samples(run, "end_to_end")),
         "frames_skipped": run.worker.skipped,
+        "non_finite_outputs": run.worker.non_finite_outputs,
         "deliveries_received": run.delivered,
     })
 }
@@ -605,7 +700,11 @@ fn time_bare_runtime(
                     // Every thread meets here, failed or not, so none waits for ever.
                     start.wait();
                     warm.with_context(|| format!("camera `{camera}`: bare runtime"))?;
-                    let mut samples = Vec::with_capacity(frames as usize);
+                    let mut samples = Vec::with_capacity(
+                        usize::try_from(frames)
+                            .unwrap_or(MAX_SAMPLES)
+                            .min(MAX_SAMPLES),
+                    );
                     for _ in 0..frames {
                         let started = Instant::now();
                         runner
@@ -642,9 +741,11 @@ fn run_capture(
         if measured_from.is_none() && measuring.load(Ordering::Relaxed) {
             measured_from = Some((thread_counts(), state.report.frames));
         }
-        match capture.step(&mut state) {
+        match capture.step_until(&mut state, stop) {
             CaptureStep::Sent | CaptureStep::Rewound | CaptureStep::Reconnecting => {}
-            CaptureStep::Failed { retry_in } => std::thread::sleep(retry_in),
+            CaptureStep::Failed { retry_in } => {
+                fisheye_depth::capture::pacing::sleep_unless_stopped(retry_in, stop);
+            }
             CaptureStep::Ended | CaptureStep::Unwanted => break,
         }
     }
@@ -675,6 +776,20 @@ fn stage_samples(run: &mut CameraRun, stage: &str) -> Vec<u64> {
     window.samples_ns().to_vec()
 }
 
+/// The sources of the report's `source` array, comma separated.
+fn source_list(sources: &serde_json::Value) -> String {
+    sources.as_array().map_or_else(
+        || sources.as_str().unwrap_or("?").to_owned(),
+        |sources| {
+            sources
+                .iter()
+                .map(|s| s.as_str().unwrap_or("?"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        },
+    )
+}
+
 fn print_table(report: &serde_json::Value, table: &[(&str, Percentiles)]) {
     println!(
         "{} x {} depth maps ({} camera(s), {} subscriber(s)) on {} ({}), {:.2} fps per camera",
@@ -683,7 +798,7 @@ fn print_table(report: &serde_json::Value, table: &[(&str, Percentiles)]) {
         report["cameras"],
         report["subscribers"],
         report["backend"].as_str().unwrap_or("?"),
-        report["source"].as_str().unwrap_or("?"),
+        source_list(&report["source"]),
         report["fps"].as_f64().unwrap_or(0.0),
     );
     println!(
@@ -710,6 +825,10 @@ fn print_table(report: &serde_json::Value, table: &[(&str, Percentiles)]) {
         report["allocs_per_frame"].as_f64().unwrap_or(0.0),
         report["allocs_per_frame_outside_runtime"].as_f64().unwrap_or(0.0),
         report["large_allocs_per_frame_outside_runtime"].as_f64().unwrap_or(0.0),
+    );
+    println!(
+        "non-finite model outputs {} (in {} frames)",
+        report["non_finite_outputs"], report["frames_with_non_finite"]
     );
     println!(
         "frames skipped by the worker {} ({}), deliveries {}/{}",

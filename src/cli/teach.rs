@@ -5,7 +5,6 @@
 //! where the source has them.
 
 use std::fmt::Write as _;
-use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -18,7 +17,7 @@ use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::replay::{open_replay_detailed, ReplayFormat};
 use fisheye_depth::capture::v4l2::is_device_path;
 use fisheye_depth::capture::{FrameSource, Next};
-use fisheye_depth::infer::teacher::{TeacherAspect, TeacherEstimator, TeacherResize};
+use fisheye_depth::infer::teacher::{TeacherAspect, TeacherEstimator, TeacherResize, TeacherStats};
 use fisheye_depth::npy;
 
 use super::common::{load_config, BackendFlag};
@@ -215,6 +214,7 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
     let mut timestamps = Vec::new();
     let mut teacher_ms = Vec::new();
     let mut read = 0u64;
+    let mut bad = BadFrames::default();
     let started = Instant::now();
     loop {
         if args.frames.is_some_and(|n| timestamps.len() as u64 >= n) {
@@ -242,12 +242,10 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
         let inferred = Instant::now();
         let stats = teacher.estimate(&frame, &mut map)?;
         teacher_ms.push(inferred.elapsed().as_secs_f64() * 1e3);
-        if stats.non_finite_outputs > 0 {
-            tracing::warn!(
-                timestamp,
-                count = stats.non_finite_outputs,
-                "the teacher's output holds NaN or infinite values; their pixels are NaN"
-            );
+        if stats.is_unusable() {
+            bad.count(timestamp, &stats);
+            bad.check_so_far(timestamps.len())?;
+            continue;
         }
         let png = cam_dir.join("data").join(format!("{timestamp}.png"));
         write_gray_png(&png, width, height, &frame)?;
@@ -275,6 +273,7 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
             tracing::info!(frames = timestamps.len(), "teach progress");
         }
     }
+    bad.check_total(timestamps.len())?;
     if timestamps.is_empty() {
         bail!("source `{spec}` gave no frame");
     }
@@ -306,7 +305,8 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
              # (unknown scale and shift per image), NaN outside the lens.\n\
              source = {:?}\nteacher = {:?}\nteacher-input = \"{}x{}\"\naspect = \"{}\"\n\
              resize = \"{}\"\nmean = {:?}\nstd = {:?}\nframes = {}\nevery = {}\ncalibration = {:?}\n\
-             poses = {}\n",
+             poses = {}\n# Frames whose teacher output was NaN, infinite or constant: not written.\n\
+             skipped-teacher-frames = {}\n",
             spec,
             teacher_path.display().to_string(),
             accepted.width,
@@ -319,6 +319,7 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
             args.every,
             camera.origin,
             poses.is_some(),
+            bad.frames,
         ),
     )?;
     let elapsed = started.elapsed().as_secs_f64();
@@ -339,6 +340,54 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
         poses.map_or_else(|| "none".to_owned(), |n| format!("{n} frames")),
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// Frames whose teacher output is no training target (NaN, infinite or constant), skipped.
+#[derive(Debug, Default)]
+struct BadFrames {
+    frames: u64,
+}
+
+/// `teach` stops once this many frames were looked at and most of them were bad.
+const BAD_FRAMES_CHECKED_AFTER: u64 = 8;
+
+impl BadFrames {
+    /// Counts a skipped frame and warns at the 1st, 2nd, 4th, 8th, ... (not per frame).
+    fn count(&mut self, timestamp: u64, stats: &TeacherStats) {
+        self.frames += 1;
+        if self.frames.is_power_of_two() {
+            tracing::warn!(
+                timestamp,
+                non_finite = stats.non_finite_outputs,
+                constant = stats.constant_output,
+                skipped_so_far = self.frames,
+                "the teacher's output is NaN, infinite or constant: frame skipped"
+            );
+        }
+    }
+
+    /// The error once most of `self.frames + kept` frames were bad: the teacher itself is
+    /// broken (wrong export, wrong normalisation), and its maps would train nothing.
+    fn check_total(&self, kept: usize) -> anyhow::Result<()> {
+        let seen = self.frames + kept as u64;
+        if self.frames > 0 && self.frames * 2 > seen {
+            bail!(
+                "the teacher's output was NaN, infinite or constant on {} of {seen} frames: \
+                 is the teacher exported right, and its [teacher] mean / std those it was \
+                 trained with?",
+                self.frames
+            );
+        }
+        Ok(())
+    }
+
+    /// Stops early: after [`BAD_FRAMES_CHECKED_AFTER`] frames, most of them bad.
+    fn check_so_far(&self, kept: usize) -> anyhow::Result<()> {
+        if self.frames + kept as u64 >= BAD_FRAMES_CHECKED_AFTER {
+            self.check_total(kept)?;
+        }
+        Ok(())
+    }
 }
 
 /// The name a setting has in configs and on the command line.
@@ -400,6 +449,10 @@ fn rate_of(timestamps: &[u64]) -> u64 {
 /// `mocap0`), interpolated at the kept frames' timestamps and written as
 /// `OUT/mav0/state_groundtruth_estimate0/data.csv`; the number of frames with a pose, `None`
 /// where the recording has none.
+/// A ground-truth pose file longer than this is refused (TUM VI's 200 Hz poses of an hour take
+/// about 80 MB).
+const MAX_POSES_BYTES: u64 = 512 << 20;
+
 fn write_poses(root: &Path, out: &Path, timestamps: &[u64]) -> anyhow::Result<Option<usize>> {
     let candidates = [root.to_owned(), root.join("mav0")]
         .into_iter()
@@ -410,8 +463,8 @@ fn write_poses(root: &Path, out: &Path, timestamps: &[u64]) -> anyhow::Result<Op
     let Some(file) = candidates.into_iter().find(|p| p.is_file()) else {
         return Ok(None);
     };
-    let text =
-        fs::read_to_string(&file).with_context(|| format!("{}: cannot read", file.display()))?;
+    let text = fisheye_depth::files::read_regular_to_string(&file, MAX_POSES_BYTES)
+        .with_context(|| format!("{}: cannot read", file.display()))?;
     let track = PoseTrack::parse(&text).with_context(|| format!("{}", file.display()))?;
     let mut csv = String::from(GROUNDTRUTH_CSV_HEADER);
     let mut count = 0;
@@ -516,6 +569,29 @@ mod tests {
         assert!(track.at(200_000_000).is_none(), "a gap over 100 ms");
         assert!(track.at(600_000_000).is_none(), "after the last sample");
         assert!(PoseTrack::parse("0,1,2\n").is_err());
+    }
+
+    #[test]
+    fn a_run_stops_once_most_frames_have_an_unusable_teacher_output() {
+        let stats = TeacherStats {
+            non_finite_outputs: 3,
+            ..TeacherStats::default()
+        };
+        assert!(stats.is_unusable());
+        let mut bad = BadFrames::default();
+        for _ in 0..3 {
+            bad.count(0, &stats);
+        }
+        // 3 bad of 8: go on, and report them.
+        assert!(bad.check_so_far(5).is_ok());
+        assert!(bad.check_total(5).is_ok());
+        // Too early to judge, but at the end most were bad.
+        assert!(bad.check_so_far(2).is_ok());
+        assert!(bad.check_total(2).is_err());
+        bad.count(0, &stats);
+        bad.count(0, &stats);
+        let error = bad.check_so_far(3).expect_err("most were bad").to_string();
+        assert!(error.contains("5 of 8 frames"), "{error}");
     }
 
     #[test]

@@ -12,7 +12,9 @@ use std::path::{Path, PathBuf};
 
 use crate::camera::{KannalaBrandt, RayTable};
 
-use super::contract::{self, AcceptedModel, InputChannels, ModelSignature, TensorSignature};
+use super::contract::{
+    self, AcceptedModel, InputChannels, ModelSignature, TensorSignature, MAX_INPUT_SIDE,
+};
 use super::teacher_resample::{input_taps, output_taps, AxisMap, Taps};
 pub use super::teacher_resample::{TeacherAspect, TeacherResize};
 use super::{load_auto, Backend, DepthRunner, InferError, ModelError, ModelSettings, TractRunner};
@@ -118,7 +120,7 @@ pub fn check(
             )))
         }
     };
-    if width == 0 || height == 0 || width > 8192 || height > 8192 {
+    if width == 0 || height == 0 || width > MAX_INPUT_SIDE || height > MAX_INPUT_SIDE {
         return Err(refuse(format!("an input of {width}x{height} pixels")));
     }
     // Symbolic input dimensions must agree with the size the runner fixes.
@@ -166,7 +168,7 @@ pub fn load_teacher(
     teacher: &TeacherSettings,
     runtime: &ModelSettings,
 ) -> Result<(Box<dyn DepthRunner>, AcceptedTeacher), ModelError> {
-    if !path.is_file() {
+    if !path.exists() {
         return Err(ModelError::TeacherMissing {
             path: path.to_owned(),
         });
@@ -234,6 +236,17 @@ pub struct TeacherStats {
     pub valid: usize,
     /// Outputs that were NaN or infinite (their pixels are NaN).
     pub non_finite_outputs: usize,
+    /// Every finite output held the same value (or none was finite): a map without any depth
+    /// cue, which is no training target.
+    pub constant_output: bool,
+}
+
+impl TeacherStats {
+    /// Whether the frame's map is no training target: a NaN or infinite output, or a constant
+    /// one. `teach` skips such frames.
+    pub fn is_unusable(&self) -> bool {
+        self.non_finite_outputs > 0 || self.constant_output
+    }
 }
 
 /// Frame in, teacher map (relative inverse depth at the frame's size, NaN outside the lens) out.
@@ -367,8 +380,15 @@ impl TeacherEstimator {
                 found: output.len(),
             });
         }
+        let (low, high) = output
+            .iter()
+            .filter(|v| v.is_finite())
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(low, high), &v| {
+                (low.min(v), high.max(v))
+            });
         let mut stats = TeacherStats {
             non_finite_outputs: output.iter().filter(|v| !v.is_finite()).count(),
+            constant_output: low >= high,
             ..TeacherStats::default()
         };
         // Columns first into a network-height x frame-width buffer, then rows.
