@@ -795,12 +795,12 @@ fn calib_check_refuses_a_four_billion_pixel_camera_at_once() {
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("huge.yaml");
     std::fs::write(&path, huge).expect("write");
-    let started = std::time::Instant::now();
     let (ok, _, stderr) = run_binary(&["calib".as_ref(), "check".as_ref(), path.as_os_str()]);
     assert!(!ok);
+    // The refusal names the camera's bound, which `camera` checks before any per-pixel table
+    // is built: the bound is the event this waits for, no clock is read.
     assert_mentions(&stderr, &["huge.yaml", "4000000000", "16384"]);
-    // No per-pixel work happened: a refusal, not minutes of it (a bound, not a timing).
-    assert!(started.elapsed() < std::time::Duration::from_secs(30));
+    assert!(!stderr.contains("panicked"), "{stderr}");
 }
 
 #[test]

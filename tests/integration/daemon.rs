@@ -113,9 +113,16 @@ fn every_subscriber_receives_every_depth_in_order() {
     let mut daemon = spawn_daemon_with(&prefix, 45, &["--config".as_ref(), config.as_os_str()]);
     let started = Instant::now();
     let mut sdk_sequences = Vec::new();
-    let mut last_message = Instant::now();
-    while started.elapsed() < DEADLINE && last_message.elapsed() < Duration::from_secs(4) {
-        if let Some(message) = depth.recv(Duration::from_millis(100)).expect("receive") {
+    // Until the daemon has exited and the queue is empty (no quiet window).
+    while started.elapsed() < DEADLINE {
+        let exited = daemon.try_wait().expect("daemon status").is_some();
+        let Some(message) = depth.recv(Duration::from_millis(100)).expect("receive") else {
+            if exited {
+                break;
+            }
+            continue;
+        };
+        {
             let header = message.header();
             assert_eq!(message.data().len(), 640 * 400);
             assert_eq!((header.width, header.height), (640, 400));
@@ -123,7 +130,6 @@ fn every_subscriber_receives_every_depth_in_order() {
             let valid = message.data().iter().filter(|d| d.is_finite()).count();
             assert!(valid > 640 * 400 / 2, "most pixels have depth");
             sdk_sequences.push(header.sequence);
-            last_message = Instant::now();
         }
     }
     let status = daemon.wait().expect("daemon exits");
@@ -229,11 +235,13 @@ fn a_killed_subscriber_disturbs_neither_the_daemon_nor_the_others() {
     let mut victim = victim;
     victim.kill().expect("SIGKILL the victim");
     victim.wait().expect("reaped");
-    let mut last_message = Instant::now();
-    while last_message.elapsed() < Duration::from_secs(4) {
+    // Until the daemon has exited and the queue is empty (no quiet window).
+    loop {
+        let exited = daemon.try_wait().expect("daemon status").is_some();
         if let Some(message) = depth.recv(Duration::from_millis(100)).expect("receive") {
             sequences.push(message.header().sequence);
-            last_message = Instant::now();
+        } else if exited {
+            break;
         }
     }
     assert!(daemon.wait().expect("daemon exits").success());

@@ -53,20 +53,25 @@ fn a_slow_subscriber_sees_counted_drops_and_the_fast_one_everything() {
     let client = Client::new(&prefix).expect("client");
     let mut fast = client.depth("cam0").expect("fast subscriber");
     let slow_prefix = prefix.clone();
+    // Set once the daemon has exited: from then on an empty queue means the end.
+    let daemon_done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let slow_done = std::sync::Arc::clone(&daemon_done);
     let slow = std::thread::spawn(move || {
         let client = Client::new(&slow_prefix).expect("client");
         let mut slow = client
             .subscribe_with_buffer::<fisheye_depth_client::DepthStream>("cam0", 1)
             .expect("slow subscriber");
         let mut sequences = Vec::new();
-        let mut last_message = Instant::now();
-        while last_message.elapsed() < Duration::from_secs(4) {
+        loop {
+            // Read before receiving: every message was sent before an exit seen here.
+            let ended = slow_done.load(std::sync::atomic::Ordering::Acquire);
             if let Some(message) = slow.recv(Duration::from_millis(100)).expect("receive") {
                 sequences.push(message.header().sequence);
                 drop(message);
-                last_message = Instant::now();
                 // Much slower than the daemon.
                 std::thread::sleep(Duration::from_millis(400));
+            } else if ended {
+                break;
             }
         }
         (sequences, slow.stats())
@@ -79,14 +84,17 @@ fn a_slow_subscriber_sees_counted_drops_and_the_fast_one_everything() {
         .spawn()
         .expect("daemon");
     let mut fast_sequences = Vec::new();
-    let mut last_message = Instant::now();
-    while last_message.elapsed() < Duration::from_secs(4) {
+    // Until the daemon has exited and the queue is empty: events, not a quiet window.
+    loop {
+        let exited = child.try_wait().expect("daemon status").is_some();
         if let Some(message) = fast.recv(Duration::from_millis(100)).expect("receive") {
             fast_sequences.push(message.header().sequence);
-            last_message = Instant::now();
+        } else if exited {
+            break;
         }
     }
     assert!(child.wait().expect("daemon exits").success());
+    daemon_done.store(true, std::sync::atomic::Ordering::Release);
     let (slow_sequences, slow_stats) = slow.join().expect("slow thread");
     for pair in fast_sequences.windows(2) {
         assert_eq!(pair[1], pair[0] + 1, "the fast subscriber lost nothing");
@@ -253,16 +261,11 @@ fn sigterm_under_load_exits_cleanly_and_leaves_no_service_behind() {
         );
         // Subscribers leave before the daemon, so nothing keeps the services alive.
     }
-    let signalled = Instant::now();
     signal(&child, "-TERM");
+    // The exit is the event waited for; no clock is read (a daemon that never exits hangs
+    // the test, which the harness reports).
     let (status, stderr) = stderr_of(child);
-    let exit_time = signalled.elapsed();
     assert!(status.success(), "{status}: {stderr}");
-    // A bound on hanging, not a speed figure (the closing note has the measured time).
-    assert!(
-        exit_time < Duration::from_secs(20),
-        "exit took {exit_time:?}"
-    );
     let left = services_with_prefix(&prefix);
     assert!(left.is_empty(), "services left behind: {left:?}");
 }

@@ -10,6 +10,7 @@ mod daemon;
 mod eval;
 mod faults;
 mod fuzz_corpus;
+mod hostile;
 mod int8;
 mod model_contract;
 mod model_golden;
