@@ -391,13 +391,18 @@ def evaluate(roots: list[pathlib.Path], predict, every: int, max_depth_m: float,
     per_condition: dict[str, _Bucket] = {}
     per_sequence: dict[str, list[float]] = {}
     skipped = 0
+    # Sequences are named by their folder; two sets with the same folder names (a standard and
+    # a varied held-out set, both s101-normal ...) are told apart by the set's folder.
+    names = [root.name for root in roots]
     for root in roots:
+        key = (root.name if names.count(root.name) == 1
+               else f"{root.parent.parent.name}/{root.name}")
         cam = root / "mav0/cam0"
         camera, _ = read_sensor_yaml(cam / "sensor.yaml")
         rays, _ = camera.z_plane_rays()
         condition = _condition(root)
         bucket = per_condition.setdefault(condition, _Bucket())
-        sequence = per_sequence.setdefault(root.name, [])
+        sequence = per_sequence.setdefault(key, [])
         evaluated = 0
         for ts, name in _frames(root, every):
             stem = pathlib.Path(name).stem
