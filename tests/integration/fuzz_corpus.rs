@@ -424,15 +424,22 @@ fn wire_seed_layout_matches_the_header_size() {
 
 #[cfg(target_os = "linux")]
 #[test]
-fn a_config_naming_an_endless_calibration_file_is_refused_after_a_bounded_read() {
+fn a_config_naming_an_endless_calibration_file_is_refused_unread() {
     use fisheye_depth::calibration::CalibrationError;
     use fisheye_depth::config::{Config, ConfigError};
 
     let path = repo_path("tests/fixtures/fuzz/config_toml/endless_calibration_file.toml");
     let error = Config::load(&path).expect_err("/dev/zero is no calibration");
+    // A character device is no regular file: refused before a byte is read
+    // (fisheye_depth::files), where it used to be read up to the 16 MiB cap.
     match error {
         ConfigError::Calibration { error, .. } => assert!(
-            matches!(*error, CalibrationError::TooLarge { ref path, .. } if path == Path::new("/dev/zero")),
+            matches!(
+                *error,
+                CalibrationError::Io { ref path, ref error }
+                    if path == Path::new("/dev/zero")
+                        && error.to_string().contains("character device")
+            ),
             "{error}"
         ),
         other => panic!("{other}"),
