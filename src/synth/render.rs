@@ -155,6 +155,30 @@ struct CullSphere {
     box_index: u16,
 }
 
+impl CullSphere {
+    /// The sphere of `radius` about `centre` as seen from `origin`, standing for primitive
+    /// `box_index` (boxes first, then body parts).
+    fn seen_from(origin: DVec3, centre: DVec3, radius: f64, box_index: u16) -> Self {
+        let to_centre = centre - origin;
+        let distance_sq = to_centre.length_squared();
+        let distance = distance_sq.sqrt();
+        let contains_camera = distance_sq <= radius * radius;
+        let sin_radius = if contains_camera {
+            1.0
+        } else {
+            radius / distance
+        };
+        Self {
+            to_centre,
+            distance,
+            sin_radius,
+            cos_radius: (1.0 - sin_radius * sin_radius).sqrt(),
+            contains_camera,
+            box_index,
+        }
+    }
+}
+
 /// Boxes are cut along their longest side into pieces at most this many times as long as their
 /// second side for culling, so that a tall shelf board is not one huge sphere.
 const CULL_PIECE_ASPECT: f64 = 2.0;
@@ -347,9 +371,6 @@ impl Renderer {
 
     /// Keeps, per tile, the boxes one of whose bounding spheres meets the tile's cone of rays,
     /// nearest first.
-    // One pass over boxes and body parts, then one over tiles: splitting it would pass the
-    // scratch buffers around for no clarity.
-    #[allow(clippy::too_many_lines)]
     fn cull(&mut self, room: &Room, bodies: &[BodyPart], world_from_camera: &DAffine3) {
         let origin = world_from_camera.translation;
         self.spheres.clear();
@@ -378,46 +399,20 @@ impl Renderer {
             for piece in 0..pieces as usize {
                 let mut centre = scene_box.min + piece_extent * 0.5;
                 centre[axis] += piece_extent[axis] * piece as f64;
-                let to_centre = centre - origin;
-                let distance_sq = to_centre.length_squared();
-                let distance = distance_sq.sqrt();
-                let contains_camera = distance_sq <= radius * radius;
-                let sin_radius = if contains_camera {
-                    1.0
-                } else {
-                    radius / distance
-                };
-                self.spheres.push(CullSphere {
-                    to_centre,
-                    distance,
-                    sin_radius,
-                    cos_radius: (1.0 - sin_radius * sin_radius).sqrt(),
-                    contains_camera,
-                    box_index: index as u16,
-                });
+                self.spheres
+                    .push(CullSphere::seen_from(origin, centre, radius, index as u16));
             }
             let closest = origin.clamp(scene_box.min, scene_box.max);
             self.box_nearest_m.push((closest - origin).length());
         }
         for (index, part) in bodies.iter().enumerate() {
             let (centre, radius) = part.bounding_sphere();
-            let to_centre = centre - origin;
-            let distance_sq = to_centre.length_squared();
-            let distance = distance_sq.sqrt();
-            let contains_camera = distance_sq <= radius * radius;
-            let sin_radius = if contains_camera {
-                1.0
-            } else {
-                radius / distance
-            };
-            self.spheres.push(CullSphere {
-                to_centre,
-                distance,
-                sin_radius,
-                cos_radius: (1.0 - sin_radius * sin_radius).sqrt(),
-                contains_camera,
-                box_index: (room.boxes.len() + index) as u16,
-            });
+            self.spheres.push(CullSphere::seen_from(
+                origin,
+                centre,
+                radius,
+                (room.boxes.len() + index) as u16,
+            ));
             self.box_nearest_m
                 .push(part.signed_distance(origin).max(0.0));
         }
