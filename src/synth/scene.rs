@@ -243,15 +243,7 @@ impl Room {
         for index in 0..panel_count {
             let x = size.x * (index as f64 + 1.0) / (panel_count as f64 + 1.0);
             let y = size.y * rng.range(0.4, 0.6);
-            builder.push(
-                DVec3::new(x - 0.3, y - 0.3, size.z - 0.04),
-                DVec3::new(x + 0.3, y + 0.3, size.z),
-                Material::Emissive { radiance: 1.6 },
-            );
-            lamps.push(Lamp {
-                position: DVec3::new(x, y, size.z - 0.15),
-                power: 3.2 / panel_count as f32 + 0.8,
-            });
+            lamps.push(builder.ceiling_panel(x, y, panel_count));
         }
 
         let margin = FURNITURE_BAND_M + 0.5;
@@ -322,6 +314,20 @@ pub(super) struct Builder {
 }
 
 impl Builder {
+    /// A ceiling light panel centred at (x, y), one of `panel_count`: the box and its lamp.
+    pub(super) fn ceiling_panel(&mut self, x: f64, y: f64, panel_count: u64) -> Lamp {
+        let height = self.size.z;
+        self.push(
+            DVec3::new(x - 0.3, y - 0.3, height - 0.04),
+            DVec3::new(x + 0.3, y + 0.3, height),
+            Material::Emissive { radiance: 1.6 },
+        );
+        Lamp {
+            position: DVec3::new(x, y, height - 0.15),
+            power: 3.2 / panel_count as f32 + 0.8,
+        }
+    }
+
     pub(super) fn push(&mut self, min: DVec3, max: DVec3, material: Material) {
         self.boxes.push(SceneBox {
             min,

@@ -316,15 +316,7 @@ impl Room {
             {
                 continue;
             }
-            builder.push(
-                DVec3::new(x - 0.3, y - 0.3, size.z - 0.04),
-                DVec3::new(x + 0.3, y + 0.3, size.z),
-                Material::Emissive { radiance: 1.6 },
-            );
-            lamps.push(Lamp {
-                position: DVec3::new(x, y, size.z - 0.15),
-                power: 3.2 / panel_count as f32 + 0.8,
-            });
+            lamps.push(builder.ceiling_panel(x, y, panel_count));
         }
         if lamps.is_empty() {
             lamps.push(Lamp {
