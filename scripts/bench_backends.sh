@@ -27,7 +27,7 @@ shape = [d.dim_value or 1 for d in graph_input.type.tensor_type.shape.dim]
 np.save(sys.argv[2], np.random.default_rng(0).random(shape, dtype=np.float32))
 PY
 
-cargo bench --locked --profile "$profile" --features ort --bench backends -- \
+cargo bench --locked -p fisheye-depth --profile "$profile" --features ort --bench backends -- \
     "$model" --input "$work/input.npy" --runs "$runs" | tee "$work/rust.txt"
 "$python" models/bench_onnxruntime.py "$model" --input "$work/input.npy" --threads 1 2 \
     --runs "$runs" | tee "$work/python.txt"

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Regenerates tests/golden/camera_opencv.json: OpenCV's cv::fisheye results for every camera of
-the example configs, the reference the Kannala-Brandt model in src/camera is checked against.
+the example configs, the reference the Kannala-Brandt model in crates/fisheye-depth/src/camera is checked against.
 
 Run from the repository root with a Python that has numpy and opencv-python-headless:
 

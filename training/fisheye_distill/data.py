@@ -106,7 +106,7 @@ def _resize(array: np.ndarray, width: int, height: int) -> np.ndarray:
 
 def _resize_frame(image: np.ndarray, width: int, height: int) -> np.ndarray:
     """A camera frame at the network size the way the service resizes it (bilinear, half-pixel
-    centres: src/infer/resample.rs, OpenCV's INTER_LINEAR), so the student trains on the
+    centres: crates/fisheye-depth/src/infer/resample.rs, OpenCV's INTER_LINEAR), so the student trains on the
     input it will be run on."""
     if image.shape[1] == width and image.shape[0] == height:
         return image

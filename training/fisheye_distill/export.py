@@ -151,7 +151,7 @@ def main(argv: list[str]) -> int:
         "depth = 1/(9.99*s + 0.01), z-depth.")
     model = build_onnx(load_student(a.checkpoint), doc, height_px=a.height, width_px=a.width)
     if a.trained_at:
-        # The service warns when a config runs the model at another size (src/infer/contract.rs).
+        # The service warns when a config runs the model at another size (crates/fisheye-depth/src/infer/contract.rs).
         onnx.helper.set_model_props(model, {"trained_size": a.trained_at})
     if a.fp16_weights:
         model = store_weights_fp16(model)

@@ -2,7 +2,7 @@
 """Regenerates the evaluation golden under tests/golden/eval/: two tiny hand-made datasets in the
 layout `synth` writes (gt-normal/, gt-low-light/), prediction folders in the layout `infer` writes
 (pred-normal/depth/, pred-low-light/depth/), and expected.json, the scores of a plain NumPy
-reference of the same definitions as src/eval.
+reference of the same definitions as crates/fisheye-depth/src/eval.
 
 Run from the repository root with a Python that has numpy and opencv-python-headless:
 
@@ -22,7 +22,7 @@ Definitions (Monodepth2's evaluate_depth.py, in float64):
     floor 5) per image; both then averaged over the images that have them.
 
   - content (classes, bands, edges): the functions of training/fisheye_distill/evaluate.py,
-    the training side's NumPy evaluator, which must agree with src/eval/content.rs (run with
+    the training side's NumPy evaluator, which must agree with crates/fisheye-depth/src/eval/content.rs (run with
     the training venv, or any Python with numpy and opencv-python-headless); the golden uses
     small pixel minimums (MIN_REGION_PIXELS, MIN_EDGE_PIXELS) so that 8x6 images qualify.
 

@@ -20,7 +20,8 @@ pub const STRUCTURE_FIRST_LABEL: u16 = 40_000;
 pub const BODY_FIRST_LABEL: u16 = 60_000;
 
 /// What a synthetic sequence shows: `synth --scene` and [`super::SynthSettings::scene`].
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum SceneKind {
     /// One furnished box room, the walk in its free middle (the original scenes).
     #[default]

@@ -21,7 +21,8 @@ struct Args {
 
 fn parse_args() -> Result<Args, String> {
     let mut args = Args {
-        model: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/student-r18-untrained.onnx"),
+        model: PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../models/student-r18-untrained.onnx"),
         input: None,
         runs: 10,
     };

@@ -405,9 +405,10 @@ impl Drop for ScratchFile {
 }
 
 /// A file name in the repository's `fuzz/` folder, so that relative paths in a config resolve
-/// against the repository (`../tests/fixtures/...`) wherever the fuzzer runs.
+/// against the repository (`../tests/fixtures/...`) wherever the fuzzer runs (this crate lies in
+/// `crates/fisheye-depth` of the repository).
 fn fuzz_path(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fuzz")
+        .join("../../fuzz")
         .join(name)
 }

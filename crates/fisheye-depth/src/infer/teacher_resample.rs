@@ -7,7 +7,8 @@
 use serde::{Deserialize, Serialize};
 
 /// How the frame's aspect ratio meets the teacher's input: `teacher.aspect` in the config.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum TeacherAspect {
     /// Resize the whole frame to the input, each axis on its own (what MiDaS's and DPT's own
@@ -23,7 +24,8 @@ pub enum TeacherAspect {
 }
 
 /// How the frame is resampled to the input: `teacher.resize` in the config.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum TeacherResize {
     /// The mean over each input pixel's footprint where the frame is shrunk (OpenCV's

@@ -47,7 +47,8 @@ fn pre_and_post(c: &mut Criterion) {
 }
 
 fn inference(c: &mut Criterion) {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    // The repository root: this crate lies in crates/fisheye-depth.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let student = root.join("models/student-r18-untrained.onnx");
     let tiny = root.join("tests/fixtures/models/tiny-student.onnx");
     let mut group = c.benchmark_group("tract");

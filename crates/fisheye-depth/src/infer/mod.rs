@@ -67,7 +67,8 @@ pub enum FrameFit {
 
 /// The runtime that runs the model: `model.backend` in the config, `--backend` on the command
 /// line (one definition for both).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Backend {
     /// The fastest runtime this binary and machine have, in the order of `Backend::AUTO_ORDER`
@@ -111,7 +112,8 @@ impl Backend {
 
 /// Which weights run: the fp32 student, or its static int8 (QDQ) quantization made by
 /// models/quantize.py.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Precision {
     /// The model file as configured.

@@ -36,7 +36,8 @@ pub fn timestamp_ns(index: u64) -> u64 {
 
 /// Imaging conditions of a synthetic sequence: `synth --condition`, `synthetic:<condition>`
 /// sources and dataset files (one definition; clap's names are the ones `name` gives).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Condition {
     /// Well exposed, noise-free.
     #[default]
@@ -283,7 +284,7 @@ impl SyntheticRig {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "clap"))]
 mod condition_tests {
     use clap::ValueEnum;
 
