@@ -11,13 +11,14 @@ use std::time::Duration;
 use fisheye_depth::allocations::{thread_counts, AllocationCounts, CountingAllocator};
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::memory::MemoryLoop;
+use fisheye_depth::capture::pacing::{Paced, Pacing, PacingSpeed};
 use fisheye_depth::capture::retry::RetrySettings;
 use fisheye_depth::capture::synthetic::SyntheticSource;
 use fisheye_depth::capture::FrameSource;
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::{AllocationCountedRunner, DepthEstimator, TractRunner};
 use fisheye_depth::pipeline::{
-    calibration_message, lock_step, CaptureGate, CaptureLoop, CaptureStep, InferenceWorker, Pacing,
+    calibration_message, lock_step, CaptureGate, CaptureLoop, CaptureStep, InferenceWorker,
     Progress, WorkerReport, WorkerStep,
 };
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode, StreamSettings};
@@ -71,12 +72,10 @@ fn capture_loop(
     let publishers = node.capture_publishers(spec).expect("capture services");
     CaptureLoop {
         camera: camera.name.clone(),
-        source,
+        source: Paced::new(source, Pacing::new(PacingSpeed::Max, false)),
         frames: publishers.frame,
         calibration: publishers.calibration,
         calibration_message: calibration_message(camera),
-        pacing: Pacing::Max,
-        repeat: false,
         max_frames: None,
         source_retry: RetrySettings::default(),
         gate,

@@ -21,15 +21,14 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use fisheye_depth::capture::replay::image_message::encode::ros2_image_cdr_head_into;
 use fisheye_depth::capture::replay::STREAM_METADATA_KEY;
-use fisheye_depth::interop::{foxglove as fox, ros2, CloudGrid, RecentFrames};
+use fisheye_depth::interop::profile::Schema;
+use fisheye_depth::interop::{CloudGrid, Profile, RecentFrames};
 use fisheye_depth_client::{
     CalibrationStream, Client, CloudStream, DepthStream, FrameStream, Message, StreamKind,
     Subscriber,
 };
 use fisheye_depth_wire::Calibration;
-use foxglove::Encode;
 
 use super::common::{capture_time_ns, skip_invalid};
 
@@ -77,17 +76,6 @@ pub enum CompressionArg {
     None,
     Lz4,
     Zstd,
-}
-
-/// The encoding of a recording.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Profile {
-    /// `foxglove.RawImage`, `foxglove.PointCloud`, `foxglove.CameraCalibration`
-    /// (`kannala_brandt`) and `foxglove.FrameTransform`, protobuf.
-    Foxglove,
-    /// `sensor_msgs/msg/Image`, `sensor_msgs/msg/PointCloud2`, `sensor_msgs/msg/CameraInfo`
-    /// (`equidistant`) and `tf2_msgs/msg/TFMessage` on `/tf_static`, CDR.
-    Ros2,
 }
 
 /// A data stream `record` can take.
@@ -144,11 +132,6 @@ struct CameraState {
     transform_written: Mutex<Option<(Instant, Calibration)>>,
     /// For the clouds' intensity.
     frames: Mutex<RecentFrames>,
-}
-
-fn foxglove_schema<T: Encode>() -> anyhow::Result<(String, Vec<u8>)> {
-    let schema = T::get_schema().context("a Foxglove schema without a definition")?;
-    Ok((schema.name, schema.data.into_owned()))
 }
 
 /// The topics of a camera in a profile: image, depth, points, calibration, transform.
@@ -249,8 +232,8 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn open_writer(args: &RecordArgs) -> anyhow::Result<McapWriter> {
-    let file =
-        File::create(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let file = fisheye_depth::files::create_output(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
     let compression = match args.compression {
         CompressionArg::None => None,
         CompressionArg::Lz4 => Some(mcap::Compression::Lz4),
@@ -277,43 +260,18 @@ struct SchemaIds {
 
 impl SchemaIds {
     fn add(writer: &mut McapWriter, profile: Profile) -> anyhow::Result<Self> {
-        use foxglove::schemas::{CameraCalibration, FrameTransform, PointCloud, RawImage};
-        // Image, points, calibration, transform: (name, data) each.
-        let (message_encoding, schema_encoding, [image, points, calibration, transform]) =
-            match profile {
-                Profile::Foxglove => (
-                    "protobuf",
-                    "protobuf",
-                    [
-                        foxglove_schema::<RawImage>()?,
-                        foxglove_schema::<PointCloud>()?,
-                        foxglove_schema::<CameraCalibration>()?,
-                        foxglove_schema::<FrameTransform>()?,
-                    ],
-                ),
-                Profile::Ros2 => (
-                    "cdr",
-                    "ros2msg",
-                    [
-                        ros2::image_schema(),
-                        ros2::point_cloud2_schema(),
-                        ros2::camera_info_schema(),
-                        ros2::tf_message_schema(),
-                    ]
-                    .map(|s| (s.name.to_owned(), s.text.into_bytes())),
-                ),
-            };
-        let mut add = |(name, data): (String, Vec<u8>)| {
+        let schemas = profile.schemas()?;
+        let mut add = |schema: Schema| {
             writer
-                .add_schema(&name, schema_encoding, &data)
+                .add_schema(&schema.name, schemas.schema_encoding, &schema.data)
                 .context("cannot write an MCAP schema")
         };
         Ok(Self {
-            message_encoding,
-            image: add(image)?,
-            points: add(points)?,
-            calibration: add(calibration)?,
-            transform: add(transform)?,
+            message_encoding: schemas.message_encoding,
+            image: add(schemas.image)?,
+            points: add(schemas.points)?,
+            calibration: add(schemas.calibration)?,
+            transform: add(schemas.transform)?,
         })
     }
 }
@@ -501,50 +459,6 @@ trait Recordable: StreamKind + Sized {
     ) -> anyhow::Result<bool>;
 }
 
-fn protobuf<T: Encode>(message: &T) -> anyhow::Result<Vec<u8>> {
-    let mut payload = Vec::with_capacity(message.encoded_len().unwrap_or(256));
-    message
-        .encode(&mut payload)
-        .map_err(|error| anyhow::anyhow!("cannot encode a Foxglove message: {error}"))?;
-    Ok(payload)
-}
-
-/// An image message of the profile.
-fn image_payload(
-    state: &CameraState,
-    timestamp_ns: u64,
-    size: (u32, u32),
-    encoding: &str,
-    step: u32,
-    data: &[u8],
-) -> anyhow::Result<Vec<u8>> {
-    Ok(match state.profile {
-        Profile::Foxglove => protobuf(&fox::raw_image(
-            &state.camera,
-            timestamp_ns,
-            size,
-            encoding,
-            step,
-            data.to_vec(),
-        ))?,
-        Profile::Ros2 => {
-            let mut payload = Vec::with_capacity(64 + data.len());
-            ros2_image_cdr_head_into(
-                &mut payload,
-                timestamp_ns,
-                &state.camera,
-                size,
-                encoding,
-                false,
-                step,
-                data.len(),
-            );
-            payload.extend_from_slice(data);
-            payload
-        }
-    })
-}
-
 impl Recordable for FrameStream {
     fn encode(
         message: &Message<Self>,
@@ -554,6 +468,7 @@ impl Recordable for FrameStream {
         let Some(calibration) = *state.calibration.lock().expect("calibration lock") else {
             return Ok(false);
         };
+        let camera = state.camera.as_str();
         let h = message.header();
         let timestamp_ns = capture_time_ns(
             h.capture_timestamp_realtime_ns,
@@ -566,22 +481,18 @@ impl Recordable for FrameStream {
                 message.data(),
             );
         }
-        let image = image_payload(
-            state,
+        let image = state.profile.image(
+            camera,
             timestamp_ns,
             (h.width, h.height),
             "mono8",
             h.stride_bytes.max(h.width),
             message.data(),
-        )?;
+        );
         out.push(encoded(state.channels.image, timestamp_ns, image));
-        let camera = state.camera.as_str();
-        let info = match state.profile {
-            Profile::Foxglove => {
-                protobuf(&fox::camera_calibration(&calibration, camera, timestamp_ns))?
-            }
-            Profile::Ros2 => ros2::camera_info(&calibration, camera, timestamp_ns),
-        };
+        let info = state
+            .profile
+            .calibration(&calibration, camera, timestamp_ns)?;
         out.push(encoded(state.channels.calibration, timestamp_ns, info));
         let mut written = state.transform_written.lock().expect("transform lock");
         let due = match *written {
@@ -591,12 +502,9 @@ impl Recordable for FrameStream {
         };
         if due {
             *written = Some((Instant::now(), calibration));
-            let transform = match state.profile {
-                Profile::Foxglove => {
-                    protobuf(&fox::body_to_camera(&calibration, camera, timestamp_ns))?
-                }
-                Profile::Ros2 => ros2::tf_message(&[(camera, &calibration)], timestamp_ns),
-            };
+            let transform = state
+                .profile
+                .transform(&calibration, camera, timestamp_ns)?;
             out.push(encoded(state.channels.transform, timestamp_ns, transform));
         }
         Ok(true)
@@ -617,19 +525,12 @@ impl Recordable for DepthStream {
             h.capture_timestamp_realtime_ns,
             h.capture_timestamp_monotonic_ns,
         );
-        let bytes: Vec<u8> = message
-            .data()
-            .iter()
-            .flat_map(|d| d.to_le_bytes())
-            .collect();
-        let payload = image_payload(
-            state,
+        let payload = state.profile.depth_image(
+            &state.camera,
             timestamp_ns,
             (h.width, h.height),
-            "32FC1",
-            h.width * 4,
-            &bytes,
-        )?;
+            message.data(),
+        );
         out.push(encoded(channel, timestamp_ns, payload));
         Ok(true)
     }
@@ -658,19 +559,13 @@ impl Recordable for CloudStream {
         };
         let frames = state.frames.lock().expect("frame lock");
         let frame = frames.frame(h.frame_sequence);
-        let camera = state.camera.as_str();
-        let payload = match state.profile {
-            Profile::Foxglove => protobuf(&fox::point_cloud(
-                camera,
-                timestamp_ns,
-                message.data(),
-                grid,
-                frame.as_ref(),
-            ))?,
-            Profile::Ros2 => {
-                ros2::point_cloud2(camera, timestamp_ns, message.data(), grid, frame.as_ref())
-            }
-        };
+        let payload = state.profile.cloud(
+            &state.camera,
+            timestamp_ns,
+            message.data(),
+            grid,
+            frame.as_ref(),
+        )?;
         drop(frames);
         out.push(encoded(channel, timestamp_ns, payload));
         Ok(true)

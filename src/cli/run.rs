@@ -13,12 +13,13 @@ use clap::Args;
 use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::memory::MemoryLoop;
+use fisheye_depth::capture::pacing::{Paced, Pacing, PacingSpeed};
 use fisheye_depth::capture::retry::RetrySettings;
 use fisheye_depth::config::{CameraSource, Config};
 use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{
     calibration_message, lock_step, threads_per_worker, CaptureGate, CaptureLoop, InferenceWorker,
-    Pacing, Progress, WorkerGate,
+    Progress, WorkerGate,
 };
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode};
 
@@ -384,16 +385,20 @@ fn capture_loop(
         .with_context(|| format!("camera `{}`", camera.name))?;
     Ok(CaptureLoop {
         camera: camera.name.clone(),
-        source,
+        source: Paced::new(
+            source,
+            Pacing::new(
+                if args.max_rate {
+                    PacingSpeed::Max
+                } else {
+                    PacingSpeed::Realtime
+                },
+                args.repeat,
+            ),
+        ),
         frames: publishers.frame,
         calibration: publishers.calibration,
         calibration_message: calibration_message(camera),
-        pacing: if args.max_rate {
-            Pacing::Max
-        } else {
-            Pacing::Realtime
-        },
-        repeat: args.repeat,
         max_frames: args.frames,
         source_retry,
         gate,

@@ -11,8 +11,8 @@ use std::io::BufWriter;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 
-use fisheye_depth::capture::replay::image_message::encode;
 use fisheye_depth::fuzzing::TARGETS;
+use fisheye_depth::interop::{foxglove, ros2};
 use fisheye_depth::npy::encode_f32;
 use fisheye_depth_wire::{
     Calibration, CloudHeader, DepthHeader, DepthKind, FrameHeader, WIRE_VERSION,
@@ -122,15 +122,13 @@ fn write_image_and_raw_seeds() {
         .flat_map(|&v| (u16::from(v) << 4).to_be_bytes())
         .collect();
     let rgb: Vec<u8> = gray.iter().flat_map(|&v| [v, v / 2, 255 - v]).collect();
-    let ros_mono8 =
-        encode::ros2_image_cdr(1_000, "cam0", width, height, "mono8", false, 6, &padded);
-    let ros_mono16 =
-        encode::ros2_image_cdr(2_000, "cam0", width, height, "mono16", true, 8, &gray16);
-    let ros_rgb8 = encode::ros2_image_cdr(3_000, "cam0", width, height, "rgb8", false, 12, &rgb);
+    let ros_mono8 = ros2::image(1_000, "cam0", width, height, "mono8", false, 6, &padded);
+    let ros_mono16 = ros2::image(2_000, "cam0", width, height, "mono16", true, 8, &gray16);
+    let ros_rgb8 = ros2::image(3_000, "cam0", width, height, "rgb8", false, 12, &rgb);
     let foxglove_mono8 =
-        encode::foxglove_raw_image(4_000, "cam1", width, height, "mono8", width, &gray);
+        foxglove::raw_image_bytes(4_000, "cam1", width, height, "mono8", width, &gray);
     let foxglove_bgr8 =
-        encode::foxglove_raw_image(5_000, "cam1", width, height, "bgr8", width * 3, &rgb);
+        foxglove::raw_image_bytes(5_000, "cam1", width, height, "bgr8", width * 3, &rgb);
     for (name, selector, message) in [
         ("ros2_mono8", 0_u8, &ros_mono8),
         ("ros2_mono16_be", 8, &ros_mono16),
@@ -270,7 +268,7 @@ fn depth_bytes(header: &DepthHeader, payload_len: u32) -> Vec<u8> {
     le_u32(&mut out, header.width);
     le_u32(&mut out, header.height);
     le_u32(&mut out, header.scale_units_per_m.to_bits());
-    le_u32(&mut out, header.reserved);
+    le_u32(&mut out, header.non_finite_outputs);
     out.extend_from_slice(&header.model_id);
     le_u64(&mut out, header.capture_to_inference_start_ns);
     le_u64(&mut out, header.inference_ns);
@@ -377,10 +375,10 @@ fn write_mcap(
         let gray = pattern(width, height, index);
         for &(topic, channel_id) in &channels {
             let message = match topic {
-                "ros2" => encode::ros2_image_cdr(
+                "ros2" => ros2::image(
                     stamp_ns, "cam0", width, height, "mono8", false, width, &gray,
                 ),
-                "foxglove" => encode::foxglove_raw_image(
+                "foxglove" => foxglove::raw_image_bytes(
                     stamp_ns, "cam1", width, height, "mono8", width, &gray,
                 ),
                 _ => b"{}".to_vec(),
@@ -419,7 +417,7 @@ fn wire_seed_layout_matches_the_header_size() {
         calibration_bytes(&Calibration::default()).len(),
         5 + std::mem::size_of::<Calibration>()
     );
-    assert_eq!(WIRE_VERSION, 2);
+    assert_eq!(WIRE_VERSION, 3);
 }
 
 #[cfg(target_os = "linux")]

@@ -10,12 +10,12 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use fisheye_depth::capture::pacing::{Paced, Pacing};
-use fisheye_depth::capture::replay::image_message::encode;
 use fisheye_depth::capture::replay::{
     open_replay, open_replay_detailed, ImageMessageError, ReplayCounters, ReplayError,
     ReplayFormat, ReplayOptions,
 };
 use fisheye_depth::capture::{FrameMeta, FrameSource, Next, SourceError};
+use fisheye_depth::interop::{foxglove, ros2};
 
 const WIDTH: u32 = 16;
 const HEIGHT: u32 = 8;
@@ -312,7 +312,7 @@ fn write_mcap(
             padded.extend_from_slice(row);
             padded.extend_from_slice(&[0xee; 4]);
         }
-        let cdr = encode::ros2_image_cdr(
+        let cdr = ros2::image(
             stamp_ns, "cam0", WIDTH, HEIGHT, "mono8", false, step, &padded,
         );
         let header = |channel_id| mcap::records::MessageHeader {
@@ -329,7 +329,7 @@ fn write_mcap(
             .iter()
             .flat_map(|&value| (u16::from(value) << 8 | 0x33).to_le_bytes())
             .collect();
-        let protobuf = encode::foxglove_raw_image(
+        let protobuf = foxglove::raw_image_bytes(
             stamp_ns + 7,
             "cam1",
             WIDTH,
@@ -431,7 +431,7 @@ fn mcap_message_whose_sizes_disagree_is_an_error_or_skipped() {
     let channel = writer
         .add_channel(schema, "/cam", "cdr", &BTreeMap::new())
         .unwrap();
-    let good = encode::ros2_image_cdr(
+    let good = ros2::image(
         10,
         "c",
         WIDTH,
@@ -442,7 +442,7 @@ fn mcap_message_whose_sizes_disagree_is_an_error_or_skipped() {
         &pattern(0, WIDTH, HEIGHT),
     );
     // Claims step * height bytes but holds one row fewer.
-    let short = encode::ros2_image_cdr(
+    let short = ros2::image(
         20,
         "c",
         WIDTH,
@@ -455,7 +455,7 @@ fn mcap_message_whose_sizes_disagree_is_an_error_or_skipped() {
     let rgb: Vec<u8> = (0..WIDTH * HEIGHT)
         .flat_map(|_| [200_u8, 100, 50])
         .collect();
-    let color = encode::ros2_image_cdr(30, "c", WIDTH, HEIGHT, "rgb8", false, WIDTH * 3, &rgb);
+    let color = ros2::image(30, "c", WIDTH, HEIGHT, "rgb8", false, WIDTH * 3, &rgb);
     for (sequence, payload) in [&good, &short, &color].into_iter().enumerate() {
         let header = mcap::records::MessageHeader {
             channel_id: channel,

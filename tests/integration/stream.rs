@@ -467,8 +467,8 @@ mod newer {
     /// A later wire version's depth header, as a newer service would publish it.
     #[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
     #[repr(C)]
-    #[type_name("fisheye_depth_DepthHeader_v3")]
-    pub struct DepthHeaderV3 {
+    #[type_name("fisheye_depth_DepthHeader_v4")]
+    pub struct DepthHeaderV4 {
         pub wire_version: u32,
         pub more: u32,
     }
@@ -486,13 +486,13 @@ fn an_old_client_reports_the_wire_version_it_found() {
     let attributes = AttributeSpecifier::new()
         .define(
             &"fisheye-depth.wire-version".try_into().expect("key"),
-            &"3".try_into().expect("value"),
+            &"4".try_into().expect("value"),
         )
         .expect("attribute");
     let _service = node
         .service_builder(&ServiceName::new(&name).expect("name"))
         .publish_subscribe::<[f32]>()
-        .user_header::<newer::DepthHeaderV3>()
+        .user_header::<newer::DepthHeaderV4>()
         .create_with_attributes(&attributes)
         .expect("a newer service");
 
@@ -502,11 +502,97 @@ fn an_old_client_reports_the_wire_version_it_found() {
         matches!(
             error,
             ClientError::WireVersionMismatch {
-                expected: 2,
-                found: Some(3),
+                expected: 3,
+                found: Some(4),
                 ..
             }
         ),
         "{error:?}"
     );
+}
+
+/// Three frames stamped 10 ms apart, then the end; it can start over.
+struct ThreeFrames {
+    next: u64,
+}
+
+impl fisheye_depth::capture::FrameSource for ThreeFrames {
+    fn width(&self) -> u32 {
+        WIDTH
+    }
+
+    fn height(&self) -> u32 {
+        HEIGHT
+    }
+
+    fn next_frame(
+        &mut self,
+        pixels: &mut [u8],
+    ) -> Result<fisheye_depth::capture::Next, fisheye_depth::capture::SourceError> {
+        if self.next == 3 {
+            return Ok(fisheye_depth::capture::Next::EndOfStream);
+        }
+        pixels.fill(self.next as u8);
+        let meta = fisheye_depth::capture::FrameMeta {
+            sequence: self.next,
+            timestamp_ns: 1_000 + self.next * 10_000_000,
+            ..fisheye_depth::capture::FrameMeta::default()
+        };
+        self.next += 1;
+        Ok(fisheye_depth::capture::Next::Frame(meta))
+    }
+
+    fn rewind(&mut self) -> Result<(), fisheye_depth::capture::SourceError> {
+        self.next = 0;
+        Ok(())
+    }
+}
+
+/// The capture loop reads its source through `Paced`: a looped recording is one continuous
+/// stream, its source timestamps increasing across the restarts (they started over at each
+/// rewind before), and a source without looping ends after its frames.
+#[test]
+fn a_looped_source_is_one_continuous_stream_and_an_unlooped_one_ends() {
+    use fisheye_depth::capture::pacing::{Paced, Pacing, PacingSpeed};
+    use fisheye_depth::capture::retry::RetrySettings;
+    use fisheye_depth::pipeline::{CaptureLoop, CaptureStep, Progress};
+
+    for looping in [true, false] {
+        let prefix = unique_prefix(if looping { "looped" } else { "unlooped" });
+        let node = StreamNode::new(settings(&prefix)).expect("node");
+        let publishers = node.capture_publishers(&spec()).expect("capture services");
+        let mut capture = CaptureLoop {
+            camera: CAMERA.into(),
+            source: Paced::new(
+                Box::new(ThreeFrames { next: 0 }),
+                Pacing::new(PacingSpeed::Max, looping),
+            ),
+            frames: publishers.frame,
+            calibration: publishers.calibration,
+            calibration_message: calibration(),
+            max_frames: None,
+            source_retry: RetrySettings::default(),
+            gate: None,
+            progress: Progress::default(),
+        };
+        let client = Client::new(&prefix).expect("client");
+        let mut frames = client.frames(CAMERA).expect("frame subscriber");
+        let mut state = capture.start();
+        let mut stamps = Vec::new();
+        for step in 0..7 {
+            let result = capture.step(&mut state);
+            if !looping && step >= 3 {
+                assert_eq!(result, CaptureStep::Ended);
+                continue;
+            }
+            assert_eq!(result, CaptureStep::Sent, "step {step}");
+            let message = frames.recv(DEADLINE).expect("receive").expect("a frame");
+            stamps.push(message.header().source_timestamp_ns);
+        }
+        assert_eq!(stamps.len(), if looping { 7 } else { 3 });
+        assert!(
+            stamps.windows(2).all(|pair| pair[1] > pair[0]),
+            "looping {looping}: {stamps:?}"
+        );
+    }
 }

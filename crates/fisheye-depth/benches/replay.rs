@@ -7,9 +7,9 @@ use std::io::BufWriter;
 use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use fisheye_depth::capture::replay::image_message::encode;
 use fisheye_depth::capture::replay::{open_replay, ReplayOptions};
 use fisheye_depth::capture::{FrameSource, Next};
+use fisheye_depth::interop::ros2;
 
 const WIDTH: u32 = 640;
 const HEIGHT: u32 = 400;
@@ -72,7 +72,7 @@ fn write_mcap(path: &Path, compression: Option<mcap::Compression>) {
         .expect("channel");
     for index in 0..FRAMES {
         let timestamp_ns = u64::from(index) * 50_000_000 + 1;
-        let payload = encode::ros2_image_cdr(
+        let payload = ros2::image(
             timestamp_ns,
             "cam0",
             WIDTH,

@@ -8,6 +8,7 @@ use anyhow::{bail, Context};
 use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::memory::MemoryLoop;
+use fisheye_depth::capture::pacing::{Paced, Pacing, PacingSpeed};
 use fisheye_depth::capture::FrameSource;
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::{
@@ -15,7 +16,7 @@ use fisheye_depth::infer::{
     RuntimeAllocations,
 };
 use fisheye_depth::pipeline::{
-    calibration_message, lock_step, CaptureLoop, InferenceWorker, Pacing, Progress,
+    calibration_message, lock_step, CaptureLoop, InferenceWorker, Progress,
 };
 use fisheye_depth::publish::{CameraStreamSpec, SharedMemoryBudget, StreamNode};
 use fisheye_depth_client::FrameSubscriber;
@@ -100,15 +101,20 @@ pub fn camera_pipeline(
     };
     let capture = CaptureLoop {
         camera: camera.name.clone(),
-        source,
+        // Looped: a bench runs as long as it measures, whatever the source holds.
+        source: Paced::new(
+            source,
+            Pacing::new(
+                match args.pacing {
+                    PacingArg::Max => PacingSpeed::Max,
+                    PacingArg::Realtime => PacingSpeed::Realtime,
+                },
+                true,
+            ),
+        ),
         frames: capture_publishers.frame,
         calibration: capture_publishers.calibration,
         calibration_message: calibration_message(camera),
-        pacing: match args.pacing {
-            PacingArg::Max => Pacing::Max,
-            PacingArg::Realtime => Pacing::Realtime,
-        },
-        repeat: true,
         source_retry: config.source_retry,
         max_frames: None,
         gate: capture_gate,

@@ -186,7 +186,7 @@ pub fn run_capture(
             measured_from = Some((thread_counts(), state.report.frames));
         }
         match capture.step_until(&mut state, stop) {
-            CaptureStep::Sent | CaptureStep::Rewound | CaptureStep::Reconnecting => {}
+            CaptureStep::Sent | CaptureStep::Reconnecting => {}
             CaptureStep::Failed { retry_in } => {
                 fisheye_depth::capture::pacing::sleep_unless_stopped(retry_in, stop);
             }

@@ -8,10 +8,8 @@
 //! pacing see one continuous stream. All memory is reserved at construction; a frame in steady
 //! state is one copy of its pixels.
 
+use super::pacing::FALLBACK_PERIOD_NS;
 use super::{FrameMeta, FrameSource, Next, SourceError};
-
-/// Frame period used to space loops when the stored frames give none (30 Hz).
-const FALLBACK_PERIOD_NS: u64 = 33_333_333;
 
 /// The first `capacity` frames of `inner` (fewer if it ends first), then the same in a loop.
 pub struct MemoryLoop {

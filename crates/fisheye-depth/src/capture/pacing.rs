@@ -2,7 +2,9 @@
 //! consumer takes them (`max`), and optionally starting over at the end (`loop`).
 //!
 //! [`Paced`] wraps any [`FrameSource`] and keeps no per-frame allocations: it only compares
-//! timestamps and sleeps.
+//! timestamps and sleeps. It is the one definition of pacing: the capture loop reads every
+//! source through it (`Paced::next_frame_unless_stopped`), and [`Schedule`] is its rule for when
+//! a frame is due.
 
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -28,6 +30,17 @@ pub struct Pacing {
     pub rate_hz: Option<f64>,
     /// Start over from the first frame at the end of the recording.
     pub looping: bool,
+}
+
+impl Pacing {
+    /// `speed`, looping or not, on the source's own timestamps.
+    pub fn new(speed: PacingSpeed, looping: bool) -> Self {
+        Self {
+            speed,
+            rate_hz: None,
+            looping,
+        }
+    }
 }
 
 impl Default for Pacing {
@@ -167,8 +180,9 @@ impl Schedule {
     }
 }
 
-/// Frame period used to space loops when neither a rate nor two timestamps give one (30 Hz).
-const FALLBACK_PERIOD_NS: u64 = 33_333_333;
+/// Frame period used to space loops when neither a rate nor two timestamps give one (30 Hz; also
+/// `MemoryLoop`'s).
+pub(crate) const FALLBACK_PERIOD_NS: u64 = 33_333_333;
 
 /// A source delivered at a chosen pace. Timestamps and sequence numbers keep increasing across
 /// loops, so consumers see one continuous stream.
@@ -177,9 +191,12 @@ pub struct Paced<S, C = SystemClock> {
     inner: S,
     pacing: Pacing,
     clock: C,
-    /// The instant the first frame was delivered and its (adjusted) timestamp.
-    anchor: Option<(Instant, u64)>,
-    frames_since_anchor: u64,
+    /// When each frame is due (realtime pacing).
+    schedule: Schedule,
+    /// Frames delivered since the start or the last rewind (the clock of `rate_hz` pacing).
+    frames_delivered: u64,
+    /// How long the last frame waited for its due time.
+    last_wait: Duration,
     /// Added to the inner source's timestamps and sequence numbers after each loop.
     loop_timestamp_offset_ns: u64,
     loop_sequence_offset: u64,
@@ -202,8 +219,9 @@ impl<S: FrameSource, C: Clock> Paced<S, C> {
             inner,
             pacing,
             clock,
-            anchor: None,
-            frames_since_anchor: 0,
+            schedule: Schedule::default(),
+            frames_delivered: 0,
+            last_wait: Duration::ZERO,
             loop_timestamp_offset_ns: 0,
             loop_sequence_offset: 0,
             first_timestamp_ns: None,
@@ -239,16 +257,23 @@ impl<S: FrameSource, C: Clock> Paced<S, C> {
         }
     }
 
-    /// Starts the recording over; `false` where the source cannot or has no frames.
-    fn start_next_loop(&mut self) -> Result<bool, SourceError> {
+    /// Starts the recording over; `false` where looping is off, the pass had no frames, or the
+    /// source cannot start over (logged: the stream then ends).
+    fn start_next_loop(&mut self) -> bool {
         if !self.pacing.looping || self.frames_this_pass == 0 {
-            return Ok(false);
+            return false;
         }
         let period_ns = self.period_ns();
         let duration_ns = self
             .first_timestamp_ns
             .map_or(0, |first| self.last_timestamp_ns.saturating_sub(first));
-        self.inner.rewind()?;
+        if let Err(error) = self.inner.rewind() {
+            tracing::warn!(
+                error = %crate::errors::chain(&error),
+                "cannot start the source over; it ends here"
+            );
+            return false;
+        }
         self.loop_timestamp_offset_ns = self
             .loop_timestamp_offset_ns
             .saturating_add(duration_ns)
@@ -259,57 +284,42 @@ impl<S: FrameSource, C: Clock> Paced<S, C> {
         self.first_timestamp_ns = None;
         self.frames_this_pass = 0;
         self.loops_completed += 1;
-        Ok(true)
+        true
     }
 
-    /// Sleeps until the frame with this (adjusted) timestamp is due.
-    fn wait_for(&mut self, timestamp_ns: u64) {
-        let Some((anchor_instant, anchor_timestamp_ns)) = self.anchor else {
-            self.anchor = Some((self.clock.now(), timestamp_ns));
-            self.frames_since_anchor = 1;
-            return;
-        };
-        let offset_ns = match self.pacing.rate_hz.filter(|rate| valid_rate_hz(*rate)) {
-            Some(rate_hz) => (self.frames_since_anchor as f64 * 1e9 / rate_hz) as u64,
-            // A timestamp earlier than the anchor is due at once.
-            None => timestamp_ns.saturating_sub(anchor_timestamp_ns),
-        };
-        self.frames_since_anchor += 1;
-        let due = anchor_instant + Duration::from_nanos(offset_ns);
-        let now = self.clock.now();
-        if due <= now {
-            return;
+    /// How long the last frame waited for its due time (the rest of a `next_frame` call was
+    /// the source's own work).
+    pub fn last_wait(&self) -> Duration {
+        self.last_wait
+    }
+
+    /// How long after now the frame with this (adjusted) timestamp is due; `None`: at once (or
+    /// not paced: `max`, or a live camera, which keeps its own time). [`Schedule`] decides, on
+    /// the timestamps or, with `rate_hz`, on the frame count.
+    fn due_in(&mut self, timestamp_ns: u64) -> Option<Duration> {
+        if self.pacing.speed != PacingSpeed::Realtime || self.inner.is_live() {
+            return None;
         }
-        let wait = due - now;
-        if wait > MAX_WAIT {
-            tracing::warn!(
-                wait_ms = wait.as_millis(),
-                timestamp_ns,
-                "gap in the recording's timestamps; delivering the next frame now"
-            );
-            self.anchor = Some((now, timestamp_ns));
-            self.frames_since_anchor = 1;
-            return;
-        }
-        self.clock.sleep(wait);
-    }
-}
-
-impl<S: FrameSource, C: Clock> FrameSource for Paced<S, C> {
-    fn width(&self) -> u32 {
-        self.inner.width()
+        let pace_ns = match self.pacing.rate_hz.filter(|rate| valid_rate_hz(*rate)) {
+            Some(rate_hz) => (self.frames_delivered as f64 * 1e9 / rate_hz) as u64,
+            None => timestamp_ns,
+        };
+        self.frames_delivered += 1;
+        self.schedule.wait_for(pace_ns, self.clock.now())
     }
 
-    fn height(&self) -> u32 {
-        self.inner.height()
-    }
-
-    fn next_frame(&mut self, pixels: &mut [u8]) -> Result<Next, SourceError> {
+    /// The next frame, looped and restamped; a frame that is not due yet is held with `sleep`
+    /// (given the clock and the wait) before it is returned.
+    fn next_paced(
+        &mut self,
+        pixels: &mut [u8],
+        sleep: impl FnOnce(&mut C, Duration),
+    ) -> Result<Next, SourceError> {
         let meta = loop {
             match self.inner.next_frame(pixels)? {
                 Next::Frame(meta) => break meta,
                 Next::EndOfStream => {
-                    if !self.start_next_loop()? {
+                    if !self.start_next_loop() {
                         return Ok(Next::EndOfStream);
                     }
                 }
@@ -326,15 +336,52 @@ impl<S: FrameSource, C: Clock> FrameSource for Paced<S, C> {
                 .saturating_add(self.loop_timestamp_offset_ns),
             ..meta
         };
-        if self.pacing.speed == PacingSpeed::Realtime {
-            self.wait_for(paced.timestamp_ns);
+        self.last_wait = Duration::ZERO;
+        if let Some(wait) = self.due_in(paced.timestamp_ns) {
+            let started = self.clock.now();
+            sleep(&mut self.clock, wait);
+            self.last_wait = self.clock.now().saturating_duration_since(started);
         }
         Ok(Next::Frame(paced))
+    }
+}
+
+impl<S: FrameSource> Paced<S, SystemClock> {
+    /// [`FrameSource::next_frame`], its wait sliced so that it ends once `stop` is set (the
+    /// frame is still returned; the caller then sees `stop`). The capture loop reads its frames
+    /// this way.
+    pub fn next_frame_unless_stopped(
+        &mut self,
+        pixels: &mut [u8],
+        stop: &AtomicBool,
+    ) -> Result<Next, SourceError> {
+        self.next_paced(pixels, |_, wait| {
+            sleep_unless_stopped(wait, stop);
+        })
+    }
+}
+
+impl<S: FrameSource, C: Clock> FrameSource for Paced<S, C> {
+    fn width(&self) -> u32 {
+        self.inner.width()
+    }
+
+    fn height(&self) -> u32 {
+        self.inner.height()
+    }
+
+    fn next_frame(&mut self, pixels: &mut [u8]) -> Result<Next, SourceError> {
+        self.next_paced(pixels, Clock::sleep)
+    }
+
+    fn is_live(&self) -> bool {
+        self.inner.is_live()
     }
 
     fn rewind(&mut self) -> Result<(), SourceError> {
         self.inner.rewind()?;
-        self.anchor = None;
+        self.schedule.reset();
+        self.frames_delivered = 0;
         self.loop_timestamp_offset_ns = 0;
         self.loop_sequence_offset = 0;
         self.first_timestamp_ns = None;
@@ -545,5 +592,34 @@ mod tests {
         assert_eq!("max".parse::<Pacing>().unwrap().speed, PacingSpeed::Max);
         assert!("loop".parse::<Pacing>().unwrap().looping);
         assert!("fast".parse::<Pacing>().is_err());
+    }
+
+    /// The capture loop's entry: a frame due seconds ahead is returned at once when `stop` is
+    /// set, and its wait is not counted as the source's time.
+    #[test]
+    fn a_stopped_wait_returns_the_frame_without_waiting_it_out() {
+        let source = Counting {
+            step_ns: 5_000_000_000,
+            ..counting(2)
+        };
+        let mut paced = Paced::new(source, Pacing::new(PacingSpeed::Realtime, false));
+        let stop = AtomicBool::new(false);
+        let mut pixels = [0u8; 1];
+        assert!(matches!(
+            paced.next_frame_unless_stopped(&mut pixels, &stop),
+            Ok(Next::Frame(_))
+        ));
+        assert_eq!(paced.last_wait(), Duration::ZERO);
+        stop.store(true, Ordering::Relaxed);
+        assert!(matches!(
+            paced.next_frame_unless_stopped(&mut pixels, &stop),
+            Ok(Next::Frame(meta)) if meta.sequence == 1
+        ));
+        // The frame was due 5 s later; a stopped wait gives up at its first check.
+        assert!(
+            paced.last_wait() < Duration::from_secs(4),
+            "{:?}",
+            paced.last_wait()
+        );
     }
 }

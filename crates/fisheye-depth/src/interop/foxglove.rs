@@ -1,14 +1,91 @@
 //! Foxglove's schemas (`foxglove.RawImage`, `PointCloud`, `CameraCalibration`,
 //! `FrameTransform`, protobuf) built from the service's messages. Foxglove's Image and 3D panels
-//! show them without set-up.
+//! show them without set-up. [`encode`] serializes them; [`raw_image_bytes`] writes a
+//! `foxglove.RawImage` straight from borrowed pixels (no copy into a message first).
 
 use fisheye_depth_wire::Calibration;
 use foxglove::schemas::{
     packed_element_field::NumericType, CameraCalibration, FrameTransform, PackedElementField,
     PointCloud, Pose, Quaternion, RawImage, Timestamp, Vector3,
 };
+use foxglove::Encode;
 
+use super::protobuf::ProtobufWriter;
 use super::{append_points_xyzi, camera_in_body, split_ns, CloudGrid, GrayImage, BODY_FRAME};
+
+/// A Foxglove message that could not be serialized.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot encode a Foxglove message: {0}")]
+pub struct EncodeError(String);
+
+impl EncodeError {
+    pub fn new(reason: impl Into<String>) -> Self {
+        Self(reason.into())
+    }
+}
+
+/// `message` in protobuf.
+pub fn encode<T: Encode>(message: &T) -> Result<Vec<u8>, EncodeError> {
+    let mut payload = Vec::with_capacity(message.encoded_len().unwrap_or(256));
+    message
+        .encode(&mut payload)
+        .map_err(|error| EncodeError(error.to_string()))?;
+    Ok(payload)
+}
+
+/// A `foxglove.RawImage` in protobuf, written from borrowed pixels (width, height and step as
+/// fixed32, as the schema declares them). The data field comes last, so that a payload cut
+/// anywhere is missing pixels (the replay's tests rely on it).
+#[must_use]
+pub fn raw_image_bytes(
+    timestamp_ns: u64,
+    frame_id: &str,
+    width: u32,
+    height: u32,
+    encoding: &str,
+    step: u32,
+    data: &[u8],
+) -> Vec<u8> {
+    let mut out = Vec::with_capacity(data.len() + 64);
+    raw_image_head_into(
+        &mut out,
+        timestamp_ns,
+        frame_id,
+        (width, height),
+        encoding,
+        step,
+        data.len(),
+    );
+    out.extend_from_slice(data);
+    out
+}
+
+/// Everything of a `foxglove.RawImage` up to its pixel bytes, into a cleared buffer: the caller
+/// appends exactly `data_len` bytes.
+pub fn raw_image_head_into(
+    out: &mut Vec<u8>,
+    timestamp_ns: u64,
+    frame_id: &str,
+    (width, height): (u32, u32),
+    encoding: &str,
+    step: u32,
+    data_len: usize,
+) {
+    let (sec, nsec) = split_ns(timestamp_ns);
+    let mut timestamp = Vec::with_capacity(12);
+    let mut stamp = ProtobufWriter::new(&mut timestamp);
+    stamp.varint_field(1, u64::from(sec));
+    stamp.varint_field(2, u64::from(nsec));
+    out.clear();
+    let mut message = ProtobufWriter::new(out);
+    message.bytes_field(7, frame_id.as_bytes());
+    message.bytes_field(1, &timestamp);
+    message.fixed32_field(2, width);
+    message.fixed32_field(3, height);
+    message.bytes_field(4, encoding.as_bytes());
+    message.fixed32_field(5, step);
+    message.bytes_field_head(6, data_len);
+}
 
 pub fn timestamp(ns: u64) -> Timestamp {
     let (sec, nsec) = split_ns(ns);

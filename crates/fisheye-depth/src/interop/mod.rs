@@ -1,10 +1,19 @@
 //! Messages in the formats robotics tools read, built from the service's streams: Foxglove's
 //! schemas (protobuf, `foxglove`) for the bridge and Foxglove-profile recordings, and ROS 2
-//! messages (CDR, `ros2`) for ROS 2-profile recordings. What both need lives here: the points of
-//! a cloud with the frame's gray value as intensity, and the body -> camera transform.
+//! messages (CDR, `ros2`) for ROS 2-profile recordings, one call per stream in either
+//! ([`Profile`]). The wire formats, writer and reader side by side: `cdr` and `protobuf` (the
+//! replay's image decoders read with them; `decode` holds their errors). What both profiles need
+//! lives here: the points of a cloud with the frame's gray value as intensity, and the body ->
+//! camera transform.
 
+pub mod cdr;
+pub mod decode;
 pub mod foxglove;
+pub mod profile;
+pub mod protobuf;
 pub mod ros2;
+
+pub use profile::Profile;
 
 use fisheye_depth_wire::Calibration;
 

@@ -1,12 +1,13 @@
 //! ROS 2 messages in CDR (little-endian, the encoding rosbag2 and Foxglove read from MCAP):
 //! `sensor_msgs/msg/CameraInfo` (`equidistant`, which is OpenCV's fisheye model),
 //! `sensor_msgs/msg/PointCloud2` and `tf2_msgs/msg/TFMessage`, with their `ros2msg` schemas
-//! (dependencies included, so tools decode them without a ROS installation). Images use the
-//! replay's encoder (`capture::replay::image_message::encode`).
+//! (dependencies included, so tools decode them without a ROS installation), and
+//! `sensor_msgs/msg/Image` ([`image`], [`image_head_into`]; the replay decodes what these write).
 
 use fisheye_depth_wire::Calibration;
 
-use super::{append_points_xyzi, camera_in_body, split_ns, CloudGrid, GrayImage, BODY_FRAME};
+use super::cdr::{self, CdrWriter};
+use super::{append_points_xyzi, camera_in_body, CloudGrid, GrayImage, BODY_FRAME};
 
 const SEPARATOR: &str =
     "================================================================================\n";
@@ -77,73 +78,63 @@ MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"
 /// `sensor_msgs/PointField` datatype of an f32.
 const FLOAT32: u8 = 7;
 
-/// A little-endian CDR message being written: primitives aligned to their size, counted from
-/// the end of the 4-byte encapsulation header.
-struct Cdr {
-    out: Vec<u8>,
+/// Serializes a `sensor_msgs/msg/Image` as little-endian CDR.
+#[allow(clippy::too_many_arguments)]
+#[must_use]
+pub fn image(
+    timestamp_ns: u64,
+    frame_id: &str,
+    width: u32,
+    height: u32,
+    encoding: &str,
+    big_endian: bool,
+    step: u32,
+    data: &[u8],
+) -> Vec<u8> {
+    let mut out = Vec::with_capacity(64 + data.len());
+    image_head_into(
+        &mut out,
+        timestamp_ns,
+        frame_id,
+        (width, height),
+        encoding,
+        big_endian,
+        step,
+        data.len(),
+    );
+    out.extend_from_slice(data);
+    out
 }
 
-impl Cdr {
-    fn new(capacity: usize) -> Self {
-        let mut out = Vec::with_capacity(capacity + 4);
-        out.extend_from_slice(&[0, 1, 0, 0]);
-        Self { out }
-    }
-
-    fn align(&mut self, size: usize) {
-        while !(self.out.len() - 4).is_multiple_of(size) {
-            self.out.push(0);
-        }
-    }
-
-    fn u8(&mut self, value: u8) {
-        self.out.push(value);
-    }
-
-    fn u32(&mut self, value: u32) {
-        self.align(4);
-        self.out.extend_from_slice(&value.to_le_bytes());
-    }
-
-    fn f64(&mut self, value: f64) {
-        self.align(8);
-        self.out.extend_from_slice(&value.to_le_bytes());
-    }
-
-    fn f64s(&mut self, values: &[f64]) {
-        for &value in values {
-            self.f64(value);
-        }
-    }
-
-    fn string(&mut self, text: &str) {
-        self.u32(text.len() as u32 + 1);
-        self.out.extend_from_slice(text.as_bytes());
-        self.out.push(0);
-    }
-
-    fn header(&mut self, timestamp_ns: u64, frame_id: &str) {
-        let (sec, nanosec) = split_ns(timestamp_ns);
-        self.u32(sec);
-        self.u32(nanosec);
-        self.string(frame_id);
-    }
-
-    /// Writes a placeholder u32 and returns where it is, for [`Cdr::patch_u32`].
-    fn u32_placeholder(&mut self) -> usize {
-        self.u32(0);
-        self.out.len() - 4
-    }
-
-    fn patch_u32(&mut self, at: usize, value: u32) {
-        self.out[at..at + 4].copy_from_slice(&value.to_le_bytes());
-    }
+/// Everything of a `sensor_msgs/msg/Image` in CDR up to its pixel bytes, into a cleared buffer:
+/// the caller appends exactly `data_len` bytes (e.g. f32 values as they are converted, with no
+/// intermediate byte buffer).
+#[allow(clippy::too_many_arguments)]
+pub fn image_head_into(
+    out: &mut Vec<u8>,
+    timestamp_ns: u64,
+    frame_id: &str,
+    (width, height): (u32, u32),
+    encoding: &str,
+    big_endian: bool,
+    step: u32,
+    data_len: usize,
+) {
+    let mut cdr = CdrWriter::start(out);
+    cdr.header(timestamp_ns, frame_id);
+    cdr.u32(height);
+    cdr.u32(width);
+    cdr.string(encoding);
+    cdr.u8(u8::from(big_endian));
+    cdr.u32(step);
+    cdr.u32(data_len as u32);
 }
 
 /// The calibration as a `sensor_msgs/msg/CameraInfo` with the `equidistant` model (ROS's name
 /// for OpenCV's fisheye model: D = k1..k4).
 pub fn camera_info(c: &Calibration, camera: &str, timestamp_ns: u64) -> Vec<u8> {
-    let mut cdr = Cdr::new(400);
+    let mut out = Vec::with_capacity(400 + cdr::HEADER_BYTES);
+    let mut cdr = CdrWriter::start(&mut out);
     cdr.header(timestamp_ns, camera);
     cdr.u32(c.height);
     cdr.u32(c.width);
@@ -161,7 +152,7 @@ pub fn camera_info(c: &Calibration, camera: &str, timestamp_ns: u64) -> Vec<u8> 
         cdr.u32(roi); // x_offset, y_offset, height, width: the full image
     }
     cdr.u8(0); // do_rectify
-    cdr.out
+    out
 }
 
 /// The cloud as an unorganised `sensor_msgs/msg/PointCloud2` (height 1; x, y, z, intensity as
@@ -173,7 +164,9 @@ pub fn point_cloud2(
     grid: CloudGrid,
     frame: Option<&GrayImage<'_>>,
 ) -> Vec<u8> {
-    let mut cdr = Cdr::new(128 + xyz.len() / 3 * super::POINT_STEP as usize);
+    let mut out =
+        Vec::with_capacity(128 + xyz.len() / 3 * super::POINT_STEP as usize + cdr::HEADER_BYTES);
+    let mut cdr = CdrWriter::start(&mut out);
     cdr.header(timestamp_ns, camera);
     cdr.u32(1); // height
     let width_at = cdr.u32_placeholder();
@@ -188,17 +181,18 @@ pub fn point_cloud2(
     cdr.u32(super::POINT_STEP);
     let row_step_at = cdr.u32_placeholder();
     let data_len_at = cdr.u32_placeholder();
-    let count = append_points_xyzi(xyz, grid, frame, &mut cdr.out) as u32;
+    let count = append_points_xyzi(xyz, grid, frame, cdr.raw()) as u32;
     cdr.u8(1); // is_dense: no invalid points
     cdr.patch_u32(width_at, count);
     cdr.patch_u32(row_step_at, count * super::POINT_STEP);
     cdr.patch_u32(data_len_at, count * super::POINT_STEP);
-    cdr.out
+    out
 }
 
 /// `body` -> each camera as one `tf2_msgs/msg/TFMessage` (for `/tf_static`).
 pub fn tf_message(cameras: &[(&str, &Calibration)], timestamp_ns: u64) -> Vec<u8> {
-    let mut cdr = Cdr::new(64 + cameras.len() * 128);
+    let mut out = Vec::with_capacity(64 + cameras.len() * 128 + cdr::HEADER_BYTES);
+    let mut cdr = CdrWriter::start(&mut out);
     cdr.u32(cameras.len() as u32);
     for (camera, calibration) in cameras {
         let (t, q) = camera_in_body(calibration);
@@ -207,7 +201,7 @@ pub fn tf_message(cameras: &[(&str, &Calibration)], timestamp_ns: u64) -> Vec<u8
         cdr.f64s(&t);
         cdr.f64s(&q);
     }
-    cdr.out
+    out
 }
 
 #[cfg(test)]

@@ -16,7 +16,7 @@ use fisheye_depth_wire::{Calibration, FrameHeader};
 
 use crate::calibration::RigCamera;
 use crate::camera::RayTable;
-use crate::capture::pacing::{sleep_unless_stopped, Schedule};
+use crate::capture::pacing::{sleep_unless_stopped, Paced};
 use crate::capture::retry::{Backoff, RetrySettings};
 use crate::capture::{FrameSource, Next};
 use crate::cloud::unproject_depth;
@@ -29,15 +29,6 @@ use crate::clock::realtime_of_monotonic;
 pub use crate::clock::{monotonic_ns, realtime_ns};
 pub use lock_step::{lock_step, CaptureGate, WorkerGate};
 pub use stats::{quantile_index, LatencyWindow, StageStats};
-
-/// How the capture loop paces a source that is not a live camera.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Pacing {
-    /// Sleep to the source's timestamps (a replay or the synthetic camera at its rate).
-    Realtime,
-    /// As fast as the source gives frames.
-    Max,
-}
 
 /// How many frames a pipeline thread has got through (capture: frames sent; worker: depth maps
 /// sent), shared with a supervisor that watches the pipeline move while it runs (systemd's
@@ -109,13 +100,11 @@ pub struct CaptureReport {
 /// Runs one camera's capture loop until `stop`, the end of the source, or `max_frames`.
 pub struct CaptureLoop {
     pub camera: String,
-    pub source: Box<dyn FrameSource>,
+    /// The source, paced (realtime or max, looped or not; a live camera is never held back).
+    pub source: Paced<Box<dyn FrameSource>>,
     pub frames: FramePublisher,
     pub calibration: CalibrationPublisher,
     pub calibration_message: Calibration,
-    pub pacing: Pacing,
-    /// Start again at the end of the source (`loop` pacing).
-    pub repeat: bool,
     pub max_frames: Option<u64>,
     /// The waits after a failure (`[capture]` retry); frames flowing again start it over.
     pub source_retry: RetrySettings,
@@ -133,8 +122,6 @@ pub enum CaptureStep {
     Sent,
     /// Something failed (counted in the report); the next step comes after `retry_in`.
     Failed { retry_in: Duration },
-    /// The source ended and was started again (`repeat`).
-    Rewound,
     /// A live device is being reconnected; the source paces the tries itself.
     Reconnecting,
     /// The source has no more frames.
@@ -147,7 +134,6 @@ pub enum CaptureStep {
 #[derive(Debug)]
 pub struct CaptureState {
     pub report: CaptureReport,
-    schedule: Schedule,
     width: u32,
     height: u32,
     retry: Backoff,
@@ -156,20 +142,15 @@ pub struct CaptureState {
 impl CaptureLoop {
     pub fn run(mut self, stop: &AtomicBool) -> CaptureReport {
         let mut state = self.start();
-        let mut rewound_without_frame = false;
         while !stop.load(Ordering::Relaxed) {
             if self.max_frames.is_some_and(|n| state.report.frames >= n) {
                 break;
             }
             match self.step_until(&mut state, stop) {
-                CaptureStep::Sent => rewound_without_frame = false,
+                CaptureStep::Sent | CaptureStep::Reconnecting => {}
                 CaptureStep::Failed { retry_in } => {
                     sleep_unless_stopped(retry_in, stop);
                 }
-                // A source that ends again right after a rewind has no frames at all.
-                CaptureStep::Rewound if rewound_without_frame => break,
-                CaptureStep::Rewound => rewound_without_frame = true,
-                CaptureStep::Reconnecting => {}
                 CaptureStep::Ended | CaptureStep::Unwanted => break,
             }
         }
@@ -183,7 +164,6 @@ impl CaptureLoop {
         }
         CaptureState {
             report: CaptureReport::default(),
-            schedule: Schedule::default(),
             width: self.source.width(),
             height: self.source.height(),
             retry: Backoff::from(self.source_retry),
@@ -220,17 +200,22 @@ impl CaptureLoop {
             Ok(loan) => loan,
             Err(error) => return self.failed(state, "cannot loan a frame sample", &error),
         };
+        // A frame not yet due is held inside (its wait looks at `stop` between slices; a stopped
+        // wait still sends the frame, and the loop then ends); the wait is not the source's time.
         let source_started = Instant::now();
-        let meta = match self.source.next_frame(loan.payload_mut()) {
+        let meta = match self
+            .source
+            .next_frame_unless_stopped(loan.payload_mut(), stop)
+        {
             Ok(Next::Frame(meta)) => {
-                state.report.source.push(source_started.elapsed());
+                let spent = source_started.elapsed();
+                state
+                    .report
+                    .source
+                    .push(spent.saturating_sub(self.source.last_wait()));
                 meta
             }
             Ok(Next::EndOfStream) => {
-                if self.repeat && self.source.rewind().is_ok() {
-                    state.schedule.reset();
-                    return CaptureStep::Rewound;
-                }
                 tracing::info!(camera = %self.camera, frames = state.report.frames, "source ended");
                 return CaptureStep::Ended;
             }
@@ -239,13 +224,6 @@ impl CaptureLoop {
             Err(error) => return self.failed(state, "source failed; retrying", &error),
         };
         let live = self.source.is_live();
-        if self.pacing == Pacing::Realtime && !live {
-            // A gap in the recording is capped (re-anchored), and the sleep looks at `stop`
-            // between slices; a stopped wait still sends the frame, and the loop then ends.
-            if let Some(wait) = state.schedule.wait_for(meta.timestamp_ns, Instant::now()) {
-                sleep_unless_stopped(wait, stop);
-            }
-        }
         // The frame is ready; it is stamped when it goes, so the wait is not counted as latency.
         if self
             .gate
@@ -525,6 +503,8 @@ impl InferenceWorker {
         }
         stamp!(depth.header_mut());
         stamp!(cloud.header_mut());
+        depth.header_mut().non_finite_outputs =
+            u32::try_from(stats.non_finite_outputs).unwrap_or(u32::MAX);
         let publish_started = Instant::now();
         depth.send()?;
         cloud.send()?;

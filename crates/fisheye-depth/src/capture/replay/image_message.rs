@@ -1,6 +1,12 @@
 //! Image messages inside MCAP recordings, decoded by hand from their bytes: ROS 2
 //! `sensor_msgs/msg/Image` in CDR and `foxglove.RawImage` in protobuf. The decoders only borrow
-//! the payload; [`ImageMessage::write_gray`] converts the pixels into the caller's frame.
+//! the payload; [`ImageMessage::write_gray`] converts the pixels into the caller's frame. The
+//! wire formats themselves are `interop::cdr` and `interop::protobuf`; the encoders of these
+//! messages are `interop::ros2::image` and `interop::foxglove::raw_image_bytes`.
+
+use crate::interop::cdr::CdrReader;
+use crate::interop::decode::{utf8, DecodeError};
+use crate::interop::protobuf::{ProtobufReader, ProtobufValue};
 
 /// The most pixels a message may claim before anything is sized from it (a 16k x 16k image).
 pub const MAX_IMAGE_PIXELS: u64 = 1 << 28;
@@ -68,24 +74,9 @@ pub struct ImageMessage<'a> {
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
 pub enum ImageMessageError {
-    #[error(
-        "payload ends in field `{field}` at byte {offset}: needs {needed} bytes, {available} left"
-    )]
-    Truncated {
-        field: &'static str,
-        offset: usize,
-        needed: usize,
-        available: usize,
-    },
-    #[error(
-        "CDR encapsulation {found:02x?} is not plain CDR (expected 00 00, 00 01, 00 06 or 00 07)"
-    )]
-    CdrRepresentation { found: [u8; 2] },
-    #[error("field `{field}` is not a valid string ({reason})")]
-    BadString {
-        field: &'static str,
-        reason: &'static str,
-    },
+    /// The CDR or protobuf bytes break their encoding's rules.
+    #[error(transparent)]
+    Decode(#[from] DecodeError),
     #[error(
         "encoding `{encoding}` is not supported (expected mono8, mono16, 8UC1, 16UC1, rgb8, bgr8, \
          rgba8 or bgra8)"
@@ -115,8 +106,6 @@ pub enum ImageMessageError {
     OutputSize { expected: usize, found: usize },
     #[error("{width}x{height} image is empty")]
     EmptyImage { width: u32, height: u32 },
-    #[error("protobuf at byte {offset}: {reason}")]
-    Protobuf { offset: usize, reason: &'static str },
     #[error("timestamp {seconds} s {nanos} ns is negative or out of range")]
     BadTimestamp { seconds: i64, nanos: i64 },
 }
@@ -151,10 +140,7 @@ pub fn decode_ros2_image(payload: &[u8]) -> Result<ImageMessage<'_>, ImageMessag
 
 /// Decodes a protobuf-serialized `foxglove.RawImage`.
 pub fn decode_foxglove_raw_image(payload: &[u8]) -> Result<ImageMessage<'_>, ImageMessageError> {
-    let mut fields = ProtobufReader {
-        bytes: payload,
-        offset: 0,
-    };
+    let mut fields = ProtobufReader::new(payload);
     let (mut seconds, mut nanos) = (0_i64, 0_i64);
     let mut frame_id = "";
     let (mut width, mut height, mut step) = (0_u32, 0_u32, 0_u32);
@@ -163,10 +149,7 @@ pub fn decode_foxglove_raw_image(payload: &[u8]) -> Result<ImageMessage<'_>, Ima
     while let Some((field, value)) = fields.next_field()? {
         match (field, value) {
             (1, ProtobufValue::Bytes(timestamp)) => {
-                let mut inner = ProtobufReader {
-                    bytes: timestamp,
-                    offset: 0,
-                };
+                let mut inner = ProtobufReader::new(timestamp);
                 while let Some((inner_field, inner_value)) = inner.next_field()? {
                     match (inner_field, inner_value) {
                         (1, ProtobufValue::Varint(value)) => seconds = value as i64,
@@ -176,10 +159,10 @@ pub fn decode_foxglove_raw_image(payload: &[u8]) -> Result<ImageMessage<'_>, Ima
                     }
                 }
             }
-            (2, value) => width = value.as_u32(fields.offset, "width")?,
-            (3, value) => height = value.as_u32(fields.offset, "height")?,
+            (2, value) => width = value.as_u32(fields.offset())?,
+            (3, value) => height = value.as_u32(fields.offset())?,
             (4, ProtobufValue::Bytes(text)) => encoding_name = utf8(text, "encoding")?,
-            (5, value) => step = value.as_u32(fields.offset, "step")?,
+            (5, value) => step = value.as_u32(fields.offset())?,
             (6, ProtobufValue::Bytes(bytes)) => data = bytes,
             (7, ProtobufValue::Bytes(text)) => frame_id = utf8(text, "frame_id")?,
             _ => {}
@@ -318,300 +301,6 @@ fn timestamp_ns(seconds: i64, nanos: i64) -> Result<u64, ImageMessageError> {
     u64::try_from(total).map_err(|_| ImageMessageError::BadTimestamp { seconds, nanos })
 }
 
-fn utf8<'a>(bytes: &'a [u8], field: &'static str) -> Result<&'a str, ImageMessageError> {
-    std::str::from_utf8(bytes).map_err(|_| ImageMessageError::BadString {
-        field,
-        reason: "not UTF-8",
-    })
-}
-
-/// A cursor over a CDR body; alignment is relative to the end of the encapsulation header.
-struct CdrReader<'a> {
-    body: &'a [u8],
-    offset: usize,
-    little_endian: bool,
-}
-
-const CDR_HEADER_BYTES: usize = 4;
-
-impl<'a> CdrReader<'a> {
-    fn new(payload: &'a [u8]) -> Result<Self, ImageMessageError> {
-        let Some((header, body)) = payload.split_first_chunk::<CDR_HEADER_BYTES>() else {
-            return Err(ImageMessageError::Truncated {
-                field: "CDR encapsulation header",
-                offset: 0,
-                needed: CDR_HEADER_BYTES,
-                available: payload.len(),
-            });
-        };
-        // Plain CDR (00 00 / 00 01) and plain XCDR2 (00 06 / 00 07): even ids are big-endian.
-        // For this message's types (at most 4-byte fields) both lay out the same.
-        let little_endian = match [header[0], header[1]] {
-            [0, 0 | 6] => false,
-            [0, 1 | 7] => true,
-            found => return Err(ImageMessageError::CdrRepresentation { found }),
-        };
-        Ok(Self {
-            body,
-            offset: 0,
-            little_endian,
-        })
-    }
-
-    fn bytes(&mut self, field: &'static str, count: usize) -> Result<&'a [u8], ImageMessageError> {
-        let available = self.body.len().saturating_sub(self.offset);
-        if count > available {
-            return Err(ImageMessageError::Truncated {
-                field,
-                offset: self.offset + CDR_HEADER_BYTES,
-                needed: count,
-                available,
-            });
-        }
-        let bytes = &self.body[self.offset..self.offset + count];
-        self.offset += count;
-        Ok(bytes)
-    }
-
-    fn u8(&mut self, field: &'static str) -> Result<u8, ImageMessageError> {
-        Ok(self.bytes(field, 1)?[0])
-    }
-
-    fn u32(&mut self, field: &'static str) -> Result<u32, ImageMessageError> {
-        let padding = (4 - self.offset % 4) % 4;
-        self.offset = (self.offset + padding).min(self.body.len());
-        let bytes = self.bytes(field, 4)?;
-        let bytes = [bytes[0], bytes[1], bytes[2], bytes[3]];
-        Ok(if self.little_endian {
-            u32::from_le_bytes(bytes)
-        } else {
-            u32::from_be_bytes(bytes)
-        })
-    }
-
-    /// A CDR string: u32 length including the terminating NUL, then the bytes.
-    fn string(&mut self, field: &'static str) -> Result<&'a str, ImageMessageError> {
-        let length = self.u32(field)? as usize;
-        let bytes = self.bytes(field, length)?;
-        let bytes = match bytes.split_last() {
-            Some((0, text)) => text,
-            Some(_) => {
-                return Err(ImageMessageError::BadString {
-                    field,
-                    reason: "no terminating NUL",
-                })
-            }
-            None => bytes,
-        };
-        utf8(bytes, field)
-    }
-}
-
-enum ProtobufValue<'a> {
-    Varint(u64),
-    Fixed64,
-    Bytes(&'a [u8]),
-    Fixed32(u32),
-}
-
-impl ProtobufValue<'_> {
-    fn as_u32(&self, offset: usize, _field: &'static str) -> Result<u32, ImageMessageError> {
-        match *self {
-            Self::Fixed32(value) => Ok(value),
-            Self::Varint(value) => u32::try_from(value).map_err(|_| ImageMessageError::Protobuf {
-                offset,
-                reason: "a uint32 field holds a larger value",
-            }),
-            Self::Fixed64 | Self::Bytes(_) => Err(ImageMessageError::Protobuf {
-                offset,
-                reason: "a uint32 field has a 64-bit or length-delimited wire type",
-            }),
-        }
-    }
-}
-
-struct ProtobufReader<'a> {
-    bytes: &'a [u8],
-    offset: usize,
-}
-
-impl<'a> ProtobufReader<'a> {
-    fn error(&self, reason: &'static str) -> ImageMessageError {
-        ImageMessageError::Protobuf {
-            offset: self.offset,
-            reason,
-        }
-    }
-
-    fn varint(&mut self) -> Result<u64, ImageMessageError> {
-        let mut value = 0_u64;
-        for shift in (0..64).step_by(7) {
-            let Some(&byte) = self.bytes.get(self.offset) else {
-                return Err(self.error("varint runs past the end"));
-            };
-            self.offset += 1;
-            value |= u64::from(byte & 0x7f) << shift;
-            if byte & 0x80 == 0 {
-                return Ok(value);
-            }
-        }
-        Err(self.error("varint longer than 10 bytes"))
-    }
-
-    fn take(&mut self, count: usize) -> Result<&'a [u8], ImageMessageError> {
-        if count > self.bytes.len() - self.offset {
-            return Err(self.error("field runs past the end"));
-        }
-        let taken = &self.bytes[self.offset..self.offset + count];
-        self.offset += count;
-        Ok(taken)
-    }
-
-    fn next_field(&mut self) -> Result<Option<(u64, ProtobufValue<'a>)>, ImageMessageError> {
-        if self.offset >= self.bytes.len() {
-            return Ok(None);
-        }
-        let key = self.varint()?;
-        let field = key >> 3;
-        if field == 0 {
-            return Err(self.error("field number 0"));
-        }
-        let value = match key & 7 {
-            0 => ProtobufValue::Varint(self.varint()?),
-            1 => {
-                self.take(8)?;
-                ProtobufValue::Fixed64
-            }
-            2 => {
-                let length = usize::try_from(self.varint()?)
-                    .map_err(|_| self.error("length does not fit in memory"))?;
-                ProtobufValue::Bytes(self.take(length)?)
-            }
-            5 => {
-                let bytes = self.take(4)?;
-                ProtobufValue::Fixed32(u32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]))
-            }
-            _ => return Err(self.error("unsupported wire type (groups or unknown)")),
-        };
-        Ok(Some((field, value)))
-    }
-}
-
-/// Payload encoders: `record` writes its MCAP messages with them, and integration tests and fuzz
-/// targets build payloads without a ROS or protobuf dependency.
-pub mod encode {
-    /// Serializes a `sensor_msgs/msg/Image` as little-endian CDR.
-    #[allow(clippy::too_many_arguments)]
-    #[must_use]
-    pub fn ros2_image_cdr(
-        timestamp_ns: u64,
-        frame_id: &str,
-        width: u32,
-        height: u32,
-        encoding: &str,
-        big_endian: bool,
-        step: u32,
-        data: &[u8],
-    ) -> Vec<u8> {
-        let mut out = Vec::with_capacity(64 + data.len());
-        ros2_image_cdr_head_into(
-            &mut out,
-            timestamp_ns,
-            frame_id,
-            (width, height),
-            encoding,
-            big_endian,
-            step,
-            data.len(),
-        );
-        out.extend_from_slice(data);
-        out
-    }
-
-    /// Everything of a `sensor_msgs/msg/Image` in CDR up to its pixel bytes, into a cleared
-    /// buffer: the caller appends exactly `data_len` bytes (e.g. f32 values as they are
-    /// converted, with no intermediate byte buffer).
-    #[allow(clippy::too_many_arguments)]
-    pub fn ros2_image_cdr_head_into(
-        out: &mut Vec<u8>,
-        timestamp_ns: u64,
-        frame_id: &str,
-        (width, height): (u32, u32),
-        encoding: &str,
-        big_endian: bool,
-        step: u32,
-        data_len: usize,
-    ) {
-        out.clear();
-        out.extend_from_slice(&[0, 1, 0, 0]);
-        let push_u32 = |out: &mut Vec<u8>, value: u32| {
-            while !(out.len() - 4).is_multiple_of(4) {
-                out.push(0);
-            }
-            out.extend_from_slice(&value.to_le_bytes());
-        };
-        let push_string = |out: &mut Vec<u8>, text: &str| {
-            push_u32(out, text.len() as u32 + 1);
-            out.extend_from_slice(text.as_bytes());
-            out.push(0);
-        };
-        push_u32(out, (timestamp_ns / 1_000_000_000) as u32);
-        push_u32(out, (timestamp_ns % 1_000_000_000) as u32);
-        push_string(out, frame_id);
-        push_u32(out, height);
-        push_u32(out, width);
-        push_string(out, encoding);
-        out.push(u8::from(big_endian));
-        push_u32(out, step);
-        push_u32(out, data_len as u32);
-    }
-
-    /// Serializes a `foxglove.RawImage` in protobuf (width, height and step as fixed32, as
-    /// the schema declares them).
-    #[must_use]
-    pub fn foxglove_raw_image(
-        timestamp_ns: u64,
-        frame_id: &str,
-        width: u32,
-        height: u32,
-        encoding: &str,
-        step: u32,
-        data: &[u8],
-    ) -> Vec<u8> {
-        fn varint(out: &mut Vec<u8>, mut value: u64) {
-            while value >= 0x80 {
-                out.push((value as u8) | 0x80);
-                value >>= 7;
-            }
-            out.push(value as u8);
-        }
-        fn bytes_field(out: &mut Vec<u8>, field: u64, bytes: &[u8]) {
-            varint(out, field << 3 | 2);
-            varint(out, bytes.len() as u64);
-            out.extend_from_slice(bytes);
-        }
-        fn fixed32_field(out: &mut Vec<u8>, field: u64, value: u32) {
-            varint(out, field << 3 | 5);
-            out.extend_from_slice(&value.to_le_bytes());
-        }
-        let mut timestamp = Vec::new();
-        varint(&mut timestamp, 1 << 3);
-        varint(&mut timestamp, timestamp_ns / 1_000_000_000);
-        varint(&mut timestamp, 2 << 3);
-        varint(&mut timestamp, timestamp_ns % 1_000_000_000);
-        let mut out = Vec::with_capacity(data.len() + 64);
-        // Data last, so that a payload cut anywhere is missing pixels (tests rely on it).
-        bytes_field(&mut out, 7, frame_id.as_bytes());
-        bytes_field(&mut out, 1, &timestamp);
-        fixed32_field(&mut out, 2, width);
-        fixed32_field(&mut out, 3, height);
-        bytes_field(&mut out, 4, encoding.as_bytes());
-        fixed32_field(&mut out, 5, step);
-        bytes_field(&mut out, 6, data);
-        out
-    }
-}
-
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
@@ -625,7 +314,7 @@ mod tests {
     fn cdr_round_trip_with_padded_stride() {
         let (width, height, step) = (5_u32, 3_u32, 8_u32);
         let data = pixels((step * height) as usize);
-        let payload = encode::ros2_image_cdr(
+        let payload = crate::interop::ros2::image(
             1_700_000_000_123_456_789,
             "cam0",
             width,
@@ -655,7 +344,8 @@ mod tests {
             .iter()
             .flat_map(|v| v.to_le_bytes())
             .collect();
-        let payload = encode::foxglove_raw_image(42, "left", 2, 2, "16UC1", 4, &data);
+        let payload =
+            crate::interop::foxglove::raw_image_bytes(42, "left", 2, 2, "16UC1", 4, &data);
         let message = decode_foxglove_raw_image(&payload).unwrap();
         assert_eq!(message.timestamp_ns, 42);
         assert_eq!(message.encoding, PixelEncoding::Mono16);
@@ -666,7 +356,7 @@ mod tests {
 
     #[test]
     fn sizes_that_disagree_are_rejected() {
-        let payload = encode::ros2_image_cdr(0, "", 4, 4, "mono8", false, 4, &[0; 15]);
+        let payload = crate::interop::ros2::image(0, "", 4, 4, "mono8", false, 4, &[0; 15]);
         assert!(matches!(
             decode_ros2_image(&payload),
             Err(ImageMessageError::DataSize {
@@ -675,12 +365,12 @@ mod tests {
                 ..
             })
         ));
-        let payload = encode::ros2_image_cdr(0, "", 4, 4, "rgb8", false, 4, &[0; 16]);
+        let payload = crate::interop::ros2::image(0, "", 4, 4, "rgb8", false, 4, &[0; 16]);
         assert!(matches!(
             decode_ros2_image(&payload),
             Err(ImageMessageError::StepTooSmall { .. })
         ));
-        let payload = encode::foxglove_raw_image(0, "", 4, 4, "yuv422", 8, &[0; 32]);
+        let payload = crate::interop::foxglove::raw_image_bytes(0, "", 4, 4, "yuv422", 8, &[0; 32]);
         assert!(matches!(
             decode_foxglove_raw_image(&payload),
             Err(ImageMessageError::UnsupportedEncoding { .. })
@@ -689,14 +379,15 @@ mod tests {
 
     #[test]
     fn truncated_payloads_are_errors_at_every_length() {
-        let payload = encode::ros2_image_cdr(7, "frame", 3, 2, "bgr8", false, 9, &[9; 18]);
+        let payload = crate::interop::ros2::image(7, "frame", 3, 2, "bgr8", false, 9, &[9; 18]);
         for length in 0..payload.len() {
             assert!(
                 decode_ros2_image(&payload[..length]).is_err(),
                 "length {length}"
             );
         }
-        let payload = encode::foxglove_raw_image(7, "frame", 3, 2, "rgb8", 9, &[9; 18]);
+        let payload =
+            crate::interop::foxglove::raw_image_bytes(7, "frame", 3, 2, "rgb8", 9, &[9; 18]);
         for length in 0..payload.len() {
             assert!(
                 decode_foxglove_raw_image(&payload[..length]).is_err(),
@@ -709,12 +400,45 @@ mod tests {
     fn color_becomes_luma() {
         assert_eq!(luma(255, 255, 255), 255);
         assert_eq!(luma(0, 0, 0), 0);
-        let payload = encode::ros2_image_cdr(0, "", 1, 1, "bgr8", false, 3, &[0, 0, 255]);
+        let payload = crate::interop::ros2::image(0, "", 1, 1, "bgr8", false, 3, &[0, 0, 255]);
         let mut gray = [0];
         decode_ros2_image(&payload)
             .unwrap()
             .write_gray(&mut gray, 8)
             .unwrap();
         assert_eq!(gray[0], luma(255, 0, 0));
+    }
+
+    /// What the interop profiles write (record, the bridge), the replay reads back.
+    #[test]
+    fn depth_images_decode_to_the_values_in_both_profiles() {
+        use crate::interop::Profile;
+        type Decoder = fn(&[u8]) -> Result<ImageMessage<'_>, ImageMessageError>;
+
+        let depth = [0.5f32, 1.25, f32::NAN, 7.0, 2.0, 3.5];
+        let expected: Vec<u8> = depth.iter().flat_map(|d| d.to_le_bytes()).collect();
+        for (profile, decode) in [
+            (Profile::Foxglove, decode_foxglove_raw_image as Decoder),
+            (Profile::Ros2, decode_ros2_image as Decoder),
+        ] {
+            let payload = profile.depth_image("cam0", 1_500_000_000, (3, 2), &depth);
+            // The replay reads gray images only: the header is checked, the encoding refused.
+            let error = decode(&payload).expect_err("32FC1 is not a replay encoding");
+            assert!(error.to_string().contains("32FC1"), "{profile:?}: {error}");
+            assert!(payload.ends_with(&expected), "{profile:?}");
+            let image = profile.image(
+                "cam0",
+                1_500_000_000,
+                (3, 2),
+                "mono8",
+                3,
+                &[1, 2, 3, 4, 5, 6],
+            );
+            let message = decode(&image).expect("a mono8 image");
+            assert_eq!((message.width, message.height, message.step), (3, 2, 3));
+            assert_eq!(message.timestamp_ns, 1_500_000_000);
+            assert_eq!(message.frame_id, "cam0");
+            assert_eq!(message.data, &[1, 2, 3, 4, 5, 6]);
+        }
     }
 }
