@@ -156,16 +156,18 @@ fn depth_line(
             "width": h.width, "height": h.height,
             "min": finite_or_null(min), "median": finite_or_null(median),
             "model": h.model_id(), "inference_ns": h.inference_ns, "lost": lost,
+            "non_finite_outputs": h.non_finite_outputs,
         })
         .to_string();
     }
     format!(
-                "depth seq {} frame {} age {age:.2} ms {}x{} min {min:.3} median {median:.3} model {} drops {lost}",
+                "depth seq {} frame {} age {age:.2} ms {}x{} min {min:.3} median {median:.3} model {} drops {lost} non-finite {}",
                 h.sequence,
                 h.frame_sequence,
                 h.width,
                 h.height,
-                h.model_id()
+                h.model_id(),
+                h.non_finite_outputs
             )
 }
 

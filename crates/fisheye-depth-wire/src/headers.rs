@@ -70,7 +70,7 @@ impl PointFormat {
 /// User header of a camera frame; the payload is `[u8]` of `stride_bytes * height` bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("fisheye_depth_FrameHeader_v2")]
+#[type_name("fisheye_depth_FrameHeader_v3")]
 pub struct FrameHeader {
     pub wire_version: u32,
     /// [`PixelFormat`] as `u32`.
@@ -123,7 +123,7 @@ impl FrameHeader {
 /// User header of a depth map; the payload is `[f32]` of `width * height` values, row-major.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("fisheye_depth_DepthHeader_v2")]
+#[type_name("fisheye_depth_DepthHeader_v3")]
 pub struct DepthHeader {
     pub wire_version: u32,
     /// [`DepthKind`] as `u32`.
@@ -144,7 +144,9 @@ pub struct DepthHeader {
     pub height: u32,
     /// Depth units per metre (1.0: metres); 0 when the scale is unknown (relative depth).
     pub scale_units_per_m: f32,
-    pub reserved: u32,
+    /// Network outputs of this map that were NaN or infinite (their pixels are NaN); saturates
+    /// at `u32::MAX`. Version 2 had a reserved 0 here.
+    pub non_finite_outputs: u32,
     /// Model identifier, UTF-8, NUL-padded.
     pub model_id: [u8; MODEL_ID_LEN],
     pub capture_to_inference_start_ns: u64,
@@ -167,7 +169,7 @@ impl Default for DepthHeader {
             width: 0,
             height: 0,
             scale_units_per_m: 0.0,
-            reserved: 0,
+            non_finite_outputs: 0,
             model_id: [0; MODEL_ID_LEN],
             capture_to_inference_start_ns: 0,
             inference_ns: 0,
@@ -195,7 +197,7 @@ impl DepthHeader {
 /// point, row-major), one point per `stride`-th pixel in both directions.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("fisheye_depth_CloudHeader_v2")]
+#[type_name("fisheye_depth_CloudHeader_v3")]
 pub struct CloudHeader {
     pub wire_version: u32,
     pub depth_kind: u32,
@@ -276,7 +278,7 @@ impl CloudHeader {
 /// so that a late subscriber gets it at once.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("fisheye_depth_Calibration_v2")]
+#[type_name("fisheye_depth_Calibration_v3")]
 pub struct Calibration {
     pub wire_version: u32,
     pub width: u32,
@@ -389,10 +391,10 @@ mod layout_tests {
         assert_eq!(
             names,
             [
-                "fisheye_depth_FrameHeader_v2",
-                "fisheye_depth_DepthHeader_v2",
-                "fisheye_depth_CloudHeader_v2",
-                "fisheye_depth_Calibration_v2",
+                "fisheye_depth_FrameHeader_v3",
+                "fisheye_depth_DepthHeader_v3",
+                "fisheye_depth_CloudHeader_v3",
+                "fisheye_depth_Calibration_v3",
             ]
         );
     }
@@ -419,7 +421,7 @@ mod layout_tests {
         ];
         assert_eq!(offsets, [0, 4, 8, 16, 24, 32, 40, 44, 48, 52, 56, 60]);
         let header = FrameHeader {
-            wire_version: 2,
+            wire_version: 3,
             pixel_format: 0,
             sequence: 0x0102_0304_0506_0708,
             capture_timestamp_monotonic_ns: 1_000_000_007,
@@ -434,7 +436,7 @@ mod layout_tests {
         };
         assert_eq!(
             hex(&bytes_of(&header)),
-            "0200000000000000\
+            "0300000000000000\
              0807060504030201\
              07ca9a3b00000000\
              00002a36fe9c9717\
@@ -464,7 +466,7 @@ mod layout_tests {
             offset_of!(DepthHeader, width),
             offset_of!(DepthHeader, height),
             offset_of!(DepthHeader, scale_units_per_m),
-            offset_of!(DepthHeader, reserved),
+            offset_of!(DepthHeader, non_finite_outputs),
             offset_of!(DepthHeader, model_id),
             offset_of!(DepthHeader, capture_to_inference_start_ns),
             offset_of!(DepthHeader, inference_ns),
@@ -486,6 +488,7 @@ mod layout_tests {
             width: 640,
             height: 400,
             scale_units_per_m: 1.0,
+            non_finite_outputs: 9,
             capture_to_inference_start_ns: 4,
             inference_ns: 5,
             postprocess_ns: 6,
@@ -495,7 +498,7 @@ mod layout_tests {
         assert_eq!(header.model_id(), "r18");
         assert_eq!(
             hex(&bytes_of(&header)),
-            "0200000001000000\
+            "0300000001000000\
              0700000000000000\
              0800000000000000\
              0100000000000000\
@@ -503,7 +506,7 @@ mod layout_tests {
              0b00000000000000\
              030000000000803f\
              8002000090010000\
-             0000803f00000000\
+             0000803f09000000\
              7231380000000000000000000000000000000000000000000000000000000000\
              0400000000000000\
              0500000000000000\
@@ -557,7 +560,7 @@ mod layout_tests {
         };
         assert_eq!(
             hex(&bytes_of(&header)),
-            "0200000000000000\
+            "0300000000000000\
              0900000000000000\
              0a00000000000000\
              0000000000000000\
@@ -611,7 +614,7 @@ mod layout_tests {
         let bytes = bytes_of(&calibration);
         assert_eq!(
             hex(&bytes[..112]),
-            "0200000080020000\
+            "0300000080020000\
              9001000000000000\
              63616d3000000000\
              0000000000000000\

@@ -18,7 +18,7 @@ pub use headers::{
 pub use validate::{validate, Validate, WireError, MAX_DIMENSION};
 
 /// Version of the wire format; bumped on any layout change. Part of every type name.
-pub const WIRE_VERSION: u32 = 2;
+pub const WIRE_VERSION: u32 = 3;
 
 /// Default prefix of every service this project publishes: `fisheye-depth/<camera>/<stream>`.
 pub const SERVICE_PREFIX: &str = "fisheye-depth";

@@ -310,7 +310,7 @@ fn depth_header(fields: &mut FieldReader<'_>) -> DepthHeader {
         width: fields.u32(),
         height: fields.u32(),
         scale_units_per_m: fields.f32(),
-        reserved: fields.u32(),
+        non_finite_outputs: fields.u32(),
         model_id: fields.take(),
         capture_to_inference_start_ns: fields.u64(),
         inference_ns: fields.u64(),

@@ -16,7 +16,7 @@ import numpy as np
 
 import iceoryx2 as iox2
 
-WIRE_VERSION = 2
+WIRE_VERSION = 3
 WIRE_VERSION_KEY = "fisheye-depth.wire-version"
 
 
@@ -36,7 +36,7 @@ class DepthHeader(ctypes.Structure):
         ("width", ctypes.c_uint32),
         ("height", ctypes.c_uint32),
         ("scale_units_per_m", ctypes.c_float),
-        ("reserved", ctypes.c_uint32),
+        ("non_finite_outputs", ctypes.c_uint32),
         ("model_id", ctypes.c_uint8 * 32),
         ("capture_to_inference_start_ns", ctypes.c_uint64),
         ("inference_ns", ctypes.c_uint64),
@@ -46,7 +46,7 @@ class DepthHeader(ctypes.Structure):
     @staticmethod
     def type_name() -> str:
         """The cross-language type name the Rust side declares."""
-        return "fisheye_depth_DepthHeader_v2"
+        return "fisheye_depth_DepthHeader_v3"
 
 
 assert ctypes.sizeof(DepthHeader) == 128 and ctypes.alignment(DepthHeader) == 8
@@ -97,44 +97,54 @@ def main() -> int:
     deadline = time.monotonic() + args.timeout_s
     last_message = time.monotonic()
     connection = None
-    while (args.count == 0 or received < args.count) and time.monotonic() < deadline:
-        if args.idle_timeout_s > 0 and time.monotonic() - last_message > args.idle_timeout_s:
-            break
-        if connection is None:
-            connection = open_depth(node, args.prefix, args.camera)
+    # Ctrl-C ends the loop and still prints the summary (where iceoryx2 leaves SIGINT to Python).
+    try:
+        while (args.count == 0 or received < args.count) and time.monotonic() < deadline:
+            if args.idle_timeout_s > 0 and time.monotonic() - last_message > args.idle_timeout_s:
+                break
             if connection is None:
-                time.sleep(0.05)
+                connection = open_depth(node, args.prefix, args.camera)
+                if connection is None:
+                    time.sleep(0.05)
+                    continue
+            _service, subscriber, listener = connection
+            sample = subscriber.receive()
+            if sample is None:
+                listener.timed_wait(iox2.Duration.from_millis(100))
                 continue
-        _service, subscriber, listener = connection
-        sample = subscriber.receive()
-        if sample is None:
-            listener.timed_wait(iox2.Duration.from_millis(100))
-            continue
-        header = sample.user_header().contents
-        # The element count from iceoryx2's own sample header: in iceoryx2 0.10 the Python
-        # `sample.payload().len()` of a slice is its size in bytes, and a memoryview built from it
-        # would reach past the payload.
-        elements = sample.header.number_of_elements
-        # Never trust the header's sizes: check them against the payload before indexing.
-        if header.wire_version != WIRE_VERSION or header.width * header.height != elements:
-            invalid += 1
+            header = sample.user_header().contents
+            # The element count from iceoryx2's own sample header: in iceoryx2 0.10 the
+            # Python `sample.payload().len()` of a slice is its size in bytes, and a memoryview
+            # built from it would reach past the payload.
+            elements = sample.header.number_of_elements
+            # Never trust the header's sizes: check them against the payload before indexing.
+            if header.wire_version != WIRE_VERSION or header.width * header.height != elements:
+                invalid += 1
+                print(
+                    f"invalid seq {header.sequence} wire_version {header.wire_version} "
+                    f"{header.width}x{header.height} elements {elements}",
+                    flush=True,
+                )
+                sample.delete()
+                continue
+            # A zero-copy view into shared memory, valid until the sample is released.
+            values = (ctypes.c_float * elements).from_address(sample.payload_ptr)
+            depth = np.ctypeslib.as_array(values).reshape(header.height, header.width)
+            if last_sequence is not None and header.sequence > last_sequence:
+                lost += header.sequence - last_sequence - 1
+            last_sequence = header.sequence
+            last_message = time.monotonic()
+            received += 1
+            if received == 1 or received % max(args.every, 1) == 0:
+                print(
+                    f"seq {header.sequence} {header.width}x{header.height} "
+                    f"median {float(np.nanmedian(depth)):.3f} inference {header.inference_ns / 1e6:.2f} ms",
+                    flush=True,
+                )
+            del depth, values
             sample.delete()
-            continue
-        # A zero-copy view into shared memory, valid until the sample is released.
-        values = (ctypes.c_float * elements).from_address(sample.payload_ptr)
-        depth = np.ctypeslib.as_array(values).reshape(header.height, header.width)
-        if last_sequence is not None and header.sequence > last_sequence:
-            lost += header.sequence - last_sequence - 1
-        last_sequence = header.sequence
-        last_message = time.monotonic()
-        received += 1
-        if received == 1 or received % max(args.every, 1) == 0:
-            print(
-                f"seq {header.sequence} {header.width}x{header.height} "
-                f"median {float(np.nanmedian(depth)):.3f} inference {header.inference_ns / 1e6:.2f} ms"
-            )
-        del depth, values
-        sample.delete()
+    except KeyboardInterrupt:
+        pass
 
     print(f"RESULT received={received} lost={lost} invalid={invalid}")
     if args.count == 0:
