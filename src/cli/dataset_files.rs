@@ -19,11 +19,21 @@ pub fn create_dir(path: &Path) -> anyhow::Result<()> {
 }
 
 pub fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
-    fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))
+    fisheye_depth::files::write_output(path, text.as_bytes())
+        .with_context(|| format!("{}: cannot write", path.display()))
 }
 
 /// A `width` x `height` 8-bit gray image as PNG, from the caller's pixels (no copy).
 pub fn write_gray_png(path: &Path, width: u32, height: u32, pixels: &[u8]) -> anyhow::Result<()> {
-    image::save_buffer(path, pixels, width, height, image::ExtendedColorType::L8)
-        .with_context(|| format!("{}: cannot write", path.display()))
+    let file = fisheye_depth::files::create_output(path)
+        .with_context(|| format!("{}: cannot write", path.display()))?;
+    image::write_buffer_with_format(
+        &mut std::io::BufWriter::new(file),
+        pixels,
+        width,
+        height,
+        image::ExtendedColorType::L8,
+        image::ImageFormat::Png,
+    )
+    .with_context(|| format!("{}: cannot write", path.display()))
 }

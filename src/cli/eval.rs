@@ -74,7 +74,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
     print!("{}", table(&report));
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, text + "\n")
+        fisheye_depth::files::write_output(path, (text + "\n").as_bytes())
             .with_context(|| format!("{}: cannot write", path.display()))?;
     }
     Ok(ExitCode::SUCCESS)

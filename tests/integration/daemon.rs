@@ -34,7 +34,8 @@ fn spawn_python_subscriber(prefix: &str) -> Child {
             "crates/fisheye-depth-client/examples/python/subscribe_depth.py",
         ))
         .args(["--prefix", prefix, "--camera", "cam0", "--count", "0"])
-        .args(["--every", "1", "--idle-timeout-s", "4", "--timeout-s", "60"])
+        // No idle timeout: the test stops it once it printed the last sequence.
+        .args(["--every", "1", "--timeout-s", "60"])
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
@@ -51,38 +52,47 @@ fn spawn_echo(prefix: &str, stream: &str, extra: &[&str]) -> Child {
         .expect("echo starts")
 }
 
-/// The sequence numbers of the `<stream> seq N ...` lines an echo printed.
-fn echoed_sequences(child: Child) -> Vec<u64> {
-    let output = child.wait_with_output().expect("echo output");
-    assert!(output.status.success(), "echo failed");
-    BufReader::new(&output.stdout[..])
-        .lines()
-        .map_while(Result::ok)
-        .filter_map(|line| {
-            let mut words = line.split_whitespace();
-            (words.nth(1) == Some("seq")).then(|| words.next()?.parse().ok())?
-        })
-        .collect()
+/// The sequence of an `echo` line (`<camera> seq N ...`).
+fn echo_sequence(line: &str) -> Option<u64> {
+    let mut words = line.split_whitespace();
+    (words.nth(1) == Some("seq")).then(|| words.next()?.parse().ok())?
 }
 
-/// The sequence numbers of the `seq N ...` lines the Python example printed.
-fn python_sequences(child: Child) -> Vec<u64> {
-    let output = child.wait_with_output().expect("python output");
-    let text = String::from_utf8_lossy(&output.stdout);
-    assert!(output.status.success(), "python subscriber failed: {text}");
-    assert!(
-        text.contains("lost=0 invalid=0"),
-        "python subscriber summary: {text}"
-    );
-    text.lines()
-        .filter_map(|line| {
-            line.strip_prefix("seq ")?
-                .split_whitespace()
-                .next()?
-                .parse()
-                .ok()
-        })
-        .collect()
+/// The sequence of a `seq N ...` line of the Python example.
+fn python_sequence(line: &str) -> Option<u64> {
+    line.strip_prefix("seq ")?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
+/// Reads `child`'s output lines as they come until its sequence line for `last`, then kills it
+/// and returns the sequences and every line read. Event-driven: the subscriber is stopped when it
+/// has shown the last message, not after a quiet window; one that never gets there ends by its
+/// own bound (and the test fails on the sequences).
+fn sequences_until(
+    mut child: Child,
+    last: u64,
+    parse: fn(&str) -> Option<u64>,
+) -> (Vec<u64>, Vec<String>) {
+    let stdout = child.stdout.take().expect("stdout is piped");
+    let mut sequences = Vec::new();
+    let mut lines = Vec::new();
+    for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+        let sequence = parse(&line);
+        lines.push(line);
+        if let Some(sequence) = sequence {
+            sequences.push(sequence);
+            if sequence == last {
+                break;
+            }
+        }
+    }
+    // It has shown everything wanted of it; its exit status says nothing more.
+    let _ = child.kill();
+    child.wait().expect("subscriber exits");
+    (sequences, lines)
 }
 
 fn assert_consecutive(who: &str, sequences: &[u64]) {
@@ -103,9 +113,10 @@ fn every_subscriber_receives_every_depth_in_order() {
     // none loses one however the machine schedules it.
     let config = repo_path("tests/fixtures/buffered-streams.toml");
     // Subscribers first: they connect as soon as the daemon creates the services.
+    // The idle timeout only bounds a broken test: they are stopped once they show the last.
     let echoes = [
-        spawn_echo(&prefix, "depth", &["--idle-timeout-s", "4"]),
-        spawn_echo(&prefix, "cloud", &["--idle-timeout-s", "4"]),
+        spawn_echo(&prefix, "depth", &["--idle-timeout-s", "60"]),
+        spawn_echo(&prefix, "cloud", &["--idle-timeout-s", "60"]),
     ];
     let python = spawn_python_subscriber(&prefix);
     let client = Client::new(&prefix).expect("client");
@@ -135,12 +146,18 @@ fn every_subscriber_receives_every_depth_in_order() {
     let status = daemon.wait().expect("daemon exits");
     assert!(status.success(), "daemon failed: {status}");
     assert_consecutive("SDK depth subscriber", &sdk_sequences);
+    let last = *sdk_sequences.last().expect("depth maps");
     let [depth_echo, cloud_echo] = echoes;
-    let depth_lines = echoed_sequences(depth_echo);
-    let cloud_lines = echoed_sequences(cloud_echo);
+    let (depth_lines, _) = sequences_until(depth_echo, last, echo_sequence);
+    let (cloud_lines, _) = sequences_until(cloud_echo, last, echo_sequence);
     assert_consecutive("echo depth", &depth_lines);
     assert_consecutive("echo cloud", &cloud_lines);
-    let python_lines = python_sequences(python);
+    // It prints every message it takes, and every one it refuses as `invalid ...`.
+    let (python_lines, printed) = sequences_until(python, last, python_sequence);
+    assert!(
+        !printed.iter().any(|line| line.starts_with("invalid")),
+        "the Python subscriber refused messages: {printed:?}"
+    );
     assert_consecutive("python depth", &python_lines);
     // Everyone kept up, so everyone saw the same last message.
     assert_eq!(depth_lines.last(), sdk_sequences.last());
@@ -227,7 +244,8 @@ fn a_second_daemon_on_the_same_cameras_fails_clearly() {
 fn a_killed_subscriber_disturbs_neither_the_daemon_nor_the_others() {
     let prefix = unique_prefix("daemon-sigkill");
     let victim = spawn_echo(&prefix, "depth", &[]);
-    let survivor = spawn_echo(&prefix, "depth", &["--idle-timeout-s", "4"]);
+    // Stopped once it shows the last depth map; the idle timeout only bounds a broken test.
+    let survivor = spawn_echo(&prefix, "depth", &["--idle-timeout-s", "60"]);
     let client = Client::new(&prefix).expect("client");
     let mut depth = client.depth("cam0").expect("depth subscriber");
     let mut daemon = spawn_daemon(&prefix, 60);
@@ -246,7 +264,8 @@ fn a_killed_subscriber_disturbs_neither_the_daemon_nor_the_others() {
     }
     assert!(daemon.wait().expect("daemon exits").success());
     assert_consecutive("SDK subscriber", &sequences);
-    let survivor_lines = echoed_sequences(survivor);
+    let last = *sequences.last().expect("depth maps");
+    let (survivor_lines, _) = sequences_until(survivor, last, echo_sequence);
     assert_consecutive("surviving echo", &survivor_lines);
     assert_eq!(survivor_lines.last(), sequences.last());
 }

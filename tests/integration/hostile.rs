@@ -394,3 +394,62 @@ fn an_mcap_chunk_declaring_more_than_a_record_may_hold_is_refused_undecompressed
         assert!(text.contains(wanted), "{wanted}: {text}");
     }
 }
+
+/// An output named by the user that is a FIFO nobody reads: opening it for writing would block
+/// for ever, so it is refused at once, naming it (a pipe with a reader is written as usual).
+#[test]
+fn an_output_fifo_without_a_reader_is_refused_naming_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let json = dir.path().join("report.json");
+    mkfifo(&json);
+    refused(
+        binary()
+            .args(["bench", "--frames", "1", "--warmup", "0", "--model"])
+            .arg(tiny_model())
+            .arg("--json")
+            .arg(&json),
+        &["report.json", "no process reads"],
+    );
+    let ply = dir.path().join("cloud.ply");
+    mkfifo(&ply);
+    let npy = dir.path().join("depth.npy");
+    let (width, height) = (640usize, 400usize);
+    std::fs::write(
+        &npy,
+        fisheye_depth::npy::encode_f32(&[height, width], &vec![1.5f32; width * height]),
+    )
+    .expect("depth");
+    refused(
+        binary()
+            .arg("cloud")
+            .arg("--calib")
+            .arg(repo_path("tests/fixtures/calibration/ros_camera_info.yaml"))
+            .arg("--depth")
+            .arg(&npy)
+            .arg("--out")
+            .arg(&ply),
+        &["cloud.ply", "no process reads"],
+    );
+}
+
+/// An image file past what a replay reads (a sparse 257 MiB "PNG": nothing is written to disk)
+/// is refused naming it and the cap, before anything is decoded or sized from it.
+#[test]
+fn an_image_file_past_the_cap_is_refused_naming_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).expect("folder");
+    let huge = std::fs::File::create(frames.join("000000.png")).expect("file");
+    huge.set_len((256 << 20) + 1).expect("sparse length");
+    drop(huge);
+    refused(
+        binary()
+            .args(["infer", "--frames", "1", "--model"])
+            .arg(tiny_model())
+            .arg("--source")
+            .arg(&frames)
+            .arg("--out")
+            .arg(dir.path().join("out")),
+        &["000000.png", "268435456 bytes"],
+    );
+}

@@ -8,6 +8,10 @@
 //! refused instead of waited on. V4L2 devices are opened by `capture::v4l2` by their own path.
 //! Callers wrap the `io::Error` with the path (their error names the file); its kind is
 //! `InvalidInput` for a file of the wrong type and `FileTooLarge` past a read limit.
+//!
+//! Outputs go through [`create_output`]: a FIFO nobody reads would block the open for ever, so
+//! it is opened without blocking and refused when it has no reader (a pipe with a reader, such
+//! as a shell's `| jq` behind `/dev/stdout`, is written as usual).
 
 use std::fs::{File, FileType, OpenOptions};
 use std::io::{self, Read};
@@ -83,6 +87,41 @@ pub fn open_regular(path: &Path) -> io::Result<File> {
     Ok(file)
 }
 
+/// A FIFO output with no process reading it.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "is a FIFO (named pipe) that no process reads; expected a regular file or a pipe with a reader"
+)]
+pub struct NoReader;
+
+/// Creates (or truncates) an output file for writing without blocking on a FIFO: one with no
+/// reader is refused (`InvalidInput`, [`NoReader`]) instead of waited on.
+pub fn create_output(path: &Path) -> io::Result<File> {
+    let file = OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .custom_flags(rustix::fs::OFlags::NONBLOCK.bits() as i32)
+        .open(path)
+        .map_err(|error| {
+            // ENXIO: a FIFO opened for writing without a reader (open(2)).
+            if error.raw_os_error() == Some(rustix::io::Errno::NXIO.raw_os_error()) {
+                io::Error::new(io::ErrorKind::InvalidInput, NoReader)
+            } else {
+                error
+            }
+        })?;
+    let flags = rustix::fs::fcntl_getfl(&file)?;
+    rustix::fs::fcntl_setfl(&file, flags - rustix::fs::OFlags::NONBLOCK)?;
+    Ok(file)
+}
+
+/// Writes `bytes` to the output at `path` ([`create_output`]).
+pub fn write_output(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    use std::io::Write as _;
+    create_output(path)?.write_all(bytes)
+}
+
 /// Reads a whole regular file of at most `max_bytes`.
 pub fn read_regular(path: &Path, max_bytes: u64) -> io::Result<Vec<u8>> {
     let file = open_regular(path)?;
@@ -147,5 +186,19 @@ mod tests {
         assert_eq!(error.kind(), io::ErrorKind::FileTooLarge);
         let missing = open_regular(&dir.path().join("missing")).unwrap_err();
         assert_eq!(missing.kind(), io::ErrorKind::NotFound);
+    }
+
+    #[test]
+    fn an_output_fifo_without_a_reader_is_refused_at_once_and_files_are_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let fifo = dir.path().join("out.fifo");
+        mkfifo(&fifo);
+        let error = create_output(&fifo).unwrap_err();
+        assert_eq!(error.kind(), io::ErrorKind::InvalidInput);
+        assert!(error.to_string().contains("no process reads"), "{error}");
+        let file = dir.path().join("out.json");
+        write_output(&file, b"{}").unwrap();
+        write_output(&file, b"[]").unwrap();
+        assert_eq!(std::fs::read(&file).unwrap(), b"[]");
     }
 }

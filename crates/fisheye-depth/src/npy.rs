@@ -192,7 +192,7 @@ pub fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), NpyEr
         source,
     };
     let bytes = encode_f32(shape, data);
-    let mut file = std::fs::File::create(path).map_err(io)?;
+    let mut file = crate::files::create_output(path).map_err(io)?;
     file.write_all(&bytes).map_err(io)?;
     Ok(())
 }

@@ -340,7 +340,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     report.print_table();
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&report).context("cannot serialise the report")?;
-        std::fs::write(path, text + "\n")
+        fisheye_depth::files::write_output(path, (text + "\n").as_bytes())
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(ExitCode::SUCCESS)

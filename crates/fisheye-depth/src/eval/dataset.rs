@@ -128,6 +128,21 @@ pub fn read_condition(path: &Path) -> Result<Option<Condition>, EvalError> {
         })
 }
 
+/// The largest image file `eval` reads (labels, input frames).
+const MAX_IMAGE_FILE_BYTES: u64 = 256 << 20;
+
+/// Decodes an image file: a regular file of at most [`MAX_IMAGE_FILE_BYTES`] (never a FIFO or a
+/// device), decoded within the `image` crate's default memory limits. The error is the reason.
+pub fn open_image(path: &Path) -> Result<image::DynamicImage, String> {
+    let bytes = crate::files::read_regular(path, MAX_IMAGE_FILE_BYTES)
+        .map_err(|error| crate::errors::chain(&error).to_string())?;
+    image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|error| crate::errors::chain(&error).to_string())?
+        .decode()
+        .map_err(|error| crate::errors::chain(&error).to_string())
+}
+
 /// Reads a surface-label PNG (16-bit gray as `synth` writes it; 8-bit gray is widened) and
 /// checks that its size is `reference`'s (the depth map it labels).
 pub fn read_labels(
@@ -136,10 +151,10 @@ pub fn read_labels(
     height: usize,
     reference: &Path,
 ) -> Result<Vec<u16>, EvalError> {
-    let image = image::open(path).map_err(|error| EvalError::Labels {
+    let image = open_image(path).map_err(|found| EvalError::Labels {
         path: path.to_owned(),
         expected: "a 16-bit gray PNG",
-        found: crate::errors::chain(&error).to_string(),
+        found,
     })?;
     let (found, labels) = match image {
         image::DynamicImage::ImageLuma16(buffer) => (

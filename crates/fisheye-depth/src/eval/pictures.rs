@@ -65,7 +65,7 @@ pub fn compose(
 
 /// Reads the 8-bit input frame `path` when it exists and has the size `width` x `height`.
 pub fn read_frame(path: &Path, width: usize, height: usize) -> Option<Vec<u8>> {
-    let image = image::open(path).ok()?.to_luma8();
+    let image = super::dataset::open_image(path).ok()?.to_luma8();
     (image.width() as usize == width && image.height() as usize == height).then(|| image.into_raw())
 }
 

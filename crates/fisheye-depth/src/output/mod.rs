@@ -95,8 +95,12 @@ pub fn write_rgb_png(path: &Path, rgb: &[u8], width: u32, height: u32) -> Result
 }
 
 fn save_png(path: &Path, image: &image::DynamicImage) -> Result<(), OutputError> {
+    let file = crate::files::create_output(path).map_err(|error| OutputError::Io {
+        path: path.to_owned(),
+        error,
+    })?;
     image
-        .save_with_format(path, image::ImageFormat::Png)
+        .write_to(&mut std::io::BufWriter::new(file), image::ImageFormat::Png)
         .map_err(|error| match error {
             image::ImageError::IoError(error) => OutputError::Io {
                 path: path.to_owned(),

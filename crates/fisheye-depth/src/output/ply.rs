@@ -30,7 +30,7 @@ pub fn write_ply(
     }
     let is_valid = |p: &[f32]| p.iter().all(|v| v.is_finite());
     let valid = points.chunks_exact(3).filter(|p| is_valid(p)).count();
-    let file = std::fs::File::create(path).map_err(io_error)?;
+    let file = crate::files::create_output(path).map_err(io_error)?;
     let mut out = BufWriter::new(file);
     let mut header = format!(
         "ply\nformat binary_little_endian 1.0\ncomment fisheye-depth point cloud (camera frame: x right, y down, z forward; metres up to scale)\nelement vertex {valid}\nproperty float x\nproperty float y\nproperty float z\n"

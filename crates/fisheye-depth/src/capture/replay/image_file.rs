@@ -14,6 +14,10 @@ use super::{
 };
 use crate::capture::{FrameMeta, Next, SourceError};
 
+/// The largest image file a replay reads (a 16k x 16k 8-bit frame stored uncompressed is
+/// 256 MiB; camera frames are a few MiB at most).
+pub const MAX_IMAGE_FILE_BYTES: u64 = 256 << 20;
+
 /// Decodes image files into the caller's gray frame. The file's bytes and, for anything but
 /// 8-bit gray, the decoded samples go through buffers kept between frames.
 #[derive(Debug)]
@@ -36,10 +40,24 @@ impl ImageFileDecoder {
 
     fn load(&mut self, path: &Path) -> Result<(), ReplayError> {
         self.file_bytes.clear();
-        let mut file = crate::files::open_regular(path)
+        let file = crate::files::open_regular(path)
             .map_err(|source| super::not_found_or_io(path, source))?;
-        file.read_to_end(&mut self.file_bytes)
+        // One byte past the cap tells a file at the cap from a longer one.
+        file.take(MAX_IMAGE_FILE_BYTES + 1)
+            .read_to_end(&mut self.file_bytes)
             .map_err(|source| ReplayError::io(path, source))?;
+        if self.file_bytes.len() as u64 > MAX_IMAGE_FILE_BYTES {
+            self.file_bytes = Vec::new();
+            return Err(ReplayError::io(
+                path,
+                std::io::Error::new(
+                    std::io::ErrorKind::FileTooLarge,
+                    crate::files::TooLarge {
+                        max_bytes: MAX_IMAGE_FILE_BYTES,
+                    },
+                ),
+            ));
+        }
         Ok(())
     }
 
