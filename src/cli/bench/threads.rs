@@ -303,3 +303,132 @@ pub fn time_bare_runtime(
         Ok(samples)
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use fisheye_depth::camera::RayTable;
+    use fisheye_depth::capture::memory::MemoryLoop;
+    use fisheye_depth::capture::pacing::{Paced, Pacing, PacingSpeed};
+    use fisheye_depth::capture::retry::RetrySettings;
+    use fisheye_depth::capture::synthetic::SyntheticSource;
+    use fisheye_depth::config::Config;
+    use fisheye_depth::infer::{DepthEstimator, DepthRunner, InferError, InputChannels};
+    use fisheye_depth::pipeline::{calibration_message, Progress};
+    use fisheye_depth::publish::{CameraStreamSpec, StreamNode, StreamSettings};
+    use fisheye_depth::synth::SynthSettings;
+    use fisheye_depth_client::wire::DepthKind;
+
+    use super::*;
+
+    /// A runner whose every run fails, as a broken model or runtime would.
+    struct FailingRunner {
+        input: Vec<f32>,
+    }
+
+    impl DepthRunner for FailingRunner {
+        fn backend(&self) -> &'static str {
+            "failing"
+        }
+
+        fn model_id(&self) -> &'static str {
+            "failing.onnx"
+        }
+
+        fn channels(&self) -> InputChannels {
+            InputChannels::Gray3
+        }
+
+        fn input_mut(&mut self) -> &mut [f32] {
+            &mut self.input
+        }
+
+        fn run(&mut self) -> Result<&[f32], InferError> {
+            Err(InferError::Runtime {
+                backend: "failing",
+                message: "this model fails on every frame".into(),
+            })
+        }
+
+        fn last_output(&self) -> &[f32] {
+            &[]
+        }
+    }
+
+    /// A model that fails on every frame makes the worker give up after
+    /// `MAX_FAILURES_IN_A_ROW` frames, with the reason, and stop every other thread, instead
+    /// of waiting for ever for frames that never succeed.
+    #[test]
+    fn a_worker_whose_model_fails_on_every_frame_gives_up_and_stops_the_bench() {
+        let prefix = format!("fisheye-depth-test-bench-gives-up-{}", std::process::id());
+        let node = Arc::new(StreamNode::new(StreamSettings::with_prefix(&prefix)).expect("node"));
+        let config = Config::synthetic_default();
+        let camera = &config.cameras[0];
+        let spec = CameraStreamSpec {
+            camera: camera.name.clone(),
+            width: camera.model.width(),
+            height: camera.model.height(),
+            depth_kind: DepthKind::Z,
+            cloud_stride: 4,
+        };
+        let mut settings = config.model.clone();
+        (settings.network_width, settings.network_height) = (64, 40);
+        let rays = RayTable::new(&camera.model);
+        let runner = FailingRunner {
+            input: vec![0.0; 3 * 64 * 40],
+        };
+        let estimator =
+            DepthEstimator::with_runner(&camera.model, &rays, &settings, Box::new(runner))
+                .expect("estimator");
+        let depth = node.depth_publishers(&spec).expect("depth services");
+        let mut worker = InferenceWorker {
+            camera: camera.name.clone(),
+            node: Arc::clone(&node),
+            estimator,
+            rays,
+            depth: depth.depth,
+            cloud: depth.cloud,
+            cloud_stride: 4,
+            max_frames: None,
+            gate: None,
+            progress: Progress::default(),
+        };
+        let mut frames = worker.subscribe().expect("frame subscriber");
+        let synthetic = SyntheticSource::new(&camera.model, SynthSettings::default(), None);
+        let mut preloaded = MemoryLoop::new(Box::new(synthetic), 2);
+        preloaded.fill().expect("preload");
+        let capture_publishers = node.capture_publishers(&spec).expect("capture services");
+        let capture = CaptureLoop {
+            camera: camera.name.clone(),
+            source: Paced::new(
+                Box::new(preloaded),
+                Pacing::new(PacingSpeed::Realtime, true),
+            ),
+            frames: capture_publishers.frame,
+            calibration: capture_publishers.calibration,
+            calibration_message: calibration_message(camera),
+            max_frames: None,
+            source_retry: RetrySettings::default(),
+            gate: None,
+            progress: Progress::default(),
+        };
+        let stop = AtomicBool::new(false);
+        let measuring = AtomicBool::new(false);
+        let mut report = WorkerReport::default();
+        let result = std::thread::scope(|scope| {
+            scope.spawn(|| run_capture(capture, &stop, &measuring));
+            step_until_done(&mut worker, &mut frames, &mut report, 1_000, &stop, || {})
+        });
+        let reason = result.expect_err("the worker gives up");
+        assert!(
+            reason.contains(&format!("{MAX_FAILURES_IN_A_ROW} frames in a row failed")),
+            "{reason}"
+        );
+        assert!(
+            stop.load(Ordering::Relaxed),
+            "every other thread is told to stop"
+        );
+        assert_eq!(report.errors, u64::from(MAX_FAILURES_IN_A_ROW));
+    }
+}
