@@ -135,13 +135,28 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("checkpoint", type=pathlib.Path)
     p.add_argument("--out", type=pathlib.Path, required=True)
-    p.add_argument("--width", type=int, default=WIDTH_PX, help="network input width")
-    p.add_argument("--height", type=int, default=HEIGHT_PX, help="network input height")
+    p.add_argument("--width", type=int,
+                   help=f"network input width (default: --trained-at's, else {WIDTH_PX})")
+    p.add_argument("--height", type=int,
+                   help=f"network input height (default: --trained-at's, else {HEIGHT_PX})")
     p.add_argument("--trained-at", help="WxH the weights were trained at (into the doc string)")
     p.add_argument("--fp16-weights", action="store_true",
                    help="store the weights as float16, cast to float32 inside the graph")
     p.add_argument("--doc", help="doc string (default: the contract, the sizes)")
     a = p.parse_args(argv)
+    trained = None
+    if a.trained_at:
+        w, sep, h = a.trained_at.partition("x")
+        if not (sep and w.isdigit() and h.isdigit() and int(w) > 0 and int(h) > 0):
+            p.error(f"--trained-at {a.trained_at!r}: expected WxH, e.g. 320x192")
+        trained = (int(w), int(h))
+    # A student runs at the size it was trained at unless asked otherwise: the same weights at
+    # another size lose most of their quality (models/README.md, "Why the size matters").
+    a.width = a.width or (trained[0] if trained else WIDTH_PX)
+    a.height = a.height or (trained[1] if trained else HEIGHT_PX)
+    if trained and trained != (a.width, a.height):
+        print(f"warning: exporting weights trained at {a.trained_at} for a {a.width}x{a.height} "
+              "input; depth is worse at another size than the training one", file=sys.stderr)
     size = f"{a.width}x{a.height}"
     doc = a.doc or (
         "Monodepth2-style ResNet18 depth student trained with the FisheyeDistill losses"
@@ -151,7 +166,8 @@ def main(argv: list[str]) -> int:
         "depth = 1/(9.99*s + 0.01), z-depth.")
     model = build_onnx(load_student(a.checkpoint), doc, height_px=a.height, width_px=a.width)
     if a.trained_at:
-        # The service warns when a config runs the model at another size (crates/fisheye-depth/src/infer/contract.rs).
+        # The service warns when a config runs the model at another size
+        # (crates/fisheye-depth/src/infer/contract.rs).
         onnx.helper.set_model_props(model, {"trained_size": a.trained_at})
     if a.fp16_weights:
         model = store_weights_fp16(model)

@@ -46,3 +46,24 @@ def test_export_matches_the_contract_and_torch():
     got = run_onnx(model, x3)
     assert got.shape == (1, 1, 384, 640)
     assert np.abs(got - expected).max() < 1e-4
+
+
+def test_the_command_exports_at_the_training_size_unless_told_otherwise(tmp_path, capsys):
+    import pytest
+
+    from fisheye_distill.export import main
+
+    checkpoint = tmp_path / "depth.pt"
+    torch.save({"depth": DepthStudent().state_dict(), "step": 0}, checkpoint)
+    out = tmp_path / "student.onnx"
+    assert main([str(checkpoint), "--out", str(out), "--trained-at", "320x192"]) == 0
+    model = onnx.load(str(out))
+    dims = [d.dim_value for d in model.graph.input[0].type.tensor_type.shape.dim]
+    assert dims == [1, 3, 192, 320]
+    assert {p.key: p.value for p in model.metadata_props}["trained_size"] == "320x192"
+    # Another size is still possible, with a warning.
+    assert main([str(checkpoint), "--out", str(out), "--trained-at", "320x192",
+                 "--width", "640", "--height", "384"]) == 0
+    assert "depth is worse at another size" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([str(checkpoint), "--out", str(out), "--trained-at", "320by192"])
