@@ -122,20 +122,32 @@ pub fn write_output(path: &Path, bytes: &[u8]) -> io::Result<()> {
     create_output(path)?.write_all(bytes)
 }
 
+/// The largest image file read (replayed frames, eval's labels and frames): a 16k x 16k 8-bit
+/// frame stored uncompressed is 256 MiB; camera frames are a few MiB at most.
+pub const MAX_IMAGE_FILE_BYTES: u64 = 256 << 20;
+
 /// Reads a whole regular file of at most `max_bytes`.
 pub fn read_regular(path: &Path, max_bytes: u64) -> io::Result<Vec<u8>> {
-    let file = open_regular(path)?;
     let mut bytes = Vec::new();
+    read_regular_into(path, max_bytes, &mut bytes)?;
+    Ok(bytes)
+}
+
+/// [`read_regular`] into a caller's buffer (cleared first; its memory is reused, so a reader of
+/// one file per frame allocates nothing once the buffer has grown).
+pub fn read_regular_into(path: &Path, max_bytes: u64, bytes: &mut Vec<u8>) -> io::Result<()> {
+    bytes.clear();
+    let file = open_regular(path)?;
     // One byte past the cap tells a file at the cap from a longer one.
-    file.take(max_bytes.saturating_add(1))
-        .read_to_end(&mut bytes)?;
+    file.take(max_bytes.saturating_add(1)).read_to_end(bytes)?;
     if bytes.len() as u64 > max_bytes {
+        bytes.clear();
         return Err(io::Error::new(
             io::ErrorKind::FileTooLarge,
             TooLarge { max_bytes },
         ));
     }
-    Ok(bytes)
+    Ok(())
 }
 
 /// Reads a whole regular UTF-8 file of at most `max_bytes`.

@@ -128,13 +128,10 @@ pub fn read_condition(path: &Path) -> Result<Option<Condition>, EvalError> {
         })
 }
 
-/// The largest image file `eval` reads (labels, input frames).
-const MAX_IMAGE_FILE_BYTES: u64 = 256 << 20;
-
-/// Decodes an image file: a regular file of at most [`MAX_IMAGE_FILE_BYTES`] (never a FIFO or a
+/// Decodes an image file: a regular file of at most [`crate::files::MAX_IMAGE_FILE_BYTES`] (never a FIFO or a
 /// device), decoded within the `image` crate's default memory limits. The error is the reason.
 pub fn open_image(path: &Path) -> Result<image::DynamicImage, String> {
-    let bytes = crate::files::read_regular(path, MAX_IMAGE_FILE_BYTES)
+    let bytes = crate::files::read_regular(path, crate::files::MAX_IMAGE_FILE_BYTES)
         .map_err(|error| crate::errors::chain(&error).to_string())?;
     image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()

@@ -1,7 +1,7 @@
 //! Image files decoded to 8-bit gray, and the sequence of timed image files that ASL folders
 //! and plain image folders replay.
 
-use std::io::{Cursor, Read};
+use std::io::Cursor;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -13,10 +13,7 @@ use super::{
     TimestampMonitor,
 };
 use crate::capture::{FrameMeta, Next, SourceError};
-
-/// The largest image file a replay reads (a 16k x 16k 8-bit frame stored uncompressed is
-/// 256 MiB; camera frames are a few MiB at most).
-pub const MAX_IMAGE_FILE_BYTES: u64 = 256 << 20;
+use crate::files::MAX_IMAGE_FILE_BYTES;
 
 /// Decodes image files into the caller's gray frame. The file's bytes and, for anything but
 /// 8-bit gray, the decoded samples go through buffers kept between frames.
@@ -39,26 +36,8 @@ impl ImageFileDecoder {
     }
 
     fn load(&mut self, path: &Path) -> Result<(), ReplayError> {
-        self.file_bytes.clear();
-        let file = crate::files::open_regular(path)
-            .map_err(|source| super::not_found_or_io(path, source))?;
-        // One byte past the cap tells a file at the cap from a longer one.
-        file.take(MAX_IMAGE_FILE_BYTES + 1)
-            .read_to_end(&mut self.file_bytes)
-            .map_err(|source| ReplayError::io(path, source))?;
-        if self.file_bytes.len() as u64 > MAX_IMAGE_FILE_BYTES {
-            self.file_bytes = Vec::new();
-            return Err(ReplayError::io(
-                path,
-                std::io::Error::new(
-                    std::io::ErrorKind::FileTooLarge,
-                    crate::files::TooLarge {
-                        max_bytes: MAX_IMAGE_FILE_BYTES,
-                    },
-                ),
-            ));
-        }
-        Ok(())
+        crate::files::read_regular_into(path, MAX_IMAGE_FILE_BYTES, &mut self.file_bytes)
+            .map_err(|source| super::not_found_or_io(path, source))
     }
 
     fn decoder<'a>(bytes: &'a [u8], path: &Path) -> Result<impl ImageDecoder + 'a, ReplayError> {
