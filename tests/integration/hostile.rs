@@ -41,6 +41,20 @@ fn refused(command: &mut Command, wanted: &[&str]) -> String {
     stderr
 }
 
+/// `cloud` of the depth map `depth` through the ROS camera-info fixture, written to `out`.
+fn cloud(depth: &Path, out: &Path) -> Command {
+    let mut command = binary();
+    command
+        .arg("cloud")
+        .arg("--calib")
+        .arg(repo_path("tests/fixtures/calibration/ros_camera_info.yaml"))
+        .arg("--depth")
+        .arg(depth)
+        .arg("--out")
+        .arg(out);
+    command
+}
+
 fn mkfifo(path: &Path) {
     let status = Command::new("mkfifo").arg(path).status().expect("mkfifo");
     assert!(status.success(), "mkfifo {}", path.display());
@@ -115,14 +129,7 @@ fn every_command_refuses_a_fifo_at_once_naming_it() {
     );
     let npy = fifo("pipe.npy");
     refused(
-        binary()
-            .arg("cloud")
-            .arg("--calib")
-            .arg(repo_path("tests/fixtures/calibration/ros_camera_info.yaml"))
-            .arg("--depth")
-            .arg(&npy)
-            .arg("--out")
-            .arg(dir.path().join("cloud.ply")),
+        &mut cloud(&npy, &dir.path().join("cloud.ply")),
         &["pipe.npy", "FIFO"],
     );
     let onnx = fifo("pipe.onnx");
@@ -419,17 +426,7 @@ fn an_output_fifo_without_a_reader_is_refused_naming_it() {
         fisheye_depth::npy::encode_f32(&[height, width], &vec![1.5f32; width * height]),
     )
     .expect("depth");
-    refused(
-        binary()
-            .arg("cloud")
-            .arg("--calib")
-            .arg(repo_path("tests/fixtures/calibration/ros_camera_info.yaml"))
-            .arg("--depth")
-            .arg(&npy)
-            .arg("--out")
-            .arg(&ply),
-        &["cloud.ply", "no process reads"],
-    );
+    refused(&mut cloud(&npy, &ply), &["cloud.ply", "no process reads"]);
 }
 
 /// An image file past what a replay reads (a sparse 257 MiB "PNG": nothing is written to disk)
