@@ -45,11 +45,7 @@ impl Pacing {
 
 impl Default for Pacing {
     fn default() -> Self {
-        Self {
-            speed: PacingSpeed::Realtime,
-            rate_hz: None,
-            looping: false,
-        }
+        Self::new(PacingSpeed::Realtime, false)
     }
 }
 
@@ -75,11 +71,7 @@ impl FromStr for Pacing {
                 })
             }
         };
-        Ok(Self {
-            speed,
-            rate_hz: None,
-            looping,
-        })
+        Ok(Self::new(speed, looping))
     }
 }
 
@@ -142,7 +134,7 @@ pub fn sleep_unless_stopped(wait: Duration, stop: &AtomicBool) -> bool {
     }
 }
 
-/// Realtime pacing by source timestamps, as the capture loop does it: each frame is due at its
+/// Realtime pacing by timestamps, `Paced`'s rule (and so the capture loop's): each frame is due at its
 /// timestamp's distance from the anchor (the first frame, or the last re-anchored one); a frame
 /// due more than [`MAX_WAIT`] ahead (a gap in the recording) becomes the new anchor and goes out
 /// at once, and so does a frame stamped before the anchor.
