@@ -10,8 +10,9 @@ read and its `dataset.toml` names the condition), a folder of 8-bit PNGs, or one
 each of the four conditions (normal, low-light, over-exposed, textureless) with fixed seeds.
 
 Steps, all deterministic (the same inputs give the same bytes; the sha256 is printed):
-1. float16 weights stored as initialisers behind `Cast(to=float)` nodes are folded into float32
-   initialisers (the quantizer calibrates and quantizes float32 weights only);
+1. float16 weights stored as initialisers behind `Cast(to=float)` nodes, and int8-stored weights
+   (`Cast` then `Mul` by their per-channel scale: fisheye_distill.export's `--int8-weights`) are
+   folded into float32 initialisers (the quantizer calibrates and quantizes float32 weights only);
 2. onnxruntime's `quant_pre_process` (shape inference, graph optimisation: BatchNorm/constant
    folding);
 3. `quantize_static`: QDQ format, int8 weights per output channel, uint8 activations (asymmetric),
@@ -20,6 +21,12 @@ Steps, all deterministic (the same inputs give the same bytes; the sha256 is pri
 Frames are fed as the service feeds them: gray 8-bit, resized (bilinear, half-pixel centres) to
 the model's own input size (read from the model, so 640x384, 320x192 and 160x96 students all
 work), scaled to [0,1], replicated to 3 channels when the model takes 3.
+
+The int8 file records what it was made from in its metadata: `source_sha256` (the sha256 of the
+fp32 file's bytes) and `quantize_recipe` (the options that shape the result). The service refuses
+an int8 file whose `source_sha256` is not its fp32 model's (a stale quantization after a model
+update). `--if-stale` skips the work when `--out` already records the same model and recipe: the
+set-up (scripts/setup.sh) runs it on every start and derives each file once.
 
 Only the OpenVINO backend gains from the result on CPUs without VNNI (models/README.md).
 """
@@ -81,6 +88,32 @@ def fold_float16_casts(model: onnx.ModelProto) -> int:
         folded.append(node)
     for node in folded:
         graph.node.remove(node)
+    return len(folded)
+
+
+def fold_constant_muls(model: onnx.ModelProto) -> int:
+    """Replaces every Mul of two float32 initialisers (an int8-stored weight times its scale,
+    after `fold_float16_casts` turned the int8 into float32) by their product; returns the count."""
+    graph = model.graph
+    initializers = {t.name: t for t in graph.initializer}
+    outputs = {o.name for o in graph.output}
+    folded = []
+    for node in graph.node:
+        if (node.op_type != "Mul" or len(node.input) != 2 or node.output[0] in outputs
+                or not all(name in initializers for name in node.input)):
+            continue
+        a, b = (numpy_helper.to_array(initializers[name]) for name in node.input)
+        if a.dtype != np.float32 or b.dtype != np.float32:
+            continue
+        product = numpy_helper.from_array((a * b).astype(np.float32), node.output[0])
+        graph.initializer.append(product)
+        initializers[product.name] = product
+        folded.append(node)
+    for node in folded:
+        graph.node.remove(node)
+    used = {name for node in graph.node for name in node.input} | outputs
+    for name in [n for n in initializers if n not in used]:
+        graph.initializer.remove(initializers[name])
     return len(folded)
 
 
@@ -147,6 +180,19 @@ def float_nodes(model, keep: str) -> list[str]:
     return [nodes[convs[0]].name] + head
 
 
+SOURCE_KEY = "source_sha256"
+RECIPE_KEY = "quantize_recipe"
+
+
+def recorded(path: Path) -> dict[str, str]:
+    """The metadata an int8 file records (empty when it cannot be read)."""
+    try:
+        model = onnx.load(str(path), load_external_data=False)
+    except Exception:  # a truncated or foreign file is simply stale
+        return {}
+    return {p.key: p.value for p in model.metadata_props}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--model", type=Path, required=True, help="the fp32 ONNX student")
@@ -174,7 +220,34 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="accept a calibration set that lacks some of the four conditions",
     )
+    parser.add_argument(
+        "--if-stale",
+        action="store_true",
+        help="do nothing when --out already records this model's sha256 and the same recipe",
+    )
+    parser.add_argument(
+        "--expect-sha256",
+        help="the sha256 the result had where it was measured: a different result is reported "
+        "(the calibration's float arithmetic may differ between CPUs), not refused",
+    )
     args = parser.parse_args(argv)
+    if not args.model.is_file():
+        raise SystemExit(f"{args.model}: no such model file")
+    source_sha256 = hashlib.sha256(args.model.read_bytes()).hexdigest()
+    if args.frames:
+        frame_list = sorted(str(f) for item in args.frames for f in frame_files(item))
+        frames_sha = hashlib.sha256()
+        for f in frame_list:
+            frames_sha.update(Path(f).read_bytes())
+        frames_id = f"frames {len(frame_list)} sha256 {frames_sha.hexdigest()[:16]}"
+    else:
+        frames_id = f"synth {args.frames_per_condition} per condition from seed {args.seed}"
+    recipe = f"qdq per-channel u8/s8 {args.method}, float {args.keep_float}, {frames_id}"
+    if args.if_stale and args.out.is_file():
+        have = recorded(args.out)
+        if have.get(SOURCE_KEY) == source_sha256 and have.get(RECIPE_KEY) == recipe:
+            print(f"{args.out}: up to date (made from {args.model}, sha256 {source_sha256[:16]}...)")
+            return 0
 
     from onnxruntime.quantization import (
         CalibrationDataReader,
@@ -188,6 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     model = onnx.load(str(args.model))
     name, channels, height, width = input_signature(model)
     folded = fold_float16_casts(model)
+    scales = fold_constant_muls(model)
 
     with tempfile.TemporaryDirectory(prefix="fisheye-depth-quantize-") as tmp:
         tmp = Path(tmp)
@@ -241,13 +315,29 @@ def main(argv: list[str] | None = None) -> int:
             # Not `CalibMaxIntermediateOutputs`: onnxruntime 1.31 drops the collected outputs
             # without reducing them when that count is reached, so only the last frames count.
         )
+    quantized = onnx.load(str(args.out))
+    props = {p.key: p.value for p in quantized.metadata_props}
+    props.update({SOURCE_KEY: source_sha256, RECIPE_KEY: recipe})
+    onnx.helper.set_model_props(quantized, props)
+    partial = args.out.with_suffix(".partial")
+    partial.write_bytes(quantized.SerializeToString(deterministic=True))
+    partial.replace(args.out)
     digest = hashlib.sha256(args.out.read_bytes()).hexdigest()
     print(
         f"{args.out}: int8 QDQ per-channel, input {channels}x{height}x{width}, {args.method} "
         f"calibration, {len(excluded)} node(s) kept float ({', '.join(excluded) or 'none'}), "
         f"{len(files)} calibration frames ({', '.join(sorted(conditions)) or 'no condition named'}), "
-        f"{folded} float16 casts folded, {args.out.stat().st_size} bytes, sha256 {digest}"
+        f"{folded} casts folded, {scales} scales folded, "
+        f"{args.out.stat().st_size} bytes, sha256 {digest}"
     )
+    if args.expect_sha256 and args.expect_sha256 != digest:
+        print(
+            f"note: {args.out} differs from the file measured in models/README.md (sha256 "
+            f"{args.expect_sha256}); this CPU's calibration arithmetic rounds differently. "
+            "It is still this model's quantization; check its accuracy with "
+            "training/scripts/eval_service.sh if it matters.",
+            file=sys.stderr,
+        )
     return 0
 
 

@@ -49,3 +49,14 @@ fi
 if [ ! -f models/student-r18-untrained.onnx ]; then
     "$venv/bin/python" models/make_student.py --out models/student-r18-untrained.onnx >/dev/null
 fi
+
+# The int8 students the real-time configs run (models/README.md, "int8"): derived, not
+# committed, on the committed calibration frames (models/calibration/), once: quantize.py's
+# --if-stale skips a file that already records its fp32 model's sha256 and the same recipe, so
+# a rerun costs a hash, and a model update re-derives. models/int8.sha256 holds the sha256 each
+# file had where it was measured; a CPU whose rounding differs is told, not refused.
+while read -r expected file; do
+    [ -n "$expected" ] && [ "${expected#\#}" = "$expected" ] || continue
+    "$venv/bin/python" models/quantize.py --model "models/${file%.int8.onnx}.onnx" \
+        --out "models/$file" --frames models/calibration/* --if-stale --expect-sha256 "$expected"
+done < models/int8.sha256

@@ -1,7 +1,8 @@
 //! `model.precision = "int8"`: models/quantize.py quantizes a student stored the way the final
 //! students are (float16 initialisers behind Cast nodes), calibrated on synthetic frames of all
 //! four conditions rendered by `fisheye-depth synth`, reproducibly; the service finds the file
-//! beside the model and runs it on OpenVINO and ONNX Runtime; a missing file names the command.
+//! beside the model and runs it on OpenVINO and ONNX Runtime; a missing file names the command,
+//! and a file quantized from another model (its `source_sha256`) is refused as stale.
 #![cfg(all(feature = "openvino", feature = "ort"))]
 
 use std::path::{Path, PathBuf};
@@ -54,6 +55,10 @@ fn succeed(command: &mut Command) -> String {
 }
 
 fn quantize(model: &Path, out: &Path, frames: &[PathBuf]) -> String {
+    quantize_with(model, out, frames, &[])
+}
+
+fn quantize_with(model: &Path, out: &Path, frames: &[PathBuf], extra: &[&str]) -> String {
     succeed(
         Command::new(venv_python())
             .arg(crate::common::repo_path("models/quantize.py"))
@@ -63,6 +68,7 @@ fn quantize(model: &Path, out: &Path, frames: &[PathBuf]) -> String {
             .arg(out)
             .arg("--frames")
             .args(frames)
+            .args(extra)
             .env("OMP_NUM_THREADS", "1"),
     )
 }
@@ -183,6 +189,36 @@ fn a_float16_student_is_quantized_reproducibly_and_runs_as_int8_beside_the_fp32_
         error <= INT8_TOLERANCE,
         "openvino int8 against ort int8: {error}"
     );
+    rerun_and_model_update(&mut config, &model, &int8, &frames);
+}
+
+/// The set-up's rerun keeps a current file; a model update makes it stale, refused until
+/// `--if-stale` derives it again.
+fn rerun_and_model_update(config: &mut Config, model: &Path, int8: &Path, frames: &[PathBuf]) {
+    // The set-up's rerun: the file records this model, so nothing is redone.
+    let made = std::fs::read(int8).expect("read");
+    let report = quantize_with(model, int8, frames, &["--if-stale"]);
+    assert!(report.contains("up to date"), "{report}");
+    assert_eq!(std::fs::read(int8).expect("read"), made);
+
+    // A model update without a new quantization: the int8 file is refused by name and hash.
+    std::fs::copy(tiny_model(), model).expect("replace the model");
+    config.model.backend = Backend::Ort;
+    let error = load_runner(&config.model)
+        .err()
+        .expect("stale int8 file refused");
+    assert!(matches!(error, ModelError::Int8Stale { .. }), "{error}");
+    let message = error.to_string();
+    assert!(
+        message.contains("tiny16.int8.onnx")
+            && message.contains("stale")
+            && message.contains("setup.sh"),
+        "{message}"
+    );
+    let report = quantize_with(model, int8, frames, &["--if-stale"]);
+    assert!(!report.contains("up to date"), "{report}");
+    let (found, _, _) = disparity(config);
+    assert_eq!(found, "ort", "the re-derived file loads");
 }
 
 #[test]

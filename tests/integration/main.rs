@@ -6,6 +6,7 @@ mod calibration;
 mod camera_golden;
 mod camera_roundtrip;
 mod common;
+mod configs;
 mod daemon;
 mod eval;
 mod faults;

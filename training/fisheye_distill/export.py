@@ -21,7 +21,7 @@ import numpy as np
 import onnx
 import torch
 
-from .networks import NUM_CH_DEC, NUM_CH_ENC, DepthStudent
+from .networks import DepthStudent, channels
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
 HEIGHT_PX = 384
@@ -71,7 +71,8 @@ def build_onnx(student: DepthStudent, doc: str, height_px: int = HEIGHT_PX,
                 shortcut = y
             y = b.relu(b.add(branch, shortcut))
         features.append(y)
-    for feat, c in zip(features, NUM_CH_ENC):
+    enc_channels, dec_channels = channels(student.width)
+    for feat, c in zip(features, enc_channels):
         assert b.shapes[feat][1] == c
 
     convs = student.decoder.convs
@@ -93,10 +94,15 @@ def build_onnx(student: DepthStudent, doc: str, height_px: int = HEIGHT_PX,
     logit = b.conv(b.reflect_pad1(y), "decoder.convs.dispconv_0",
                    disp.weight.detach().numpy(), disp.bias.detach().numpy())
     out = b.sigmoid(logit, out="disparity")
-    assert NUM_CH_DEC[0] == disp.weight.shape[1]
+    assert dec_channels[0] == disp.weight.shape[1]
     image = onnx.helper.make_tensor_value_info(
         "image", onnx.TensorProto.FLOAT, [1, 3, height_px, width_px])
-    return ms.finish(b, "student_r18", [image], [ms.add_graph_output(b, out)], doc)
+    return ms.finish(b, graph_name(student.width), [image], [ms.add_graph_output(b, out)], doc)
+
+
+def graph_name(width: float) -> str:
+    """student_r18 at full width, student_r18w50 at half width."""
+    return "student_r18" if width == 1.0 else f"student_r18w{round(width * 100)}"
 
 
 def store_weights_fp16(model: onnx.ModelProto, min_elements: int = 1024) -> onnx.ModelProto:
@@ -123,9 +129,44 @@ def store_weights_fp16(model: onnx.ModelProto, min_elements: int = 1024) -> onnx
     return model
 
 
+def store_weights_int8(model: onnx.ModelProto) -> onnx.ModelProto:
+    """Stores every convolution weight as int8 with one float32 scale per output channel
+    (symmetric, scale = max |w| / 127): `<name>.int8` and `<name>.scale`, turned back into the
+    float32 `<name>` by Cast and Mul at the start of the graph. A quarter of the float32 file;
+    every runtime folds the two nodes into float32 weights at load, so the arithmetic stays
+    float32 (this is storage, not models/quantize.py's int8 inference). Biases and tensors
+    under 1024 values stay float32."""
+    graph = model.graph
+    weights = {n.input[1] for n in graph.node if n.op_type == "Conv"}
+    nodes, kept = [], []
+    for init in graph.initializer:
+        array = onnx.numpy_helper.to_array(init)
+        if (init.name not in weights or init.data_type != onnx.TensorProto.FLOAT
+                or array.ndim != 4 or array.size < 1024):
+            kept.append(init)
+            continue
+        peak = np.abs(array).reshape(array.shape[0], -1).max(axis=1)
+        scale = np.where(peak > 0, peak / 127.0, 1.0).astype(np.float32)
+        q = np.clip(np.rint(array / scale[:, None, None, None]), -127, 127).astype(np.int8)
+        kept.append(onnx.numpy_helper.from_array(q, f"{init.name}.int8"))
+        kept.append(onnx.numpy_helper.from_array(scale.reshape(-1, 1, 1, 1), f"{init.name}.scale"))
+        nodes.append(onnx.helper.make_node("Cast", [f"{init.name}.int8"], [f"{init.name}.float"],
+                                           name=f"{init.name}.cast", to=onnx.TensorProto.FLOAT))
+        nodes.append(onnx.helper.make_node("Mul", [f"{init.name}.float", f"{init.name}.scale"],
+                                           [init.name], name=f"{init.name}.dequantize"))
+    del graph.initializer[:]
+    graph.initializer.extend(kept)
+    all_nodes = nodes + list(graph.node)
+    del graph.node[:]
+    graph.node.extend(all_nodes)
+    onnx.checker.check_model(model, full_check=True)
+    return model
+
+
 def load_student(checkpoint: pathlib.Path) -> DepthStudent:
+    """A checkpoint's depth network; `width` (absent: 1.0) says how wide it was built."""
     state = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    student = DepthStudent()
+    student = DepthStudent(float(state.get("width", 1.0)))
     student.load_state_dict(state["depth"])
     student.eval()
     return student
@@ -140,8 +181,12 @@ def main(argv: list[str]) -> int:
     p.add_argument("--height", type=int,
                    help=f"network input height (default: --trained-at's, else {HEIGHT_PX})")
     p.add_argument("--trained-at", help="WxH the weights were trained at (into the doc string)")
-    p.add_argument("--fp16-weights", action="store_true",
-                   help="store the weights as float16, cast to float32 inside the graph")
+    storage = p.add_mutually_exclusive_group()
+    storage.add_argument("--fp16-weights", action="store_true",
+                         help="store the weights as float16, cast to float32 inside the graph")
+    storage.add_argument("--int8-weights", action="store_true",
+                         help="store the conv weights as int8 per output channel, dequantized "
+                         "to float32 inside the graph (store_weights_int8)")
     p.add_argument("--doc", help="doc string (default: the contract, the sizes)")
     a = p.parse_args(argv)
     trained = None
@@ -158,19 +203,24 @@ def main(argv: list[str]) -> int:
         print(f"warning: exporting weights trained at {a.trained_at} for a {a.width}x{a.height} "
               "input; depth is worse at another size than the training one", file=sys.stderr)
     size = f"{a.width}x{a.height}"
+    student = load_student(a.checkpoint)
+    architecture = ("ResNet18" if student.width == 1.0
+                    else f"ResNet18 at {student.width:g} of its width")
     doc = a.doc or (
-        "Monodepth2-style ResNet18 depth student trained with the FisheyeDistill losses"
+        f"Monodepth2-style {architecture} depth student trained with the FisheyeDistill losses"
         f"{f' at {a.trained_at}' if a.trained_at else ''}. Input image float32 "
         f"[1,3,{a.height},{a.width}] ({size}) in [0,1], normalised inside as (x-0.45)/0.225. "
         f"Output disparity float32 [1,1,{a.height},{a.width}], sigmoid s; "
         "depth = 1/(9.99*s + 0.01), z-depth.")
-    model = build_onnx(load_student(a.checkpoint), doc, height_px=a.height, width_px=a.width)
+    model = build_onnx(student, doc, height_px=a.height, width_px=a.width)
     if a.trained_at:
         # The service warns when a config runs the model at another size
         # (crates/fisheye-depth/src/infer/contract.rs).
         onnx.helper.set_model_props(model, {"trained_size": a.trained_at})
     if a.fp16_weights:
         model = store_weights_fp16(model)
+    if a.int8_weights:
+        model = store_weights_int8(model)
     data = model.SerializeToString(deterministic=True)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_bytes(data)

@@ -25,7 +25,7 @@ import onnx
 import torch
 from onnx import numpy_helper
 
-from .networks import DepthStudent
+from .networks import WIDTHS, DepthStudent
 
 
 class StudentImportError(ValueError):
@@ -33,15 +33,36 @@ class StudentImportError(ValueError):
 
 
 def _initialisers(model: onnx.ModelProto) -> dict[str, np.ndarray]:
-    """Float32 initialisers by name; float16-stored ones (`<name>.fp16` + Cast) under `<name>`."""
-    out = {}
+    """Float32 initialisers by name; float16-stored ones (`<name>.fp16` + Cast) and int8-stored
+    ones (`<name>.int8` times `<name>.scale`, export.store_weights_int8) under `<name>`."""
+    out, int8 = {}, {}
     for init in model.graph.initializer:
         array = numpy_helper.to_array(init)
         name = init.name
+        if name.endswith(".int8"):
+            int8[name[: -len(".int8")]] = array
+            continue
         if name.endswith(".fp16"):
             name = name[: -len(".fp16")]
         out[name] = array.astype(np.float32)
+    for name, q in int8.items():
+        scale = out.pop(f"{name}.scale", None)
+        if scale is None:
+            raise StudentImportError(f"int8 weight `{name}.int8` has no `{name}.scale`")
+        out[name] = q.astype(np.float32) * scale
     return out
+
+
+def _width(weights: dict[str, np.ndarray], path: pathlib.Path) -> float:
+    """The student's width multiplier, from its first conv's output channels (64 per unit)."""
+    first = weights.get("encoder.encoder.conv1.weight")
+    if first is None:
+        raise StudentImportError(f"{path}: no tensor `encoder.encoder.conv1.weight` (not a student)")
+    width = first.shape[0] / 64
+    if width not in WIDTHS:
+        raise StudentImportError(f"{path}: `encoder.encoder.conv1.weight` has {first.shape[0]} "
+                                 f"output channels, expected 64 x one of {WIDTHS}")
+    return width
 
 
 def student_from_onnx(path: pathlib.Path) -> DepthStudent:
@@ -51,7 +72,7 @@ def student_from_onnx(path: pathlib.Path) -> DepthStudent:
     except Exception as error:  # onnx raises several types for a corrupt file
         raise StudentImportError(f"{path}: not an ONNX model ({error})") from error
     weights = _initialisers(model)
-    student = DepthStudent()
+    student = DepthStudent(_width(weights, path))
     state = student.state_dict()
     eps = {name: m.eps for name, m in student.named_modules()
            if isinstance(m, torch.nn.BatchNorm2d)}

@@ -12,6 +12,9 @@ from torch.nn import functional as F
 
 NUM_CH_ENC = [64, 64, 128, 256, 512]
 NUM_CH_DEC = [16, 32, 64, 128, 256]
+# Width multipliers a student may be built at: 1 is ResNet18 with Monodepth2's decoder (4.0 GMAC
+# at 320x192); 0.5 halves every encoder and decoder channel count (1.0 GMAC), the light student.
+WIDTHS = (1.0, 0.5)
 NORM_MEAN = 0.45
 NORM_STD = 0.225
 SCALES = (0, 1, 2, 3)
@@ -37,16 +40,24 @@ class BasicBlock(nn.Module):
         return F.relu(y + shortcut)
 
 
+def channels(width: float) -> tuple[list[int], list[int]]:
+    """(encoder, decoder) channel counts of a student at width multiplier `width`."""
+    if width not in WIDTHS:
+        raise ValueError(f"student width {width} not supported, expected one of {WIDTHS}")
+    return ([int(c * width) for c in NUM_CH_ENC], [int(c * width) for c in NUM_CH_DEC])
+
+
 class ResNet18(nn.Module):
-    def __init__(self, in_channels: int = 3) -> None:
+    def __init__(self, in_channels: int = 3, width: float = 1.0) -> None:
         super().__init__()
-        self.conv1 = nn.Conv2d(in_channels, 64, 7, 2, 3, bias=False)
-        self.bn1 = nn.BatchNorm2d(64)
+        c = channels(width)[0]
+        self.conv1 = nn.Conv2d(in_channels, c[0], 7, 2, 3, bias=False)
+        self.bn1 = nn.BatchNorm2d(c[0])
         self.maxpool = nn.MaxPool2d(3, 2, 1)
-        self.layer1 = nn.Sequential(BasicBlock(64, 64, 1), BasicBlock(64, 64, 1))
-        self.layer2 = nn.Sequential(BasicBlock(64, 128, 2), BasicBlock(128, 128, 1))
-        self.layer3 = nn.Sequential(BasicBlock(128, 256, 2), BasicBlock(256, 256, 1))
-        self.layer4 = nn.Sequential(BasicBlock(256, 512, 2), BasicBlock(512, 512, 1))
+        self.layer1 = nn.Sequential(BasicBlock(c[0], c[1], 1), BasicBlock(c[1], c[1], 1))
+        self.layer2 = nn.Sequential(BasicBlock(c[1], c[2], 2), BasicBlock(c[2], c[2], 1))
+        self.layer3 = nn.Sequential(BasicBlock(c[2], c[3], 2), BasicBlock(c[3], c[3], 1))
+        self.layer4 = nn.Sequential(BasicBlock(c[3], c[4], 2), BasicBlock(c[4], c[4], 1))
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
@@ -68,9 +79,9 @@ class ResNet18(nn.Module):
 class ResnetEncoder(nn.Module):
     """Monodepth2's wrapper: normalises (x - 0.45) / 0.225 and returns the 5 skip features."""
 
-    def __init__(self, in_channels: int = 3) -> None:
+    def __init__(self, in_channels: int = 3, width: float = 1.0) -> None:
         super().__init__()
-        self.encoder = ResNet18(in_channels)
+        self.encoder = ResNet18(in_channels, width)
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         return self.encoder((x - NORM_MEAN) / NORM_STD)
@@ -97,16 +108,17 @@ class Conv3x3(nn.Module):
 
 
 class DepthDecoder(nn.Module):
-    def __init__(self) -> None:
+    def __init__(self, width: float = 1.0) -> None:
         super().__init__()
+        enc, dec = channels(width)
         convs = {}
         for i in range(4, -1, -1):
-            c_in = NUM_CH_ENC[-1] if i == 4 else NUM_CH_DEC[i + 1]
-            convs[f"upconv_{i}_0"] = ConvBlock(c_in, NUM_CH_DEC[i])
-            c_in = NUM_CH_DEC[i] + (NUM_CH_ENC[i - 1] if i > 0 else 0)
-            convs[f"upconv_{i}_1"] = ConvBlock(c_in, NUM_CH_DEC[i])
+            c_in = enc[-1] if i == 4 else dec[i + 1]
+            convs[f"upconv_{i}_0"] = ConvBlock(c_in, dec[i])
+            c_in = dec[i] + (enc[i - 1] if i > 0 else 0)
+            convs[f"upconv_{i}_1"] = ConvBlock(c_in, dec[i])
         for s in SCALES:
-            convs[f"dispconv_{s}"] = Conv3x3(NUM_CH_DEC[s], 1)
+            convs[f"dispconv_{s}"] = Conv3x3(dec[s], 1)
         self.convs = nn.ModuleDict(convs)
 
     def forward(self, features: list[torch.Tensor]) -> dict[int, torch.Tensor]:
@@ -125,12 +137,14 @@ class DepthDecoder(nn.Module):
 
 
 class DepthStudent(nn.Module):
-    """Gray [B,1,H,W] or replicated [B,3,H,W] frames in [0,1] -> sigmoid disparity per scale."""
+    """Gray [B,1,H,W] or replicated [B,3,H,W] frames in [0,1] -> sigmoid disparity per scale.
+    `width` scales every channel count (WIDTHS); the layer names stay the same."""
 
-    def __init__(self) -> None:
+    def __init__(self, width: float = 1.0) -> None:
         super().__init__()
-        self.encoder = ResnetEncoder(3)
-        self.decoder = DepthDecoder()
+        self.width = width
+        self.encoder = ResnetEncoder(3, width)
+        self.decoder = DepthDecoder(width)
 
     def forward(self, image: torch.Tensor) -> dict[int, torch.Tensor]:
         if image.shape[1] == 1:

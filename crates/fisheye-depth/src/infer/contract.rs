@@ -48,10 +48,15 @@ pub struct ModelSignature {
     /// The input size (width, height) the weights were trained at, from the model's
     /// `trained_size` metadata (`"320x192"`, written by `fisheye_distill.export`).
     pub trained_size: Option<(u32, u32)>,
+    /// The sha256 (hex) of the fp32 file an int8 model was quantized from, from its
+    /// `source_sha256` metadata (written by models/quantize.py).
+    pub source_sha256: Option<String>,
 }
 
 /// The metadata key that records the training input size.
 pub const TRAINED_SIZE_KEY: &str = "trained_size";
+/// The metadata key that records the fp32 model an int8 model was made from.
+pub const SOURCE_SHA256_KEY: &str = "source_sha256";
 
 /// `"WxH"` as (width, height); `None` for anything else.
 pub fn parse_size(text: &str) -> Option<(u32, u32)> {
@@ -86,8 +91,14 @@ impl ModelSignature {
             .iter()
             .find(|entry| entry.key == TRAINED_SIZE_KEY)
             .and_then(|entry| parse_size(&entry.value));
+        let source_sha256 = proto
+            .metadata_props
+            .iter()
+            .find(|entry| entry.key == SOURCE_SHA256_KEY)
+            .map(|entry| entry.value.trim().to_ascii_lowercase());
         Self {
             trained_size,
+            source_sha256,
             opset,
             doc: format!("{} {graph_doc}", proto.doc_string)
                 .trim()
@@ -432,6 +443,7 @@ mod tests {
             inputs: vec![tensor("image", 3)],
             outputs: vec![tensor("disparity", 1)],
             trained_size: None,
+            source_sha256: None,
         }
     }
 

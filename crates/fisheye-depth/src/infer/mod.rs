@@ -5,6 +5,7 @@
 
 pub mod contract;
 mod counted_runner;
+pub mod int8_source;
 #[cfg(any(feature = "ort", feature = "openvino"))]
 mod library;
 #[cfg(feature = "openvino")]
@@ -221,6 +222,7 @@ impl ModelSettings {
             Precision::Int8 => {
                 let int8 = self.int8_file();
                 if int8.is_file() {
+                    int8_source::check(&int8, &self.path)?;
                     Ok(int8)
                 } else {
                     Err(ModelError::Int8Missing {
@@ -353,15 +355,27 @@ pub enum ModelError {
     #[error("{path}: cannot use this OpenVINO library: {message}")]
     OpenvinoLibrary { path: PathBuf, message: String },
     #[error(
-        "{path}: no int8 model for {model} (model.precision = \"int8\"); make it with \
-         `python models/quantize.py --model {model} --out {path} --frames DIR...` on frames from \
-         `fisheye-depth synth` (models/README.md, \"int8\"), or name one with `model.int8-path`"
+        "{path}: no int8 model for {model} (model.precision = \"int8\"); ./scripts/setup.sh makes \
+         the shipped students' ones, else `python models/quantize.py --model {model} --out {path} \
+         --frames models/calibration/*` (models/README.md, \"int8\"), or name one with \
+         `model.int8-path`"
     )]
     Int8Missing {
         /// The int8 file looked for.
         path: PathBuf,
         /// The fp32 model it is derived from.
         model: PathBuf,
+    },
+    #[error(
+        "{path}: a stale int8 model: it was quantized from a model with sha256 {recorded}, but          {model} has sha256 {found}; make it again with ./scripts/setup.sh (or `python          models/quantize.py --model {model} --out {path} --frames models/calibration/*`)"
+    )]
+    Int8Stale {
+        path: PathBuf,
+        model: PathBuf,
+        /// The `source_sha256` the int8 file records.
+        recorded: String,
+        /// The fp32 model's sha256.
+        found: String,
     },
     #[error("backend `auto` found no runtime that loads the model: {}", join_reasons(.tried))]
     NoBackend {

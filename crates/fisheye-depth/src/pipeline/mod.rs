@@ -25,8 +25,8 @@ use crate::publish::{
     CalibrationPublisher, CloudPublisher, DepthPublisher, FramePublisher, StreamNode,
 };
 
-use crate::clock::realtime_of_monotonic;
 pub use crate::clock::{monotonic_ns, realtime_ns};
+use crate::clock::{process_cpu_ns, realtime_of_monotonic};
 pub use lock_step::{lock_step, CaptureGate, WorkerGate};
 pub use stats::{quantile_index, LatencyWindow, StageStats};
 
@@ -360,6 +360,7 @@ impl InferenceWorker {
         };
         let mut last_stats = Instant::now();
         let mut window_start = (0u64, 0u64);
+        let mut window_cpu_ns = process_cpu_ns();
         while !stop.load(Ordering::Relaxed) {
             if self.max_frames.is_some_and(|n| report.frames_out >= n) {
                 break;
@@ -371,6 +372,10 @@ impl InferenceWorker {
             }
             if last_stats.elapsed() >= STATS_INTERVAL {
                 let seconds = last_stats.elapsed().as_secs_f64();
+                let cpu_ns = process_cpu_ns();
+                // The whole process (every camera, the runtime's own threads): 100 = one core.
+                let cpu_pct = cpu_ns.saturating_sub(window_cpu_ns) as f64 / 1e7 / seconds;
+                window_cpu_ns = cpu_ns;
                 let stats = frames.stats();
                 let skipped = stats.skipped + stats.lost;
                 let frames_seen = report.frames_in + skipped;
@@ -380,6 +385,7 @@ impl InferenceWorker {
                     fps_out = format!("{:.1}", (report.frames_out - window_start.1) as f64 / seconds),
                     skipped_total = skipped,
                     non_finite_total = report.non_finite_outputs,
+                    process_cpu_pct = format!("{cpu_pct:.0}"),
                     stages = %report.stages.summary(),
                     "stats"
                 );
