@@ -134,9 +134,15 @@ pub fn run_worker(
         || {},
     );
     report = WorkerReport::default();
-    let skipped_before = frames.stats().skipped + frames.stats().lost;
     // Every worker meets the main thread here, failed or not.
     shared.warmed_up.wait();
+    if worker.gate.is_none() {
+        // At real-time pacing the source went on while this worker waited for the others: the
+        // frames sent meanwhile are dropped here, before the window, so `skipped` counts only
+        // frames the worker was too slow for while measured.
+        let _ = frames.recv_latest(Duration::ZERO);
+    }
+    let skipped_before = frames.stats().skipped + frames.stats().lost;
     let started = Instant::now();
     let (start, runtime_start) = (thread_counts(), runtime.counts());
     let gave_up = warm
