@@ -190,6 +190,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--log-every", type=int, default=10)
     p.add_argument("--eval-every", type=int, default=250)
     p.add_argument("--eval-frames-every", type=int, default=15)
+    p.add_argument("--init", type=pathlib.Path,
+                   help="start from this light checkpoint instead of the pruned wide student")
     p.add_argument("--resume", action="store_true")
     p.add_argument("--max-frames", type=int, help="per sequence (tests)")
     a = p.parse_args(argv)
@@ -216,6 +218,13 @@ def main(argv: list[str]) -> int:
           flush=True)
     wide = load_wide(a.wide)
     narrow = pruned(wide, a.width)
+    if a.init is not None:
+        state = torch.load(a.init, map_location="cpu", weights_only=True)
+        if float(state.get("width", 1.0)) != a.width:
+            print(f"--init {a.init}: width {state.get('width', 1.0)}, expected {a.width}",
+                  file=sys.stderr)
+            return 2
+        narrow.load_state_dict(state["depth"])
     optimizer = torch.optim.Adam(narrow.parameters(), lr=a.lr)
     rng = random.Random(a.seed)
     augment_rng = torch.Generator().manual_seed(a.seed + 7919)

@@ -74,6 +74,14 @@ def test_the_command_trains_saves_and_resumes(tmp_path):
     steps = [int(line.split('"step": ')[1].split(",")[0])
              for line in (out / "log.jsonl").read_text().splitlines()]
     assert steps == [1, 2, 3]
+    # A later run starts from the light checkpoint itself, not from the pruned wide student.
+    again = tmp_path / "again"
+    args2 = [a if a != str(out) else str(again) for a in args]
+    assert main(args2 + ["--steps", "1", "--init", str(out / "depth-00002.pt"),
+                         "--lr", "0"]) == 0
+    first = torch.load(again / "depth-00001.pt", weights_only=True)["depth"]
+    saved = torch.load(out / "depth-00002.pt", weights_only=True)["depth"]
+    assert all(torch.equal(first[k], saved[k]) for k in saved)
 
 
 def test_int8_stored_weights_run_in_float32_and_come_back_through_import_and_quantize():
