@@ -14,7 +14,8 @@ use crate::infer::{
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
 pub struct RawModel {
-    /// The ONNX student; a relative path is resolved from the config file's folder.
+    /// The ONNX student; a relative path is resolved from the config file's folder (the default
+    /// too: a config outside the repository root names its model).
     pub path: PathBuf,
     /// `auto` (the fastest available: `openvino`, then `ort`, then `tract`), `openvino`
     /// (OpenVINO), `ort` (ONNX Runtime) or `tract` (pure Rust, always built in).
