@@ -27,7 +27,7 @@ fn pre_and_post(c: &mut Criterion) {
     c.bench_function("preprocess 640x400 -> 3x640x384", |b| {
         b.iter(|| pre.run(&frame, &mut input).expect("runs"));
     });
-    let post = Postprocessor::new(
+    let mut post = Postprocessor::new(
         &rays,
         640,
         384,

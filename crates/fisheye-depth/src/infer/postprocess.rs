@@ -29,6 +29,10 @@ pub struct Postprocessor {
     columns: Vec<Option<Tap>>,
     valid: Vec<bool>,
     bounds: DepthBounds,
+    /// Every network row interpolated to the sensor's columns (network height x sensor width),
+    /// once per frame: each output row then blends two of these, so the horizontal taps are
+    /// applied once per network row instead of twice per sensor pixel. Allocated once.
+    widened: Vec<f32>,
 }
 
 impl Postprocessor {
@@ -81,12 +85,13 @@ impl Postprocessor {
             columns,
             valid: sensor_rays.valid().to_vec(),
             bounds,
+            widened: vec![0.0; network_height as usize * sw as usize],
         })
     }
 
     /// Writes depth (metres up to the model's unknown scale) for `disparity` into `depth`.
     pub fn run(
-        &self,
+        &mut self,
         disparity: &[f32],
         depth: &mut [f32],
     ) -> Result<PostprocessStats, InferError> {
@@ -112,6 +117,23 @@ impl Postprocessor {
         };
         let nw = self.network_width as usize;
         let sw = self.sensor_width as usize;
+        // Horizontal pass: each network row at the sensor's columns (NaN outside a crop).
+        for (network_row, widened) in disparity
+            .chunks_exact(nw)
+            .zip(self.widened.chunks_exact_mut(sw))
+        {
+            for (out, column) in widened.iter_mut().zip(&self.columns) {
+                *out = match column {
+                    Some(c) => {
+                        let (c0, c1, wx) = (c.first as usize, c.second as usize, c.second_weight);
+                        let (left, right) = (network_row[c0], network_row[c1]);
+                        left + wx * (right - left)
+                    }
+                    None => f32::NAN,
+                };
+            }
+        }
+        // Vertical pass and D = 1 / (a s + b); NaN stays NaN, invalid pixels are NaN.
         let DepthBounds { scale, offset } = self.bounds;
         for (v, row_tap) in self.rows.iter().enumerate() {
             let out_row = &mut depth[v * sw..][..sw];
@@ -120,28 +142,18 @@ impl Postprocessor {
                 out_row.fill(f32::NAN);
                 continue;
             };
-            let a = &disparity[row_tap.first as usize * nw..][..nw];
-            let b = &disparity[row_tap.second as usize * nw..][..nw];
+            let top = &self.widened[row_tap.first as usize * sw..][..sw];
+            let bottom = &self.widened[row_tap.second as usize * sw..][..sw];
             let wy = row_tap.second_weight;
-            for ((out, column), &valid) in out_row.iter_mut().zip(&self.columns).zip(valid_row) {
-                *out = match column {
-                    Some(c) if valid => {
-                        let (c0, c1, wx) = (c.first as usize, c.second as usize, c.second_weight);
-                        let top = a[c0] + wx * (a[c1] - a[c0]);
-                        let bottom = b[c0] + wx * (b[c1] - b[c0]);
-                        let s = top + wy * (bottom - top);
-                        // D = 1 / (a s + b); NaN stays NaN.
-                        let d = 1.0 / (scale * s + offset);
-                        if d.is_finite() {
-                            stats.valid_pixels += 1;
-                            d
-                        } else {
-                            f32::NAN
-                        }
-                    }
-                    _ => f32::NAN,
-                };
+            let mut valid_pixels = 0;
+            for (((out, &t), &b), &valid) in out_row.iter_mut().zip(top).zip(bottom).zip(valid_row)
+            {
+                let d = 1.0 / (scale * (t + wy * (b - t)) + offset);
+                let keep = valid && d.is_finite();
+                valid_pixels += usize::from(keep);
+                *out = if keep { d } else { f32::NAN };
             }
+            stats.valid_pixels += valid_pixels;
         }
         Ok(stats)
     }
@@ -160,7 +172,7 @@ mod tests {
     #[test]
     fn constant_disparity_gives_the_bounded_depth_everywhere() {
         let bounds = DepthBounds::from_range(0.1, 100.0);
-        let post = Postprocessor::new(&rays(), 640, 384, FrameFit::Resize, bounds).expect("ok");
+        let mut post = Postprocessor::new(&rays(), 640, 384, FrameFit::Resize, bounds).expect("ok");
         let mut depth = vec![0.0; 640 * 400];
         for (s, expected) in [(0.0, 100.0), (1.0, 0.1), (0.5, 1.0 / (9.99 * 0.5 + 0.01))] {
             let stats = post.run(&vec![s; 640 * 384], &mut depth).expect("runs");
@@ -174,7 +186,7 @@ mod tests {
     #[test]
     fn non_finite_outputs_are_counted_and_invalid() {
         let bounds = DepthBounds::from_range(0.1, 100.0);
-        let post = Postprocessor::new(&rays(), 640, 384, FrameFit::Crop, bounds).expect("ok");
+        let mut post = Postprocessor::new(&rays(), 640, 384, FrameFit::Crop, bounds).expect("ok");
         let mut disparity = vec![0.5; 640 * 384];
         disparity[0] = f32::NAN;
         let mut depth = vec![0.0; 640 * 400];
