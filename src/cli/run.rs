@@ -199,7 +199,10 @@ fn serve(
         );
     }
     config.model.threads = worker_threads;
-    let mut threads = Vec::new();
+    // Every camera's source is opened and every model loaded before any thread starts: a
+    // capture running while the models load would only produce frames to skip, and a later
+    // camera would start late.
+    let mut pending: Vec<(String, Box<dyn FnOnce() + Send>)> = Vec::new();
     let mut watched = Vec::new();
     for (index, camera) in config.cameras.iter().enumerate() {
         let spec = CameraStreamSpec {
@@ -240,15 +243,14 @@ fn serve(
                 Arc::clone(&capture_done),
                 spec.camera.clone(),
             );
-            threads.push(
-                std::thread::Builder::new()
-                    .name(format!("capture-{name}"))
-                    .spawn(move || {
-                        let report = capture.run(&stop);
-                        done.store(true, Ordering::Release);
-                        tracing::info!(camera = %name, frames = report.frames, errors = report.source_errors, "capture stopped");
-                    })?,
-            );
+            pending.push((
+                format!("capture-{name}"),
+                Box::new(move || {
+                    let report = capture.run(&stop);
+                    done.store(true, Ordering::Release);
+                    tracing::info!(camera = %name, frames = report.frames, errors = report.source_errors, "capture stopped");
+                }),
+            ));
         }
         if let Some((_, max_frames)) = model {
             let progress = Progress::default();
@@ -263,23 +265,26 @@ fn serve(
                 progress,
             )?;
             let (stop, name) = (Arc::clone(&stop), spec.camera.clone());
-            threads.push(
-                std::thread::Builder::new()
-                    .name(format!("infer-{name}"))
-                    .spawn(move || {
-                        let report = worker.run(&stop, &capture_done);
-                        tracing::info!(
-                            camera = %name,
-                            frames_in = report.frames_in,
-                            frames_out = report.frames_out,
-                            skipped = report.skipped,
-                            errors = report.errors,
-                            non_finite_outputs = report.non_finite_outputs,
-                            "inference stopped"
-                        );
-                    })?,
-            );
+            pending.push((
+                format!("infer-{name}"),
+                Box::new(move || {
+                    let report = worker.run(&stop, &capture_done);
+                    tracing::info!(
+                        camera = %name,
+                        frames_in = report.frames_in,
+                        frames_out = report.frames_out,
+                        skipped = report.skipped,
+                        errors = report.errors,
+                        non_finite_outputs = report.non_finite_outputs,
+                        "inference stopped"
+                    );
+                }),
+            ));
         }
+    }
+    let mut threads = Vec::new();
+    for (name, body) in pending {
+        threads.push(std::thread::Builder::new().name(name).spawn(body)?);
     }
     tracing::info!(
         role,
