@@ -39,7 +39,7 @@ from . import losses
 from .augment import augment, unflip
 from .data import load_sequence
 from .networks import DepthStudent, freeze_batchnorm, sigmoid_to_depth
-from .train import DISP_A, DISP_B
+from .train import DISP_A, DISP_B, curve_record, network_predictor
 
 
 def _l1_out(weight: torch.Tensor) -> torch.Tensor:
@@ -81,7 +81,7 @@ def pruned(wide: DepthStudent, width: float = 0.5) -> DepthStudent:
             importance = importance + _folded_l1(layer[0].downsample[0], layer[0].downsample[1])
         if index == 0:
             importance = importance + _folded_l1(we.conv1, we.bn1)
-        streams.append(_top(importance, ne_channels(narrow_layers[index])))
+        streams.append(_top(importance, narrow_layers[index][0].conv2.out_channels))
     all_in = torch.arange(3)
     _copy_conv(ne.conv1, we.conv1, streams[0], all_in)
     _copy_bn(ne.bn1, we.bn1, streams[0])
@@ -118,10 +118,6 @@ def pruned(wide: DepthStudent, width: float = 0.5) -> DepthStudent:
     return narrow
 
 
-def ne_channels(layer: torch.nn.Sequential) -> int:
-    return layer[0].conv2.out_channels
-
-
 def distillation_losses(narrow_sigmoid: torch.Tensor, wide_sigmoid: torch.Tensor,
                         teacher: torch.Tensor, teacher_weight: float) -> dict[str, torch.Tensor]:
     """The compression losses (module doc) at the network's size; `teacher` NaN off the lens."""
@@ -150,23 +146,6 @@ def load_wide(path: pathlib.Path) -> DepthStudent:
     for p in wide.parameters():
         p.requires_grad_(False)
     return wide
-
-
-def predictor(student: DepthStudent, width_px: int, height_px: int):
-    """evaluate.evaluate's predict for a network at its training size (train.Trainer's way)."""
-    import cv2
-
-    def predict(image, cam, stem, gt):
-        x = cv2.resize(image.astype(np.float32) / 255.0, (width_px, height_px),
-                       interpolation=cv2.INTER_LINEAR)
-        student.eval()
-        with torch.no_grad():
-            sigmoid = student(torch.from_numpy(x)[None, None])[0][0, 0].numpy()
-        h, w = image.shape
-        sigmoid = cv2.resize(sigmoid, (w, h), interpolation=cv2.INTER_LINEAR)
-        return 1.0 / (DISP_A * sigmoid + DISP_B)
-
-    return predict
 
 
 def main(argv: list[str]) -> int:
@@ -262,14 +241,9 @@ def main(argv: list[str]) -> int:
     def score() -> None:
         from .evaluate import evaluate
 
-        result = evaluate(eval_roots, predictor(narrow, a.image_width, a.image_height),
+        result = evaluate(eval_roots, network_predictor(narrow, a.image_width, a.image_height),
                           a.eval_frames_every, 20.0)
-        record = {"step": step, "wall_s": round(time.time() - started, 1),
-                  "abs_rel": result.get("abs_rel"),
-                  "wall_floor_angle_error_deg": result["wall_floor_angle_error_deg"]}
-        for key in ("classes", "bands", "edges", "sequences"):
-            if key in result:
-                record[key] = result[key]
+        record = curve_record(result, step, time.time() - started)
         curve.write(json.dumps(record) + "\n")
         curve.flush()
         print(f"step {step}: held-out abs_rel {record['abs_rel']:.4f}", flush=True)

@@ -105,28 +105,42 @@ def graph_name(width: float) -> str:
     return "student_r18" if width == 1.0 else f"student_r18w{round(width * 100)}"
 
 
-def store_weights_fp16(model: onnx.ModelProto, min_elements: int = 1024) -> onnx.ModelProto:
-    """Stores every large float32 initialiser as float16 with a Cast back to float32 at the
-    start of the graph: half the file, the same float32 arithmetic in every runtime (the
-    runtimes fold the casts at load). The weights are rounded to float16 once, here."""
+def _store_weights(model: onnx.ModelProto, encode) -> onnx.ModelProto:
+    """Replaces each initialiser `encode(init, array)` returns something for by its stored
+    tensors, and puts the nodes that turn them back into the float32 `<name>` at the start of
+    the graph; `encode` returns None for an initialiser kept as it is."""
     graph = model.graph
-    casts, kept = [], []
+    decoders, kept = [], []
     for init in graph.initializer:
-        array = onnx.numpy_helper.to_array(init)
-        if init.data_type != onnx.TensorProto.FLOAT or array.size < min_elements:
+        encoded = encode(init, onnx.numpy_helper.to_array(init))
+        if encoded is None:
             kept.append(init)
             continue
-        half = onnx.numpy_helper.from_array(array.astype(np.float16), f"{init.name}.fp16")
-        kept.append(half)
-        casts.append(onnx.helper.make_node("Cast", [half.name], [init.name],
-                                           name=f"{init.name}.cast", to=onnx.TensorProto.FLOAT))
+        stored, nodes = encoded
+        kept.extend(stored)
+        decoders.extend(nodes)
     del graph.initializer[:]
     graph.initializer.extend(kept)
-    nodes = casts + list(graph.node)
+    nodes = decoders + list(graph.node)
     del graph.node[:]
     graph.node.extend(nodes)
     onnx.checker.check_model(model, full_check=True)
     return model
+
+
+def store_weights_fp16(model: onnx.ModelProto, min_elements: int = 1024) -> onnx.ModelProto:
+    """Stores every large float32 initialiser as float16 with a Cast back to float32 at the
+    start of the graph: half the file, the same float32 arithmetic in every runtime (the
+    runtimes fold the casts at load). The weights are rounded to float16 once, here."""
+
+    def encode(init, array):
+        if init.data_type != onnx.TensorProto.FLOAT or array.size < min_elements:
+            return None
+        half = onnx.numpy_helper.from_array(array.astype(np.float16), f"{init.name}.fp16")
+        return [half], [onnx.helper.make_node("Cast", [half.name], [init.name],
+                                              name=f"{init.name}.cast", to=onnx.TensorProto.FLOAT)]
+
+    return _store_weights(model, encode)
 
 
 def store_weights_int8(model: onnx.ModelProto) -> onnx.ModelProto:
@@ -136,31 +150,24 @@ def store_weights_int8(model: onnx.ModelProto) -> onnx.ModelProto:
     every runtime folds the two nodes into float32 weights at load, so the arithmetic stays
     float32 (this is storage, not models/quantize.py's int8 inference). Biases and tensors
     under 1024 values stay float32."""
-    graph = model.graph
-    weights = {n.input[1] for n in graph.node if n.op_type == "Conv"}
-    nodes, kept = [], []
-    for init in graph.initializer:
-        array = onnx.numpy_helper.to_array(init)
+    weights = {n.input[1] for n in model.graph.node if n.op_type == "Conv"}
+
+    def encode(init, array):
         if (init.name not in weights or init.data_type != onnx.TensorProto.FLOAT
                 or array.ndim != 4 or array.size < 1024):
-            kept.append(init)
-            continue
+            return None
         peak = np.abs(array).reshape(array.shape[0], -1).max(axis=1)
         scale = np.where(peak > 0, peak / 127.0, 1.0).astype(np.float32)
         q = np.clip(np.rint(array / scale[:, None, None, None]), -127, 127).astype(np.int8)
-        kept.append(onnx.numpy_helper.from_array(q, f"{init.name}.int8"))
-        kept.append(onnx.numpy_helper.from_array(scale.reshape(-1, 1, 1, 1), f"{init.name}.scale"))
-        nodes.append(onnx.helper.make_node("Cast", [f"{init.name}.int8"], [f"{init.name}.float"],
-                                           name=f"{init.name}.cast", to=onnx.TensorProto.FLOAT))
-        nodes.append(onnx.helper.make_node("Mul", [f"{init.name}.float", f"{init.name}.scale"],
-                                           [init.name], name=f"{init.name}.dequantize"))
-    del graph.initializer[:]
-    graph.initializer.extend(kept)
-    all_nodes = nodes + list(graph.node)
-    del graph.node[:]
-    graph.node.extend(all_nodes)
-    onnx.checker.check_model(model, full_check=True)
-    return model
+        name = init.name
+        return ([onnx.numpy_helper.from_array(q, f"{name}.int8"),
+                 onnx.numpy_helper.from_array(scale.reshape(-1, 1, 1, 1), f"{name}.scale")],
+                [onnx.helper.make_node("Cast", [f"{name}.int8"], [f"{name}.float"],
+                                       name=f"{name}.cast", to=onnx.TensorProto.FLOAT),
+                 onnx.helper.make_node("Mul", [f"{name}.float", f"{name}.scale"], [name],
+                                       name=f"{name}.dequantize")])
+
+    return _store_weights(model, encode)
 
 
 def load_student(checkpoint: pathlib.Path) -> DepthStudent:

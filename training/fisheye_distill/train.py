@@ -252,23 +252,39 @@ class Trainer:
         return state.get("sampler")
 
     def predictor(self):
-        """evaluate.evaluate's predict: the depth network at the training size on the
-        service's bilinear resize, upsampled back to the frame."""
-        import cv2
+        """evaluate.evaluate's predict for the depth network at the training size."""
+        return network_predictor(self.depth, self.settings.width_px, self.settings.height_px)
 
-        s = self.settings
 
-        def predict(image, cam, stem, gt):
-            x = cv2.resize(image.astype(np.float32) / 255.0, (s.width_px, s.height_px),
-                           interpolation=cv2.INTER_LINEAR)
-            self.depth.eval()
-            with torch.no_grad():
-                sigmoid = self.depth(torch.from_numpy(x)[None, None])[0][0, 0].numpy()
-            h, w = image.shape
-            sigmoid = cv2.resize(sigmoid, (w, h), interpolation=cv2.INTER_LINEAR)
-            return 1.0 / (DISP_A * sigmoid + DISP_B)
+def network_predictor(network: torch.nn.Module, width_px: int, height_px: int):
+    """evaluate.evaluate's predict: `network` at width_px x height_px on the service's bilinear
+    resize, its disparity upsampled back to the frame, as depth."""
+    import cv2
 
-        return predict
+    def predict(image, cam, stem, gt):
+        x = cv2.resize(image.astype(np.float32) / 255.0, (width_px, height_px),
+                       interpolation=cv2.INTER_LINEAR)
+        network.eval()
+        with torch.no_grad():
+            sigmoid = network(torch.from_numpy(x)[None, None])[0][0, 0].numpy()
+        h, w = image.shape
+        sigmoid = cv2.resize(sigmoid, (w, h), interpolation=cv2.INTER_LINEAR)
+        return 1.0 / (DISP_A * sigmoid + DISP_B)
+
+    return predict
+
+
+def curve_record(result: dict, step: int, wall_s: float) -> dict:
+    """One learning-curve line from evaluate.evaluate's result."""
+    record = {"step": step, "wall_s": round(wall_s, 1),
+              "abs_rel": result.get("abs_rel"), "a1": result.get("a1"),
+              "wall_floor_angle_error_deg": result["wall_floor_angle_error_deg"],
+              "conditions": {c: v.get("abs_rel") for c, v in result["conditions"].items()}}
+    # The content metrics (evaluate.py): per surface class, depth band, depth edges, room.
+    for key in ("classes", "bands", "edges", "sequences"):
+        if key in result:
+            record[key] = result[key]
+    return record
 
 
 def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
@@ -433,14 +449,7 @@ def main(argv: list[str]) -> int:
         from .evaluate import evaluate
 
         result = evaluate(eval_roots, trainer.predictor(), args.eval_frames_every, 20.0)
-        record = {"step": trainer.step, "wall_s": round(time.time() - started, 1),
-                  "abs_rel": result.get("abs_rel"), "a1": result.get("a1"),
-                  "wall_floor_angle_error_deg": result["wall_floor_angle_error_deg"],
-                  "conditions": {c: v.get("abs_rel") for c, v in result["conditions"].items()}}
-        # The content metrics (evaluate.py): per surface class, depth band, depth edges, room.
-        for key in ("classes", "bands", "edges", "sequences"):
-            if key in result:
-                record[key] = result[key]
+        record = curve_record(result, trainer.step, time.time() - started)
         curve.write(json.dumps(record) + "\n")
         curve.flush()
         print(f"step {trainer.step}: held-out abs_rel {record['abs_rel']:.4f}", flush=True)
