@@ -15,7 +15,9 @@ pruning). Then it is trained on single frames against:
   (the wide student's output is the dense target the light one must reproduce);
 - the teacher (the stand-in, or a real teacher's maps), like the wide student: the
   scale-invariant distillation and the gradient matching on the normalised disparities, weight
-  `--teacher-weight`: the edges the wide student smears.
+  `--teacher-weight`: the edges the wide student smears. `--gradient-weight` scales the
+  gradient-matching part alone (the edges), `--wide-weight` the wide student's term (0 trains
+  on the teacher alone).
 
 The light student sees augmented frames (augment.py), the wide one the clean frame. BatchNorm
 stays frozen (the pruned layers keep the wide student's statistics). Checkpoints carry the
@@ -119,7 +121,8 @@ def pruned(wide: DepthStudent, width: float = 0.5) -> DepthStudent:
 
 
 def distillation_losses(narrow_sigmoid: torch.Tensor, wide_sigmoid: torch.Tensor,
-                        teacher: torch.Tensor, teacher_weight: float) -> dict[str, torch.Tensor]:
+                        teacher: torch.Tensor, teacher_weight: float, wide_weight: float = 1.0,
+                        gradient_weight: float = 1.0) -> dict[str, torch.Tensor]:
     """The compression losses (module doc) at the network's size; `teacher` NaN off the lens."""
     valid = torch.isfinite(teacher)
     log_gap = (torch.log(sigmoid_to_depth(narrow_sigmoid))
@@ -128,7 +131,8 @@ def distillation_losses(narrow_sigmoid: torch.Tensor, wide_sigmoid: torch.Tensor
     disparity = DISP_A * narrow_sigmoid + DISP_B
     parts["sd"] = losses.scale_invariant_loss(disparity, teacher)
     parts["gm"] = losses.gradient_matching_loss(disparity, teacher)
-    parts["total"] = parts["wide"] + teacher_weight * (parts["sd"] + parts["gm"])
+    parts["total"] = (wide_weight * parts["wide"]
+                      + teacher_weight * (parts["sd"] + gradient_weight * parts["gm"]))
     return parts
 
 
@@ -161,6 +165,10 @@ def main(argv: list[str]) -> int:
     p.add_argument("--lr", type=float, default=2e-4)
     p.add_argument("--lr-drop-at", type=float, default=0.8, help="x0.1 after this share of steps")
     p.add_argument("--teacher-weight", type=float, default=0.5)
+    p.add_argument("--wide-weight", type=float, default=1.0,
+                   help="weight of the wide student's term (0: the teacher alone)")
+    p.add_argument("--gradient-weight", type=float, default=1.0,
+                   help="multiplies the gradient matching (the edges) inside the teacher's term")
     p.add_argument("--image-width", type=int, default=320)
     p.add_argument("--image-height", type=int, default=192)
     p.add_argument("--threads", type=int, default=2)
@@ -264,7 +272,8 @@ def main(argv: list[str]) -> int:
         freeze_batchnorm(narrow)
         net_input, flipped = augment(frames, augment_rng)
         narrow_sigmoid = unflip(narrow(net_input)[0], flipped)
-        parts = distillation_losses(narrow_sigmoid, wide_sigmoid, teacher, a.teacher_weight)
+        parts = distillation_losses(narrow_sigmoid, wide_sigmoid, teacher, a.teacher_weight,
+                                    a.wide_weight, a.gradient_weight)
         optimizer.zero_grad(set_to_none=True)
         parts["total"].backward()
         optimizer.step()

@@ -58,6 +58,19 @@ def test_the_losses_vanish_when_the_light_student_matches_the_wide_one_and_the_t
     assert float(moved["wide"]) > 0.1 and float(moved["sd"]) > 0.0
 
 
+def test_the_weights_scale_their_own_terms():
+    torch.manual_seed(0)
+    sigmoid = torch.rand(2, 1, 32, 48) * 0.8 + 0.1
+    wide = torch.rand(2, 1, 32, 48) * 0.8 + 0.1
+    teacher = torch.rand(2, 1, 32, 48) * 5.0 + 0.1
+    base = distillation_losses(sigmoid, wide, teacher, 0.5)
+    teacher_alone = distillation_losses(sigmoid, wide, teacher, 0.5, wide_weight=0.0)
+    edges = distillation_losses(sigmoid, wide, teacher, 0.5, gradient_weight=3.0)
+    expected = 0.5 * (base["sd"] + base["gm"])
+    assert abs(float(teacher_alone["total"] - expected)) < 1e-6
+    assert abs(float(edges["total"] - base["total"] - 0.5 * 2.0 * base["gm"])) < 1e-6
+
+
 def test_the_command_trains_saves_and_resumes(tmp_path):
     synthetic_sequence = tmp_path / "seq"
     write_sequence(synthetic_sequence, frames=6)
