@@ -4,7 +4,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
-use clap::builder::TypedValueParser as _;
 use clap::Args;
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::cloud::{cloud_size, unproject_depth};
@@ -25,7 +24,7 @@ pub struct CloudArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// What the depth measures.
-    #[arg(long, default_value = "z", value_parser = depth_kind_parser())]
+    #[arg(long, default_value = "z", value_parser = super::common::depth_kind_parser())]
     pub depth_kind: DepthKind,
     /// Keep every N-th pixel in each direction.
     #[arg(long, default_value_t = 1)]
@@ -33,12 +32,6 @@ pub struct CloudArgs {
     /// Which camera of the calibration (default: the first).
     #[arg(long)]
     pub camera: Option<String>,
-}
-
-/// `z` or `range`: the names of `DepthKind` itself, so they are defined once.
-fn depth_kind_parser() -> impl clap::builder::TypedValueParser<Value = DepthKind> {
-    clap::builder::PossibleValuesParser::new(DepthKind::ALL.map(DepthKind::name))
-        .map(|name| DepthKind::from_name(&name).unwrap_or_default())
 }
 
 pub fn run(args: &CloudArgs) -> anyhow::Result<ExitCode> {

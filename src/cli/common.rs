@@ -6,7 +6,7 @@ use anyhow::Context;
 use clap::Args;
 use fisheye_depth::calibration::{self, CalibrationError, RigCamera};
 use fisheye_depth::config::Config;
-use fisheye_depth::infer::{contract, Backend, ModelSettings, Precision};
+use fisheye_depth::infer::{contract, Backend, DepthKind, ModelSettings, Precision};
 
 /// The cameras of a calibration file of any supported format, or of a config (which
 /// `calibration` refuses by content: it never reads configs), with the format's name.
@@ -116,4 +116,11 @@ pub fn skip_invalid<T>(
         }
         other => other,
     }
+}
+
+/// `z` or `range`: the names of `DepthKind` itself, so they are defined once.
+pub fn depth_kind_parser() -> impl clap::builder::TypedValueParser<Value = DepthKind> {
+    use clap::builder::TypedValueParser as _;
+    clap::builder::PossibleValuesParser::new(DepthKind::ALL.map(DepthKind::name))
+        .map(|name| DepthKind::from_name(&name).unwrap_or_default())
 }

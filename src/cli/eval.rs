@@ -7,7 +7,8 @@ use std::process::ExitCode;
 use anyhow::{bail, Context as _};
 use clap::Args;
 use fisheye_depth::eval::content::RegionSummary;
-use fisheye_depth::eval::{self, EvalReport, EvalSettings, EvalSummary, SequencePair};
+use fisheye_depth::eval::{self, EvalReport, EvalSettings, EvalSummary, Selection, SequencePair};
+use fisheye_depth::infer::DepthKind;
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
@@ -24,6 +25,18 @@ pub struct EvalArgs {
     /// Write the report as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Score `range` (the distance along each pixel's ray: sane at any incidence angle) or `z`
+    /// (along the optical axis, as the depth maps hold it; 0 at 90 degrees).
+    #[arg(long, default_value = "range", value_parser = super::common::depth_kind_parser())]
+    pub depth_kind: DepthKind,
+    /// Score only the pixels whose ray is at most this far from the optical axis (degrees; the
+    /// default, 180, keeps the whole lens).
+    #[arg(long, default_value_t = Selection::default().max_angle_deg)]
+    pub max_angle_deg: f64,
+    /// Ground truth (of the scored kind) at or under this many metres is not scored, so no
+    /// relative error divides by a depth near 0.
+    #[arg(long, default_value_t = Selection::default().min_depth_m)]
+    pub min_depth: f64,
     /// Camera folder of the datasets (mav0/<camera>).
     #[arg(long, default_value = "cam0")]
     pub camera: String,
@@ -69,7 +82,21 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
         min_edge_pixels: args.min_edge_pixels,
         pictures: args.pictures.clone(),
         pictures_every: args.pictures_every,
+        selection: Selection {
+            depth_kind: args.depth_kind,
+            max_angle_deg: args.max_angle_deg,
+            min_depth_m: args.min_depth,
+        },
     };
+    if !(args.max_angle_deg > 0.0 && args.max_angle_deg <= 180.0) {
+        bail!(
+            "--max-angle-deg {}: expected degrees in (0, 180]",
+            args.max_angle_deg
+        );
+    }
+    if !(args.min_depth.is_finite() && args.min_depth >= 0.0) {
+        bail!("--min-depth {}: expected metres >= 0", args.min_depth);
+    }
     let report = eval::evaluate(&pairs, &settings).context("evaluation failed")?;
     print!("{}", table(&report));
     if let Some(path) = &args.json {
@@ -125,9 +152,13 @@ fn table(report: &EvalReport) -> String {
     content_block(&mut text, report);
     let _ = writeln!(
         text,
-        "scaling ratios | median {:.3} | std {:.3}   (max depth {} m; {} skipped, {} ground-truth frames without prediction)",
+        "scaling ratios | median {:.3} | std {:.3}   (coverage {:.3}; {} scored up to {} degrees, {} m < depth <= {} m; {} skipped, {} ground-truth frames without prediction)",
         report.overall.scale_ratio_median,
         report.overall.scale_ratio_std,
+        report.overall.coverage,
+        report.depth_kind,
+        report.max_angle_deg,
+        report.min_depth,
         report.max_depth,
         report.skipped_images,
         report.unpaired_ground_truth

@@ -9,7 +9,10 @@ use serde_json::Value;
 
 use fisheye_depth::calibration;
 use fisheye_depth::camera::RayTable;
-use fisheye_depth::eval::{self, dataset, geometry, EvalError, EvalSettings, SequencePair};
+use fisheye_depth::eval::{
+    self, dataset, geometry, EvalError, EvalSettings, Selection, SequencePair,
+};
+use fisheye_depth::infer::DepthKind;
 use fisheye_depth::npy;
 
 use crate::common::repo_path;
@@ -31,6 +34,12 @@ fn golden_settings(expected: &Value) -> EvalSettings {
         min_surface_pixels: expected["min_surface_pixels"].as_u64().expect("min") as usize,
         min_region_pixels: expected["min_region_pixels"].as_u64().expect("min") as usize,
         min_edge_pixels: expected["min_edge_pixels"].as_u64().expect("min") as usize,
+        // The golden scores z-depth on every pixel with 0 < gt (make_eval_golden.py).
+        selection: Selection {
+            depth_kind: DepthKind::Z,
+            max_angle_deg: 180.0,
+            min_depth_m: 0.0,
+        },
         ..EvalSettings::default()
     }
 }
@@ -72,6 +81,7 @@ fn assert_matches(context: &str, expected: &Value, actual: &Value) {
             }
             Value::Object(_) => assert_matches(&where_, want, got),
             Value::Null => assert!(got.is_null(), "{where_}: expected null, found {got}"),
+            Value::String(text) => assert_eq!(got.as_str(), Some(text.as_str()), "{where_}"),
             other => panic!("{where_}: unexpected golden value {other}"),
         }
     }
@@ -120,6 +130,7 @@ fn every_image_matches_the_numpy_reference() {
         let mut actual = serde_json::to_value(result.depth).expect("serialise");
         actual["scale_ratio"] = result.scale_ratio.into();
         actual["valid_pixels"] = (result.valid_pixels as u64).into();
+        actual["coverage"] = result.coverage.into();
         actual["flatness_rel"] = geometry.flatness_rel.into();
         actual["wall_floor_angle_error_deg"] = geometry.wall_floor_angle_error_deg.into();
         let mut want = image.clone();
@@ -148,7 +159,7 @@ fn golden_corner() -> (Vec<f32>, Vec<u16>, RayTable) {
 fn the_ground_truth_is_flat_and_its_walls_stand_at_right_angles() {
     let (gt, labels, rays) = golden_corner();
     let gt_m: Vec<f64> = gt.iter().map(|&d| f64::from(d)).collect();
-    let scores = geometry::image_geometry(&gt_m, &gt, &labels, &rays, 6);
+    let scores = geometry::image_geometry(&gt_m, &gt, &labels, rays.z_plane_rays(), 6);
     assert_eq!((scores.surfaces, scores.walls), (3, 2));
     assert!(scores.flatness_rel.expect("surfaces") < 1e-6);
     assert!(scores.wall_floor_angle_error_deg.expect("walls") < ANGLE_TOLERANCE_DEG);
@@ -192,7 +203,7 @@ fn a_bent_wall_scores_its_hand_computed_flatness() {
             }
         })
         .collect();
-    let scores = geometry::image_geometry(&bent, &truth, &labels, &rays, 6);
+    let scores = geometry::image_geometry(&bent, &truth, &labels, rays.z_plane_rays(), 6);
     assert_eq!((scores.surfaces, scores.walls), (1, 0));
     let share = 0.5;
     let expected = bend_m * (share * (1.0f64 - share)).sqrt() / (3.0 + share * bend_m);
@@ -203,7 +214,7 @@ fn a_bent_wall_scores_its_hand_computed_flatness() {
     );
     // The truth itself is flat.
     let flat: Vec<f64> = truth.iter().map(|&d| f64::from(d)).collect();
-    let truth_scores = geometry::image_geometry(&flat, &truth, &labels, &rays, 6);
+    let truth_scores = geometry::image_geometry(&flat, &truth, &labels, rays.z_plane_rays(), 6);
     assert!(truth_scores.flatness_rel.expect("the wall") < 1e-9);
 }
 
@@ -228,7 +239,7 @@ fn a_tilted_floor_scores_its_tilt_against_the_wall_ahead_only() {
             }
         })
         .collect();
-    let scores = geometry::image_geometry(&predicted, &gt, &labels, &rays, 6);
+    let scores = geometry::image_geometry(&predicted, &gt, &labels, rays.z_plane_rays(), 6);
     assert_eq!(scores.walls, 2);
     let error = scores.wall_floor_angle_error_deg.expect("walls and floor");
     assert!(

@@ -13,6 +13,7 @@ mod faults;
 mod fuzz_corpus;
 mod hostile;
 mod int8;
+mod lens;
 mod model_contract;
 mod model_golden;
 mod openvino_backend;

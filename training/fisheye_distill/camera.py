@@ -9,6 +9,7 @@ the service use. Resizing a W x H image to w x h maps u to (u + 0.5) * w / W - 0
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -44,6 +45,14 @@ class KannalaBrandt:
             width_px=width_px,
             height_px=height_px,
         )
+
+    def training_camera_json(self) -> str:
+        """The `training_camera` metadata of a student trained on this camera's frames (read by
+        the service's crates/fisheye-depth/src/infer/lens.rs, which resamples other lenses into
+        it)."""
+        return json.dumps({"model": "kannala-brandt", "fx": self.fx_px, "fy": self.fy_px,
+                           "cx": self.cx_px, "cy": self.cy_px, "k": list(self.k),
+                           "width": self.width_px, "height": self.height_px})
 
     # --- the polynomial -------------------------------------------------------------------
 

@@ -21,7 +21,11 @@ import numpy as np
 import onnx
 import torch
 
+from .data import read_sensor_yaml
 from .networks import DepthStudent, channels
+
+# The metadata key of the camera a student was trained on (crates/fisheye-depth/src/infer/lens.rs).
+TRAINING_CAMERA_KEY = "training_camera"
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
 HEIGHT_PX = 384
@@ -195,6 +199,9 @@ def main(argv: list[str]) -> int:
                          help="store the conv weights as int8 per output channel, dequantized "
                          "to float32 inside the graph (store_weights_int8)")
     p.add_argument("--doc", help="doc string (default: the contract, the sizes)")
+    p.add_argument("--training-camera", type=pathlib.Path, metavar="SENSOR_YAML",
+                   help="the sensor.yaml of the frames the student was trained on, recorded as "
+                   "`training_camera` metadata (the service resamples other lenses into it)")
     a = p.parse_args(argv)
     trained = None
     if a.trained_at:
@@ -220,10 +227,19 @@ def main(argv: list[str]) -> int:
         f"Output disparity float32 [1,1,{a.height},{a.width}], sigmoid s; "
         "depth = 1/(9.99*s + 0.01), z-depth.")
     model = build_onnx(student, doc, height_px=a.height, width_px=a.width)
+    props = {}
     if a.trained_at:
         # The service warns when a config runs the model at another size
         # (crates/fisheye-depth/src/infer/contract.rs).
-        onnx.helper.set_model_props(model, {"trained_size": a.trained_at})
+        props["trained_size"] = a.trained_at
+    if a.training_camera:
+        camera, _ = read_sensor_yaml(a.training_camera)
+        props[TRAINING_CAMERA_KEY] = camera.training_camera_json()
+    else:
+        print("warning: no --training-camera: the service cannot resample other lenses into "
+              "this student's", file=sys.stderr)
+    if props:
+        onnx.helper.set_model_props(model, props)
     if a.fp16_weights:
         model = store_weights_fp16(model)
     if a.int8_weights:

@@ -61,6 +61,18 @@ def test_the_command_exports_at_the_training_size_unless_told_otherwise(tmp_path
     dims = [d.dim_value for d in model.graph.input[0].type.tensor_type.shape.dim]
     assert dims == [1, 3, 192, 320]
     assert {p.key: p.value for p in model.metadata_props}["trained_size"] == "320x192"
+    assert "no --training-camera" in capsys.readouterr().err
+    # The training camera, for the service's lens resampling (docs/lenses.md).
+    import json
+    import pathlib
+    sensor = pathlib.Path(__file__).resolve().parents[2] / "models" / "training-camera.yaml"
+    assert main([str(checkpoint), "--out", str(out), "--trained-at", "320x192",
+                 "--training-camera", str(sensor)]) == 0
+    props = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
+    camera = json.loads(props["training_camera"])
+    assert camera == {"model": "kannala-brandt", "fx": 294.0, "fy": 294.0, "cx": 319.2,
+                      "cy": 200.4, "k": [-0.013, 0.0021, -0.0005, 3e-05], "width": 640,
+                      "height": 400}
     # Another size is still possible, with a warning.
     assert main([str(checkpoint), "--out", str(out), "--trained-at", "320x192",
                  "--width", "640", "--height", "384"]) == 0

@@ -1,10 +1,12 @@
 //! The depth path per frame at 640x400: preprocess, tract inference (the student when generated,
-//! else the tiny model), postprocess and the point cloud.
+//! else the tiny model), postprocess and the point cloud; and the same pre- and post-processing
+//! at the students' 320x192 with and without lens resampling (a 640x400 camera of another lens
+//! into the training camera and back).
 
 use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use fisheye_depth::camera::{KannalaBrandt, RayTable};
+use fisheye_depth::camera::{KannalaBrandt, KannalaBrandtParams, RayTable};
 use fisheye_depth::cloud::unproject_depth;
 use fisheye_depth::config::synthetic_camera_params;
 use fisheye_depth::infer::{
@@ -46,6 +48,59 @@ fn pre_and_post(c: &mut Criterion) {
     });
 }
 
+/// A 640x400 camera of another lens than the students' (wider: fx 230 against 294).
+fn other_lens() -> KannalaBrandt {
+    KannalaBrandt::new(KannalaBrandtParams {
+        fx: 230.0,
+        fy: 231.0,
+        cx: 322.0,
+        cy: 197.5,
+        k: [0.01, -0.002, 0.0, 0.0],
+        width: 640,
+        height: 400,
+    })
+    .expect("valid camera")
+}
+
+fn lens_resampling(c: &mut Criterion) {
+    let (training, _) = camera();
+    let sensor = other_lens();
+    let sensor_rays = RayTable::new(&sensor);
+    let frame: Vec<u8> = (0..640 * 400).map(|i| (i % 251) as u8).collect();
+    let bounds = DepthBounds::from_range(0.1, 100.0);
+    let disparity: Vec<f32> = (0..320 * 192).map(|i| (i % 97) as f32 / 97.0).collect();
+    let mut depth = vec![0.0; 640 * 400];
+    let mut group = c.benchmark_group("320x192 student");
+    let mut pre =
+        Preprocessor::new(&sensor, 320, 192, FrameFit::Resize, InputChannels::Gray3).expect("fits");
+    let mut input = vec![0.0; pre.input_len()];
+    group.bench_function("preprocess 640x400 resized", |b| {
+        b.iter(|| pre.run(&frame, &mut input).expect("runs"));
+    });
+    let mut pre = Preprocessor::resampled(
+        &sensor,
+        &training,
+        320,
+        192,
+        FrameFit::Resize,
+        InputChannels::Gray3,
+    )
+    .expect("fits");
+    group.bench_function("preprocess 640x400 lens-resampled", |b| {
+        b.iter(|| pre.run(&frame, &mut input).expect("runs"));
+    });
+    let mut post =
+        Postprocessor::new(&sensor_rays, 320, 192, FrameFit::Resize, bounds).expect("fits");
+    group.bench_function("postprocess to 640x400 resized", |b| {
+        b.iter(|| post.run(&disparity, &mut depth).expect("runs"));
+    });
+    let mut post = Postprocessor::resampled(&sensor_rays, pre.network_camera(), bounds);
+    group.bench_function("postprocess to 640x400 lens-resampled", |b| {
+        b.iter(|| post.run(&disparity, &mut depth).expect("runs"));
+    });
+    group.finish();
+}
+
 fn inference(c: &mut Criterion) {
     // The repository root: this crate lies in crates/fisheye-depth.
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
@@ -73,5 +128,5 @@ fn inference(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, pre_and_post, inference);
+criterion_group!(benches, pre_and_post, lens_resampling, inference);
 criterion_main!(benches);

@@ -212,6 +212,7 @@ def summary(images):
         "images": len(images),
         "scale_ratio_median": med,
         "scale_ratio_std": float(np.std(ratios / med)),
+        "coverage": float(np.mean([i["coverage"] for i in images])),
         "flatness_rel": float(np.mean(flat)) if flat else None,
         "flatness_images": len(flat),
         "wall_floor_angle_error_deg": float(np.mean(angle)) if angle else None,
@@ -286,6 +287,8 @@ def main():
                 **errors,
                 "scale_ratio": float(ratio),
                 "valid_pixels": int(mask.sum()),
+                # Evaluated over scorable ground truth (0 < gt <= max depth).
+                "coverage": float(mask.sum() / ((gt64 > 0) & (gt64 <= MAX_DEPTH)).sum()),
                 "flatness_rel": flatness,
                 "wall_floor_angle_error_deg": angle,
                 "classes": content["classes"],
@@ -302,6 +305,11 @@ def main():
         "min_edge_pixels": MIN_EDGE_PIXELS,
         "report": {
             **summary(per_image),
+            # z-depth on every pixel with 0 < gt: `eval --depth-kind z --max-angle-deg 180
+            # --min-depth 0` (the default scores range).
+            "depth_kind": "z",
+            "max_angle_deg": 180.0,
+            "min_depth": 0.0,
             "max_depth": MAX_DEPTH,
             "min_surface_pixels": MIN_SURFACE_PIXELS,
             "min_region_pixels": MIN_REGION_PIXELS,

@@ -40,6 +40,9 @@ pub struct RawModel {
     pub max_depth_m: f32,
     /// What the model's depth measures: `z` (along the optical axis) or `range` (along the ray).
     pub depth_kind: String,
+    /// Resample a camera whose lens is not the student's training camera (the model's
+    /// `training_camera` metadata) into it, and the depth back (docs/lenses.md).
+    pub lens_resampling: bool,
     /// Threads of the runtime: tract's matrix products, ONNX Runtime's intra-op pool.
     pub threads: usize,
     /// The ONNX Runtime library (`libonnxruntime.so.*`) for `backend = "ort"`; default:
@@ -71,6 +74,7 @@ impl Default for RawModel {
             min_depth_m: 0.1,
             max_depth_m: 100.0,
             depth_kind: "z".to_owned(),
+            lens_resampling: true,
             threads: 2,
             ort_library: None,
             ort_optimization: OrtOptimization::All,
@@ -175,6 +179,7 @@ pub(super) fn validate_model(
         min_depth_m: min,
         max_depth_m: max,
         depth_kind,
+        lens_resampling: raw.lens_resampling,
         threads: raw.threads,
         ort: OrtSettings {
             library: raw.ort_library.as_ref().map(|p| base_dir.join(p)),

@@ -1,16 +1,14 @@
 //! Planar-surface geometry of a depth map: flatness of each labelled plane and the wall-floor
 //! angle, the properties the paper argues a fisheye student must keep.
 //!
-//! Points are `depth * (x/z, y/z, 1)` with the rays of [`RayTable::z_plane_rays`] (depth is
-//! z-depth). A plane is fitted by least squares: through the centroid, normal along the
+//! Points are `depth * ray`: the rays of `RayTable::z_plane_rays`, (x/z, y/z, 1), for z-depth,
+//! the unit rays for range (`Selection::point_rays`). A plane is fitted by least squares: through the centroid, normal along the
 //! eigenvector of the smallest eigenvalue of the points' covariance, all in f64.
 
 use std::collections::BTreeMap;
 use std::ops::RangeInclusive;
 
 use glam::DVec3;
-
-use crate::camera::RayTable;
 
 /// The synthetic room's wall labels (docs/dataset.md: `1 + 2 * axis + side` for x and y).
 pub const WALL_LABELS: RangeInclusive<u16> = 1..=4;
@@ -141,14 +139,15 @@ struct SurfacePoints {
 }
 
 /// Scores the planar surfaces of one image. `scaled_prediction_m` is the median-scaled
-/// prediction (NaN where not evaluated), `ground_truth_m` the true z-depth, `labels` the surface
-/// labels (0: none); all row-major at the ray table's size. Surfaces with fewer than
+/// prediction (NaN where not evaluated), `ground_truth_m` the true depth, `labels` the surface
+/// labels (0: none), `point_rays` the rays that make a depth a point; all row-major at the ray
+/// table's size. Surfaces with fewer than
 /// `min_surface_pixels` evaluated pixels are left out.
 pub fn image_geometry(
     scaled_prediction_m: &[f64],
     ground_truth_m: &[f32],
     labels: &[u16],
-    rays: &RayTable,
+    point_rays: &[[f32; 3]],
     min_surface_pixels: usize,
 ) -> ImageGeometry {
     let mut surfaces: BTreeMap<u16, SurfacePoints> = BTreeMap::new();
@@ -156,7 +155,7 @@ pub fn image_geometry(
         .iter()
         .zip(ground_truth_m)
         .zip(labels)
-        .zip(rays.z_plane_rays())
+        .zip(point_rays)
     {
         let ray = DVec3::new(f64::from(ray[0]), f64::from(ray[1]), f64::from(ray[2]));
         // Body parts (labels from BODY_FIRST_LABEL) are not planar: no plane is fitted to them.

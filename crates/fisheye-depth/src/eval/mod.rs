@@ -2,7 +2,8 @@
 //! ([`metrics`]), the planar geometry of labelled surfaces ([`geometry`]), whether the
 //! prediction sees the scene's content (abs_rel per surface class and depth band, depth edges:
 //! [`content`]), pictures to look at ([`pictures`]), and the pairing of an `infer` output folder
-//! with a `synth` dataset by timestamp ([`dataset`]).
+//! with a `synth` dataset by timestamp ([`dataset`]). [`selection`] says what is scored: range
+//! or z-depth, up to which incidence angle, above which depth.
 //!
 //! Pairing: every ground-truth frame is looked up in the prediction folder; frames without a
 //! prediction are counted (`unpaired_ground_truth`) and left out, a prediction without ground
@@ -14,6 +15,7 @@ pub mod dataset;
 pub mod geometry;
 pub mod metrics;
 pub mod pictures;
+pub mod selection;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -27,6 +29,7 @@ use content::{BandSummary, ClassSummary, ContentMean, EdgeSummary, ImageContent}
 use dataset::GroundTruthCamera;
 pub use geometry::ImageGeometry;
 pub use metrics::DepthMetrics;
+pub use selection::Selection;
 
 /// Why an evaluation could not run. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
@@ -110,6 +113,8 @@ pub struct EvalSettings {
     pub pictures: Option<PathBuf>,
     /// A picture of every Nth evaluated image of a sequence (the first included).
     pub pictures_every: usize,
+    /// Range or z-depth, the largest incidence angle and the ground-truth floor.
+    pub selection: Selection,
 }
 
 impl Default for EvalSettings {
@@ -122,6 +127,7 @@ impl Default for EvalSettings {
             min_edge_pixels: 50,
             pictures: None,
             pictures_every: 10,
+            selection: Selection::default(),
         }
     }
 }
@@ -141,6 +147,10 @@ pub struct ImageResult {
     pub depth: DepthMetrics,
     pub scale_ratio: f64,
     pub valid_pixels: usize,
+    /// Evaluated pixels over the pixels with ground truth in the selection: the share of the
+    /// scored view the prediction covers (a resampled lens leaves what the student cannot see
+    /// NaN).
+    pub coverage: f64,
     /// `None` when the frame has no labels.
     pub geometry: Option<ImageGeometry>,
     pub content: ImageContent,
@@ -156,6 +166,8 @@ pub struct EvalSummary {
     pub scale_ratio_median: f64,
     /// Standard deviation over images of ratio / `scale_ratio_median` (as Monodepth2 prints).
     pub scale_ratio_std: f64,
+    /// Mean over images of the share of scorable ground-truth pixels the prediction covers.
+    pub coverage: f64,
     /// Mean over images of the per-image mean surface flatness; `None` without surfaces.
     pub flatness_rel: Option<f64>,
     pub flatness_images: usize,
@@ -182,6 +194,12 @@ pub struct SequenceSummary {
 pub struct EvalReport {
     #[serde(flatten)]
     pub overall: EvalSummary,
+    /// What was scored: `range` (along each pixel's ray) or `z` (along the optical axis).
+    pub depth_kind: &'static str,
+    /// Pixels further than this from the optical axis were not scored (degrees).
+    pub max_angle_deg: f64,
+    /// Ground truth at or under this was not scored (metres).
+    pub min_depth: f64,
     pub max_depth: f64,
     pub min_surface_pixels: usize,
     pub min_region_pixels: usize,
@@ -201,6 +219,7 @@ pub struct EvalReport {
 pub struct SummaryBuilder {
     depth: metrics::MetricsMean,
     ratios: Vec<f64>,
+    coverage_sum: f64,
     flatness: Vec<f64>,
     angle_errors: Vec<f64>,
     content: ContentMean,
@@ -210,6 +229,7 @@ impl SummaryBuilder {
     pub fn add(&mut self, image: &ImageResult) {
         self.depth.add(&image.depth);
         self.ratios.push(image.scale_ratio);
+        self.coverage_sum += image.coverage;
         self.content.add(&image.content);
         if let Some(geometry) = &image.geometry {
             self.flatness.extend(geometry.flatness_rel);
@@ -230,6 +250,7 @@ impl SummaryBuilder {
             images: self.depth.count(),
             scale_ratio_median,
             scale_ratio_std,
+            coverage: self.coverage_sum / self.ratios.len().max(1) as f64,
             flatness_rel: mean(&self.flatness),
             flatness_images: self.flatness.len(),
             wall_floor_angle_error_deg: mean(&self.angle_errors),
@@ -241,8 +262,8 @@ impl SummaryBuilder {
     }
 }
 
-/// Scores one image (all slices row-major at the ray table's size). `None` when no pixel can be
-/// evaluated.
+/// Scores one image: z-depth maps, all slices row-major at the ray table's size, turned into
+/// what `settings.selection` scores. `None` when no pixel can be evaluated.
 pub fn evaluate_image(
     prediction_m: &[f32],
     ground_truth_m: &[f32],
@@ -250,8 +271,12 @@ pub fn evaluate_image(
     rays: &RayTable,
     settings: &EvalSettings,
 ) -> Option<ImageResult> {
-    let scaled = metrics::scale_prediction(prediction_m, ground_truth_m, settings.max_depth_m)?;
-    score_scaled(&scaled, ground_truth_m, labels, rays, settings)
+    let (mut prediction, mut ground_truth) = (prediction_m.to_vec(), ground_truth_m.to_vec());
+    settings
+        .selection
+        .apply(&mut ground_truth, &mut prediction, rays);
+    let scaled = metrics::scale_prediction(&prediction, &ground_truth, settings.max_depth_m)?;
+    score_scaled(&scaled, &ground_truth, labels, rays, settings)
 }
 
 /// Scores an already scaled prediction ([`metrics::scale_prediction`]).
@@ -276,7 +301,7 @@ fn score_scaled(
             &scaled.depth_m,
             ground_truth_m,
             labels,
-            rays,
+            settings.selection.point_rays(rays),
             settings.min_surface_pixels,
         )
     });
@@ -284,9 +309,19 @@ fn score_scaled(
         depth,
         scale_ratio: scaled.scale_ratio,
         valid_pixels: scaled.valid_pixels,
+        coverage: scaled.valid_pixels as f64
+            / scorable_pixels(ground_truth_m, settings).max(1) as f64,
         geometry,
         content,
     })
+}
+
+/// Pixels with ground truth to score: `0 < gt <= max_depth` (after the selection).
+fn scorable_pixels(ground_truth_m: &[f32], settings: &EvalSettings) -> usize {
+    ground_truth_m
+        .iter()
+        .filter(|&&gt| f64::from(gt) > 0.0 && f64::from(gt) <= settings.max_depth_m)
+        .count()
 }
 
 /// Evaluates every pair and aggregates overall and per condition.
@@ -340,6 +375,9 @@ pub fn evaluate(pairs: &[SequencePair], settings: &EvalSettings) -> Result<EvalR
     };
     Ok(EvalReport {
         overall,
+        depth_kind: settings.selection.depth_kind.name(),
+        max_angle_deg: settings.selection.max_angle_deg,
+        min_depth: settings.selection.min_depth_m,
         max_depth: settings.max_depth_m,
         min_surface_pixels: settings.min_surface_pixels,
         min_region_pixels: settings.min_region_pixels,
@@ -416,8 +454,11 @@ pub fn evaluate_sequence(
             counts.unpaired_ground_truth += 1;
             continue;
         };
-        let ground_truth = read_depth(truth_path, size, &sensor)?;
-        let prediction = read_depth(prediction_path, size, truth_path)?;
+        let mut ground_truth = read_depth(truth_path, size, &sensor)?;
+        let mut prediction = read_depth(prediction_path, size, truth_path)?;
+        settings
+            .selection
+            .apply(&mut ground_truth, &mut prediction, &truth.rays);
         let labels_path = truth.labels_path(timestamp_ns);
         let labels = if labels_path.is_file() {
             Some(dataset::read_labels(

@@ -51,6 +51,9 @@ pub struct ModelSignature {
     /// The sha256 (hex) of the fp32 file an int8 model was quantized from, from its
     /// `source_sha256` metadata (written by models/quantize.py).
     pub source_sha256: Option<String>,
+    /// The camera the student was trained on, as the `training_camera` metadata's JSON text
+    /// (`lens::training_camera_of` reads it).
+    pub training_camera: Option<String>,
 }
 
 /// The metadata key that records the training input size.
@@ -96,9 +99,15 @@ impl ModelSignature {
             .iter()
             .find(|entry| entry.key == SOURCE_SHA256_KEY)
             .map(|entry| entry.value.trim().to_ascii_lowercase());
+        let training_camera = proto
+            .metadata_props
+            .iter()
+            .find(|entry| entry.key == super::lens::TRAINING_CAMERA_KEY)
+            .map(|entry| entry.value.clone());
         Self {
             trained_size,
             source_sha256,
+            training_camera,
             opset,
             doc: format!("{} {graph_doc}", proto.doc_string)
                 .trim()
@@ -443,6 +452,7 @@ mod tests {
             inputs: vec![tensor("image", 3)],
             outputs: vec![tensor("disparity", 1)],
             trained_size: None,
+            training_camera: None,
             source_sha256: None,
         }
     }

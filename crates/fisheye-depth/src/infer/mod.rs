@@ -7,6 +7,7 @@ pub mod contract;
 mod counted_runner;
 pub mod int8_source;
 #[cfg(any(feature = "ort", feature = "openvino"))]
+pub mod lens;
 mod library;
 #[cfg(feature = "openvino")]
 mod openvino_runner;
@@ -200,6 +201,9 @@ pub struct ModelSettings {
     pub min_depth_m: f32,
     pub max_depth_m: f32,
     pub depth_kind: DepthKind,
+    /// Resample a camera whose lens differs from the student's training camera into it
+    /// (`lens`); on by default.
+    pub lens_resampling: bool,
     /// Threads of the runtime (tract's matrix products; ONNX Runtime's intra-op pool).
     pub threads: usize,
     pub ort: OrtSettings,
@@ -542,6 +546,7 @@ pub struct DepthEstimator {
     runner: Box<dyn DepthRunner>,
     postprocessor: Postprocessor,
     settings: ModelSettings,
+    lens: lens::LensChoice,
 }
 
 impl DepthEstimator {
@@ -561,30 +566,43 @@ impl DepthEstimator {
         settings: &ModelSettings,
         runner: Box<dyn DepthRunner>,
     ) -> Result<Self, ModelError> {
-        let preprocessor = Preprocessor::new(
-            camera,
-            settings.network_width,
-            settings.network_height,
-            settings.fit,
-            runner.channels(),
-        )?;
-        let postprocessor = Postprocessor::new(
-            rays,
-            settings.network_width,
-            settings.network_height,
-            settings.fit,
-            DepthBounds::from_range(settings.min_depth_m, settings.max_depth_m),
-        )?;
+        let (training, lens) = lens::choose_lens(camera, settings)?;
+        let bounds = DepthBounds::from_range(settings.min_depth_m, settings.max_depth_m);
+        let (width, height) = (settings.network_width, settings.network_height);
+        let (preprocessor, postprocessor) = if let Some(training) = training {
+            let preprocessor = Preprocessor::resampled(
+                camera,
+                &training,
+                width,
+                height,
+                settings.fit,
+                runner.channels(),
+            )?;
+            let postprocessor =
+                Postprocessor::resampled(rays, preprocessor.network_camera(), bounds);
+            (preprocessor, postprocessor)
+        } else {
+            (
+                Preprocessor::new(camera, width, height, settings.fit, runner.channels())?,
+                Postprocessor::new(rays, width, height, settings.fit, bounds)?,
+            )
+        };
         Ok(Self {
             preprocessor,
             runner,
             postprocessor,
             settings: settings.clone(),
+            lens,
         })
     }
 
     pub fn settings(&self) -> &ModelSettings {
         &self.settings
+    }
+
+    /// Whether frames run through the camera's own lens or the student's, and why.
+    pub fn lens(&self) -> lens::LensChoice {
+        self.lens
     }
 
     pub fn runner(&self) -> &dyn DepthRunner {

@@ -1,9 +1,11 @@
 //! The network output (sigmoid disparity at network size) to depth at sensor size: depth pixel
 //! (u, v) belongs to image pixel (u, v); pixels outside the calibration's valid range, outside a
-//! crop, or whose output is not a number are NaN.
+//! crop, or whose output is not a number are NaN. A camera whose lens is not the student's
+//! samples the output through the training camera instead (`Postprocessor::resampled`, `lens`).
 
 use crate::camera::RayTable;
 
+use super::lens::{self, PointTap, OUTSIDE};
 use super::preprocess::crop_origin;
 use super::resample::{resize_taps, Tap};
 use super::{DepthBounds, FrameFit, InferError, ModelError};
@@ -33,6 +35,9 @@ pub struct Postprocessor {
     /// once per frame: each output row then blends two of these, so the horizontal taps are
     /// applied once per network row instead of twice per sensor pixel. Allocated once.
     widened: Vec<f32>,
+    /// Lens resampling: where each sensor pixel samples the network output (`rows`, `columns`
+    /// and `widened` then go unused).
+    gather: Option<Vec<PointTap>>,
 }
 
 impl Postprocessor {
@@ -86,7 +91,30 @@ impl Postprocessor {
             valid: sensor_rays.valid().to_vec(),
             bounds,
             widened: vec![0.0; network_height as usize * sw as usize],
+            gather: None,
         })
+    }
+
+    /// Depth for the pixels of `sensor_rays`' camera from the output of a network that sees
+    /// `network_camera` (the training camera at the network's size): each pixel samples the
+    /// output where its ray meets the network's image, NaN where it does not (module `lens`).
+    pub fn resampled(
+        sensor_rays: &RayTable,
+        network_camera: &crate::camera::KannalaBrandt,
+        bounds: DepthBounds,
+    ) -> Self {
+        Self {
+            sensor_width: sensor_rays.width(),
+            sensor_height: sensor_rays.height(),
+            network_width: network_camera.width(),
+            network_height: network_camera.height(),
+            rows: Vec::new(),
+            columns: Vec::new(),
+            valid: sensor_rays.valid().to_vec(),
+            bounds,
+            widened: Vec::new(),
+            gather: Some(lens::point_taps(sensor_rays, network_camera)),
+        }
     }
 
     /// Writes depth (metres up to the model's unknown scale) for `disparity` into `depth`.
@@ -117,6 +145,24 @@ impl Postprocessor {
         };
         let nw = self.network_width as usize;
         let sw = self.sensor_width as usize;
+        let DepthBounds { scale, offset } = self.bounds;
+        if let Some(taps) = &self.gather {
+            let mut valid_pixels = 0;
+            for ((out, &tap), &valid) in depth.iter_mut().zip(taps).zip(&self.valid) {
+                let d = if valid && tap.index != OUTSIDE {
+                    // Extrapolated at the border (`lens::PointTap`): kept a sigmoid.
+                    let s = lens::sample(disparity, nw, tap).clamp(0.0, 1.0);
+                    1.0 / (scale * s + offset)
+                } else {
+                    f32::NAN
+                };
+                let keep = d.is_finite();
+                valid_pixels += usize::from(keep);
+                *out = if keep { d } else { f32::NAN };
+            }
+            stats.valid_pixels = valid_pixels;
+            return Ok(stats);
+        }
         // Horizontal pass: each network row at the sensor's columns (NaN outside a crop).
         for (network_row, widened) in disparity
             .chunks_exact(nw)
@@ -134,7 +180,6 @@ impl Postprocessor {
             }
         }
         // Vertical pass and D = 1 / (a s + b); NaN stays NaN, invalid pixels are NaN.
-        let DepthBounds { scale, offset } = self.bounds;
         for (v, row_tap) in self.rows.iter().enumerate() {
             let out_row = &mut depth[v * sw..][..sw];
             let valid_row = &self.valid[v * sw..][..sw];

@@ -5,6 +5,7 @@
 use crate::camera::KannalaBrandt;
 
 use super::contract::InputChannels;
+use super::lens::{self, PointTap, OUTSIDE};
 use super::resample::{is_identity, resize_taps, Tap};
 use super::{FrameFit, InferError, ModelError};
 
@@ -22,6 +23,9 @@ pub struct Preprocessor {
     network_camera: KannalaBrandt,
     /// One blended source row, reused every frame.
     row_scratch: Vec<f32>,
+    /// Lens resampling: where each network pixel samples the frame (`rows` and `columns` then
+    /// go unused).
+    gather: Option<Vec<PointTap>>,
 }
 
 const INV_255: f32 = 1.0 / 255.0;
@@ -80,6 +84,34 @@ impl Preprocessor {
             columns_identity,
             network_camera,
             row_scratch: vec![0.0; sw as usize],
+            gather: None,
+        })
+    }
+
+    /// Resamples `sensor` frames into `training`, the student's training camera, seen at the
+    /// network's size through `fit` (module `lens`).
+    pub fn resampled(
+        sensor: &KannalaBrandt,
+        training: &KannalaBrandt,
+        network_width: u32,
+        network_height: u32,
+        fit: FrameFit,
+        channels: InputChannels,
+    ) -> Result<Self, ModelError> {
+        let network_camera = lens::network_camera(training, network_width, network_height, fit)?;
+        let taps = lens::point_taps(&crate::camera::RayTable::new(&network_camera), sensor);
+        Ok(Self {
+            sensor_width: sensor.width(),
+            sensor_height: sensor.height(),
+            network_width,
+            network_height,
+            channels,
+            rows: Vec::new(),
+            columns: Vec::new(),
+            columns_identity: false,
+            network_camera,
+            row_scratch: Vec::new(),
+            gather: Some(taps),
         })
     }
 
@@ -115,6 +147,19 @@ impl Preprocessor {
         let nw = self.network_width as usize;
         let plane = nw * self.network_height as usize;
         let (first_plane, other_planes) = input.split_at_mut(plane);
+        if let Some(taps) = &self.gather {
+            for (out, &tap) in first_plane.iter_mut().zip(taps) {
+                *out = if tap.index == OUTSIDE {
+                    0.0
+                } else {
+                    lens::sample_u8(frame, sw, tap) * INV_255
+                };
+            }
+            for channel in other_planes.chunks_exact_mut(plane) {
+                channel.copy_from_slice(first_plane);
+            }
+            return Ok(());
+        }
         for (out_row, tap) in first_plane.chunks_exact_mut(nw).zip(&self.rows) {
             let a = &frame[tap.first as usize * sw..][..sw];
             let b = &frame[tap.second as usize * sw..][..sw];

@@ -459,6 +459,7 @@ mod tests {
             inputs: vec![tensor("0", input)],
             outputs: vec![tensor("797", output)],
             trained_size: None,
+            training_camera: None,
             source_sha256: None,
         }
     }
