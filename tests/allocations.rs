@@ -293,3 +293,45 @@ fn openvino_and_ort_runs_allocate_nothing_per_frame() {
         }
     }
 }
+
+#[test]
+fn lens_resampling_allocates_nothing_per_frame() {
+    use fisheye_depth::camera::{KannalaBrandt, KannalaBrandtParams};
+    use fisheye_depth::infer::{DepthBounds, FrameFit, InputChannels, Postprocessor, Preprocessor};
+    let training = Config::synthetic_default().cameras[0].model;
+    let sensor = KannalaBrandt::new(KannalaBrandtParams {
+        fx: 190.98,
+        fy: 190.97,
+        cx: 254.93,
+        cy: 256.90,
+        k: [0.0035, 0.0007, -0.0021, 0.0002],
+        width: 512,
+        height: 512,
+    })
+    .expect("valid");
+    let rays = RayTable::new(&sensor);
+    let mut pre = Preprocessor::resampled(
+        &sensor,
+        &training,
+        320,
+        192,
+        FrameFit::Resize,
+        InputChannels::Gray3,
+    )
+    .expect("fits");
+    let mut post = Postprocessor::resampled(
+        &rays,
+        pre.network_camera(),
+        DepthBounds::from_range(0.1, 100.0),
+    );
+    let frame = vec![100u8; 512 * 512];
+    let mut input = vec![0.0; pre.input_len()];
+    let disparity = vec![0.3f32; 320 * 192];
+    let mut depth = vec![0.0f32; 512 * 512];
+    let before = thread_counts();
+    for _ in 0..10 {
+        pre.run(&frame, &mut input).expect("runs");
+        post.run(&disparity, &mut depth).expect("runs");
+    }
+    assert_eq!(thread_counts().since(before).allocations, 0);
+}

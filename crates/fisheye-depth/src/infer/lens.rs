@@ -45,9 +45,12 @@ pub const OUTSIDE: u32 = u32::MAX;
 const SAME_CAMERA_TOLERANCE: f64 = 1e-9;
 
 /// For every pixel of `destination` (its rays, row-major), where the same ray meets `source`'s
-/// image: inside the image and the calibration's valid range, or `OUTSIDE`.
+/// image: inside the image and the calibration's valid range, or `OUTSIDE` (also for every
+/// pixel of a source under 2x2, which has no four neighbours). An invalid destination pixel is
+/// `OUTSIDE`.
 pub fn point_taps(destination: &RayTable, source: &KannalaBrandt) -> Vec<PointTap> {
     let (width, height) = (source.width(), source.height());
+    let degenerate = width < 2 || height < 2;
     let outside = PointTap {
         index: OUTSIDE,
         wx: 0.0,
@@ -58,7 +61,7 @@ pub fn point_taps(destination: &RayTable, source: &KannalaBrandt) -> Vec<PointTa
         .iter()
         .zip(destination.valid())
         .map(|(ray, &valid)| {
-            if !valid {
+            if !valid || degenerate {
                 return outside;
             }
             let ray = DVec3::new(f64::from(ray[0]), f64::from(ray[1]), f64::from(ray[2]));
@@ -88,29 +91,27 @@ fn neighbour(position: f64, size: u32) -> (u32, f32) {
     (first as u32, (position - first).clamp(-0.5, 1.5) as f32)
 }
 
-/// Bilinear sample of `source` (row-major, `width` wide) at `tap` (which must not be `OUTSIDE`).
+/// Bilinear sample of `source` (row-major, `width` wide) at `tap`, which must come from
+/// [`point_taps`] for this source and not be `OUTSIDE` (its four pixels are then inside).
 #[inline]
 pub fn sample(source: &[f32], width: usize, tap: PointTap) -> f32 {
     let i = tap.index as usize;
-    let (a, b) = (source[i], source[(i + 1).min(source.len() - 1)]);
-    let (c, d) = (
-        source[(i + width).min(source.len() - 1)],
-        source[(i + width + 1).min(source.len() - 1)],
-    );
-    let top = a + tap.wx * (b - a);
-    let bottom = c + tap.wx * (d - c);
-    top + tap.wy * (bottom - top)
+    let (top, bottom) = (&source[i..i + 2], &source[i + width..i + width + 2]);
+    let upper = top[0] + tap.wx * (top[1] - top[0]);
+    let lower = bottom[0] + tap.wx * (bottom[1] - bottom[0]);
+    upper + tap.wy * (lower - upper)
 }
 
-/// Bilinear sample of an 8-bit `source` at `tap`, kept in 0..=255.
+/// Bilinear sample of an 8-bit `source` at `tap` (as [`sample`]), kept in 0..=255.
 #[inline]
 pub fn sample_u8(source: &[u8], width: usize, tap: PointTap) -> f32 {
     let i = tap.index as usize;
-    let at = |j: usize| f32::from(source[j.min(source.len() - 1)]);
-    let (a, b, c, d) = (at(i), at(i + 1), at(i + width), at(i + width + 1));
-    let top = a + tap.wx * (b - a);
-    let bottom = c + tap.wx * (d - c);
-    (top + tap.wy * (bottom - top)).clamp(0.0, 255.0)
+    let (top, bottom) = (&source[i..i + 2], &source[i + width..i + width + 2]);
+    let (a, b) = (f32::from(top[0]), f32::from(top[1]));
+    let (c, d) = (f32::from(bottom[0]), f32::from(bottom[1]));
+    let upper = a + tap.wx * (b - a);
+    let lower = c + tap.wx * (d - c);
+    (upper + tap.wy * (lower - upper)).clamp(0.0, 255.0)
 }
 
 /// The training camera of a model file, from its `training_camera` metadata: `None` when the

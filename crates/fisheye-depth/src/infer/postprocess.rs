@@ -29,7 +29,9 @@ pub struct Postprocessor {
     /// For each sensor row/column: where it samples the network output (`None`: outside a crop).
     rows: Vec<Option<Tap>>,
     columns: Vec<Option<Tap>>,
-    valid: Vec<bool>,
+    /// 0 for a valid sensor pixel, NaN for an invalid one: added to the depth, it makes the
+    /// vertical pass branch-free.
+    invalid: Vec<f32>,
     bounds: DepthBounds,
     /// Every network row interpolated to the sensor's columns (network height x sensor width),
     /// once per frame: each output row then blends two of these, so the horizontal taps are
@@ -88,7 +90,7 @@ impl Postprocessor {
             network_height,
             rows,
             columns,
-            valid: sensor_rays.valid().to_vec(),
+            invalid: nan_if_invalid(sensor_rays.valid()),
             bounds,
             widened: vec![0.0; network_height as usize * sw as usize],
             gather: None,
@@ -110,7 +112,7 @@ impl Postprocessor {
             network_height: network_camera.height(),
             rows: Vec::new(),
             columns: Vec::new(),
-            valid: sensor_rays.valid().to_vec(),
+            invalid: Vec::new(),
             bounds,
             widened: Vec::new(),
             gather: Some(lens::point_taps(sensor_rays, network_camera)),
@@ -148,13 +150,14 @@ impl Postprocessor {
         let DepthBounds { scale, offset } = self.bounds;
         if let Some(taps) = &self.gather {
             let mut valid_pixels = 0;
-            for ((out, &tap), &valid) in depth.iter_mut().zip(taps).zip(&self.valid) {
-                let d = if valid && tap.index != OUTSIDE {
+            // Invalid sensor pixels are `OUTSIDE` in the taps.
+            for (out, &tap) in depth.iter_mut().zip(taps) {
+                let d = if tap.index == OUTSIDE {
+                    f32::NAN
+                } else {
                     // Extrapolated at the border (`lens::PointTap`): kept a sigmoid.
                     let s = lens::sample(disparity, nw, tap).clamp(0.0, 1.0);
                     1.0 / (scale * s + offset)
-                } else {
-                    f32::NAN
                 };
                 let keep = d.is_finite();
                 valid_pixels += usize::from(keep);
@@ -182,7 +185,6 @@ impl Postprocessor {
         // Vertical pass and D = 1 / (a s + b); NaN stays NaN, invalid pixels are NaN.
         for (v, row_tap) in self.rows.iter().enumerate() {
             let out_row = &mut depth[v * sw..][..sw];
-            let valid_row = &self.valid[v * sw..][..sw];
             let Some(row_tap) = row_tap else {
                 out_row.fill(f32::NAN);
                 continue;
@@ -190,18 +192,70 @@ impl Postprocessor {
             let top = &self.widened[row_tap.first as usize * sw..][..sw];
             let bottom = &self.widened[row_tap.second as usize * sw..][..sw];
             let wy = row_tap.second_weight;
-            let mut valid_pixels = 0;
-            for (((out, &t), &b), &valid) in out_row.iter_mut().zip(top).zip(bottom).zip(valid_row)
-            {
-                let d = 1.0 / (scale * (t + wy * (b - t)) + offset);
-                let keep = valid && d.is_finite();
-                valid_pixels += usize::from(keep);
-                *out = if keep { d } else { f32::NAN };
-            }
-            stats.valid_pixels += valid_pixels;
+            let invalid_row = &self.invalid[v * sw..][..sw];
+            stats.valid_pixels +=
+                vertical_row(out_row, top, bottom, invalid_row, wy, scale, offset);
         }
         Ok(stats)
     }
+}
+
+fn nan_if_invalid(valid: &[bool]) -> Vec<f32> {
+    valid
+        .iter()
+        .map(|&v| if v { 0.0 } else { f32::NAN })
+        .collect()
+}
+
+/// Lanes of the vertical pass: fixed-size chunks the compiler turns into vector instructions.
+const LANES: usize = 8;
+
+/// One output row of the vertical pass: `D = 1 / (a s + b)` of the two widened rows blended by
+/// `wy`, NaN where the pixel is invalid (`invalid` NaN) or the depth is not finite. Returns the
+/// valid pixels written. Branch-free over fixed chunks, so it vectorizes.
+fn vertical_row(
+    out: &mut [f32],
+    top: &[f32],
+    bottom: &[f32],
+    invalid: &[f32],
+    wy: f32,
+    scale: f32,
+    offset: f32,
+) -> usize {
+    let pixel = |t: f32, b: f32, m: f32| {
+        let d = 1.0 / (scale * (t + wy * (b - t)) + offset) + m;
+        let keep = d.is_finite();
+        (if keep { d } else { f32::NAN }, u32::from(keep))
+    };
+    let mut counts = [0u32; LANES];
+    let mut chunks = out.chunks_exact_mut(LANES);
+    let mut t_chunks = top.chunks_exact(LANES);
+    let mut b_chunks = bottom.chunks_exact(LANES);
+    let mut m_chunks = invalid.chunks_exact(LANES);
+    for (((o, t), b), m) in (&mut chunks)
+        .zip(&mut t_chunks)
+        .zip(&mut b_chunks)
+        .zip(&mut m_chunks)
+    {
+        for k in 0..LANES {
+            let (d, keep) = pixel(t[k], b[k], m[k]);
+            o[k] = d;
+            counts[k] += keep;
+        }
+    }
+    let mut valid: usize = counts.iter().map(|&c| c as usize).sum();
+    for (((o, &t), &b), &m) in chunks
+        .into_remainder()
+        .iter_mut()
+        .zip(t_chunks.remainder())
+        .zip(b_chunks.remainder())
+        .zip(m_chunks.remainder())
+    {
+        let (d, keep) = pixel(t, b, m);
+        *o = d;
+        valid += keep as usize;
+    }
+    valid
 }
 
 #[cfg(test)]
