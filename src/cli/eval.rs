@@ -7,7 +7,9 @@ use std::process::ExitCode;
 use anyhow::{bail, Context as _};
 use clap::Args;
 use fisheye_depth::eval::content::RegionSummary;
-use fisheye_depth::eval::{self, EvalReport, EvalSettings, EvalSummary, Selection, SequencePair};
+use fisheye_depth::eval::{
+    self, EvalReport, EvalSettings, EvalSummary, Scaling, Selection, SequencePair,
+};
 use fisheye_depth::infer::DepthKind;
 
 #[derive(Debug, Args)]
@@ -37,6 +39,10 @@ pub struct EvalArgs {
     /// relative error divides by a depth near 0.
     #[arg(long, default_value_t = Selection::default().min_depth_m)]
     pub min_depth: f64,
+    /// `median`: each prediction median-scaled against the truth (depth up to scale); `none`:
+    /// scored as it is (metric depth; the median ratio is still reported).
+    #[arg(long, default_value = "median", value_parser = ["median", "none"])]
+    pub scaling: String,
     /// Camera folder of the datasets (mav0/<camera>).
     #[arg(long, default_value = "cam0")]
     pub camera: String,
@@ -82,6 +88,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
         min_edge_pixels: args.min_edge_pixels,
         pictures: args.pictures.clone(),
         pictures_every: args.pictures_every,
+        scaling: if args.scaling == "none" {
+            Scaling::None
+        } else {
+            Scaling::Median
+        },
         selection: Selection {
             depth_kind: args.depth_kind,
             max_angle_deg: args.max_angle_deg,
@@ -152,9 +163,10 @@ fn table(report: &EvalReport) -> String {
     content_block(&mut text, report);
     let _ = writeln!(
         text,
-        "scaling ratios | median {:.3} | std {:.3}   (coverage {:.3}; {} scored up to {} degrees, {} m < depth <= {} m; {} skipped, {} ground-truth frames without prediction)",
+        "scaling ratios | median {:.3} | std {:.3}   ({} scaling; coverage {:.3}; {} scored up to {} degrees, {} m < depth <= {} m; {} skipped, {} ground-truth frames without prediction)",
         report.overall.scale_ratio_median,
         report.overall.scale_ratio_std,
+        report.scaling,
         report.overall.coverage,
         report.depth_kind,
         report.max_angle_deg,

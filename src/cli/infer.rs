@@ -14,6 +14,9 @@ use fisheye_depth::{npy, output};
 use super::common::{load_config, warn_about_model, BackendFlag, PrecisionFlag};
 use super::source;
 
+#[path = "infer_stereo.rs"]
+mod stereo;
+
 #[derive(Debug, Args)]
 pub struct InferArgs {
     /// Config file (default: the built-in synthetic camera and the default student).
@@ -52,6 +55,11 @@ pub struct InferArgs {
     /// Seed of the synthetic source.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The stereo partner (a camera of the config, e.g. `cam1`): its frames, from the same
+    /// recording, give each depth map its metric scale (docs/stereo.md); the depth is written
+    /// in metres and the scales to OUT/scale.csv.
+    #[arg(long)]
+    pub partner: Option<String>,
     #[command(flatten)]
     pub replay: source::ReplayFlags,
 }
@@ -113,6 +121,11 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
             camera.name
         );
     }
+    let mut partner = args
+        .partner
+        .as_deref()
+        .map(|name| stereo::Partner::open(args, &config, camera, name))
+        .transpose()?;
     let dirs = OutputDirs::create(&args.out, &args.save, args.dump_tensors)?;
     let pixels = width as usize * height as usize;
     let mut frame = vec![0u8; pixels];
@@ -144,6 +157,9 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
             );
         }
         inference_ms.push(timings.inference.as_secs_f64() * 1e3);
+        if let Some(partner) = &mut partner {
+            partner.scale(&meta, &frame, &mut depth)?;
+        }
         let stem = meta.timestamp_ns.to_string();
         dirs.write_frame(
             &stem,
@@ -193,6 +209,9 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
         progress.inc(1);
     }
     progress.finish_and_clear();
+    if let Some(partner) = partner {
+        partner.finish(&args.out)?;
+    }
     inference_ms.sort_by(f64::total_cmp);
     let median = inference_ms
         .get(inference_ms.len() / 2)

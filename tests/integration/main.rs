@@ -20,6 +20,7 @@ mod openvino_backend;
 mod ort_backend;
 mod record;
 mod replay;
+mod stereo;
 mod stream;
 mod synth;
 mod teach;

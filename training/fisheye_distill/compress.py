@@ -266,12 +266,16 @@ def main(argv: list[str]) -> int:
         frames = torch.from_numpy(np.stack([s.images[t] for s, t in chosen])).float()
         frames = frames.div_(255.0).unsqueeze(1)
         teacher = torch.from_numpy(np.stack([s.teacher[t] for s, t in chosen])).unsqueeze(1)
-        with torch.no_grad():
-            wide_sigmoid = wide(frames)[0]
         narrow.train()
         freeze_batchnorm(narrow)
         net_input, flipped = augment(frames, augment_rng)
         narrow_sigmoid = unflip(narrow(net_input)[0], flipped)
+        if a.wide_weight == 0.0:
+            # The teacher alone: the wide student is not run (its term is logged as 0).
+            wide_sigmoid = narrow_sigmoid.detach()
+        else:
+            with torch.no_grad():
+                wide_sigmoid = wide(frames)[0]
         parts = distillation_losses(narrow_sigmoid, wide_sigmoid, teacher, a.teacher_weight,
                                     a.wide_weight, a.gradient_weight)
         optimizer.zero_grad(set_to_none=True)

@@ -19,4 +19,5 @@ pub mod npy;
 pub mod output;
 pub mod pipeline;
 pub mod publish;
+pub mod stereo;
 pub mod synth;

@@ -307,6 +307,7 @@ def main():
             **summary(per_image),
             # z-depth on every pixel with 0 < gt: `eval --depth-kind z --max-angle-deg 180
             # --min-depth 0` (the default scores range).
+            "scaling": "median",
             "depth_kind": "z",
             "max_angle_deg": 180.0,
             "min_depth": 0.0,

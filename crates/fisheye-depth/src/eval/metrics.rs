@@ -81,13 +81,33 @@ pub fn median(values: &mut [f64]) -> Option<f64> {
     })
 }
 
-/// Median-scales `prediction` against `ground_truth` (same length, row-major) and clamps it.
-/// `None` when no pixel is evaluated or the prediction's median is not positive (no scale
-/// exists).
+/// Whether predictions are median-scaled before they are scored.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Scaling {
+    /// Monodepth2's per-image median scaling (for depth up to an unknown scale).
+    #[default]
+    Median,
+    /// Scored as they are: metric predictions (the ratio is still reported).
+    None,
+}
+
+impl Scaling {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Median => "median",
+            Self::None => "none",
+        }
+    }
+}
+
+/// Median-scales `prediction` against `ground_truth` (same length, row-major; with
+/// `Scaling::None` the ratio is measured but not applied) and clamps it. `None` when no pixel is
+/// evaluated or the prediction's median is not positive (no scale exists).
 pub fn scale_prediction(
     prediction: &[f32],
     ground_truth: &[f32],
     max_depth_m: f64,
+    scaling: Scaling,
 ) -> Option<ScaledPrediction> {
     let mut gt_values = Vec::new();
     let mut pred_values = Vec::new();
@@ -104,12 +124,16 @@ pub fn scale_prediction(
     if !(pred_median > 0.0 && scale_ratio.is_finite()) {
         return None;
     }
+    let applied = match scaling {
+        Scaling::Median => scale_ratio,
+        Scaling::None => 1.0,
+    };
     let depth_m = prediction
         .iter()
         .zip(ground_truth)
         .map(|(&pred, &gt)| {
             if is_evaluated(pred, gt, max_depth_m) {
-                (f64::from(pred) * scale_ratio).clamp(MIN_DEPTH_M, max_depth_m)
+                (f64::from(pred) * applied).clamp(MIN_DEPTH_M, max_depth_m)
             } else {
                 f64::NAN
             }
@@ -203,7 +227,8 @@ mod tests {
     fn a_scaled_copy_of_the_truth_scores_perfectly() {
         let gt = [1.0f32, 2.0, 4.0, 0.0, 30.0, f32::NAN];
         let pred: Vec<f32> = gt.iter().map(|g| g * 0.5).collect();
-        let scaled = scale_prediction(&pred, &gt, 20.0).expect("pixels to evaluate");
+        let scaled =
+            scale_prediction(&pred, &gt, 20.0, Scaling::Median).expect("pixels to evaluate");
         assert_eq!(scaled.valid_pixels, 3);
         assert!((scaled.scale_ratio - 2.0).abs() < 1e-12);
         let metrics = compute_errors(&scaled.depth_m, &gt).expect("metrics");
@@ -213,8 +238,10 @@ mod tests {
 
     #[test]
     fn no_valid_pixel_or_a_non_positive_median_gives_none() {
-        assert!(scale_prediction(&[1.0, 2.0], &[0.0, 25.0], 20.0).is_none());
-        assert!(scale_prediction(&[-1.0, -2.0, 1.0], &[1.0, 1.0, 1.0], 20.0).is_none());
+        assert!(scale_prediction(&[1.0, 2.0], &[0.0, 25.0], 20.0, Scaling::Median).is_none());
+        assert!(
+            scale_prediction(&[-1.0, -2.0, 1.0], &[1.0, 1.0, 1.0], 20.0, Scaling::Median).is_none()
+        );
     }
 
     #[test]
@@ -223,5 +250,16 @@ mod tests {
         assert!((median_ratio - 2.0).abs() < 1e-12);
         // ratio / median = 0.5, 1, 1.5: population std sqrt(1/6).
         assert!((std - (1.0f64 / 6.0).sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn without_scaling_the_ratio_is_reported_but_not_applied() {
+        let gt = [1.0f32, 2.0, 4.0];
+        let pred = [0.5f32, 1.0, 2.0];
+        let scaled = scale_prediction(&pred, &gt, 20.0, Scaling::None).expect("pixels");
+        assert!((scaled.scale_ratio - 2.0).abs() < 1e-12);
+        assert_eq!(scaled.depth_m, vec![0.5, 1.0, 2.0]);
+        let errors = compute_errors(&scaled.depth_m, &gt).expect("errors");
+        assert!((errors.abs_rel - 0.5).abs() < 1e-12);
     }
 }

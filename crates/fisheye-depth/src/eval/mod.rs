@@ -28,7 +28,7 @@ use crate::npy::{self, NpyError};
 use content::{BandSummary, ClassSummary, ContentMean, EdgeSummary, ImageContent};
 use dataset::GroundTruthCamera;
 pub use geometry::ImageGeometry;
-pub use metrics::DepthMetrics;
+pub use metrics::{DepthMetrics, Scaling};
 pub use selection::Selection;
 
 /// Why an evaluation could not run. Every variant names the file.
@@ -115,6 +115,8 @@ pub struct EvalSettings {
     pub pictures_every: usize,
     /// Range or z-depth, the largest incidence angle and the ground-truth floor.
     pub selection: Selection,
+    /// Median scaling (depth up to scale) or none (metric depth).
+    pub scaling: metrics::Scaling,
 }
 
 impl Default for EvalSettings {
@@ -128,6 +130,7 @@ impl Default for EvalSettings {
             pictures: None,
             pictures_every: 10,
             selection: Selection::default(),
+            scaling: metrics::Scaling::Median,
         }
     }
 }
@@ -194,6 +197,8 @@ pub struct SequenceSummary {
 pub struct EvalReport {
     #[serde(flatten)]
     pub overall: EvalSummary,
+    /// `median` (each prediction median-scaled) or `none` (scored as it is, metric).
+    pub scaling: &'static str,
     /// What was scored: `range` (along each pixel's ray) or `z` (along the optical axis).
     pub depth_kind: &'static str,
     /// Pixels further than this from the optical axis were not scored (degrees).
@@ -275,7 +280,12 @@ pub fn evaluate_image(
     settings
         .selection
         .apply(&mut ground_truth, &mut prediction, rays);
-    let scaled = metrics::scale_prediction(&prediction, &ground_truth, settings.max_depth_m)?;
+    let scaled = metrics::scale_prediction(
+        &prediction,
+        &ground_truth,
+        settings.max_depth_m,
+        settings.scaling,
+    )?;
     score_scaled(&scaled, &ground_truth, labels, rays, settings)
 }
 
@@ -375,6 +385,7 @@ pub fn evaluate(pairs: &[SequencePair], settings: &EvalSettings) -> Result<EvalR
     };
     Ok(EvalReport {
         overall,
+        scaling: settings.scaling.name(),
         depth_kind: settings.selection.depth_kind.name(),
         max_angle_deg: settings.selection.max_angle_deg,
         min_depth: settings.selection.min_depth_m,
@@ -470,17 +481,22 @@ pub fn evaluate_sequence(
         } else {
             None
         };
-        let scored = metrics::scale_prediction(&prediction, &ground_truth, settings.max_depth_m)
-            .and_then(|scaled| {
-                let image = score_scaled(
-                    &scaled,
-                    &ground_truth,
-                    labels.as_deref(),
-                    &truth.rays,
-                    settings,
-                )?;
-                Some((scaled, image))
-            });
+        let scored = metrics::scale_prediction(
+            &prediction,
+            &ground_truth,
+            settings.max_depth_m,
+            settings.scaling,
+        )
+        .and_then(|scaled| {
+            let image = score_scaled(
+                &scaled,
+                &ground_truth,
+                labels.as_deref(),
+                &truth.rays,
+                settings,
+            )?;
+            Some((scaled, image))
+        });
         let Some((scaled, image)) = scored else {
             counts.skipped_images += 1;
             continue;

@@ -1,0 +1,170 @@
+//! `infer --partner`: the stereo partner's frames, read from the same recording, give each depth
+//! map its metric scale (`fisheye_depth::stereo`); the scales go to OUT/scale.csv.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{bail, Context};
+use fisheye_depth::calibration::RigCamera;
+use fisheye_depth::capture::{FrameMeta, FrameSource, Next};
+use fisheye_depth::config::Config;
+use fisheye_depth::stereo::{FilterSettings, ScaleFilter, ScaleSource, StereoScale, SweepSettings};
+
+use super::{source, InferArgs};
+
+/// Partner frames further than this from the camera's frame in time are not used (ns).
+const MAX_PAIR_GAP_NS: u64 = 5_000_000;
+
+pub struct Partner {
+    name: String,
+    source: Box<dyn FrameSource>,
+    frame: Vec<u8>,
+    meta: Option<FrameMeta>,
+    ended: bool,
+    sweep: StereoScale,
+    filter: ScaleFilter,
+    csv: String,
+    unscaled: u64,
+}
+
+impl Partner {
+    pub fn open(
+        args: &InferArgs,
+        config: &Config,
+        camera: &RigCamera,
+        name: &str,
+    ) -> anyhow::Result<Self> {
+        let index = config
+            .cameras
+            .iter()
+            .position(|c| c.name == name)
+            .with_context(|| format!("--partner {name}: the config has no camera `{name}`"))?;
+        let partner = &config.cameras[index];
+        if partner.name == camera.name {
+            bail!(
+                "--partner {name}: the partner must be another camera than `{}`",
+                camera.name
+            );
+        }
+        let (Some(body_from_camera), Some(body_from_partner)) =
+            (camera.body_from_camera, partner.body_from_camera)
+        else {
+            bail!(
+                "--partner {name}: both `{}` and `{name}` need `body-from-camera` in the config \
+                 (the extrinsic between them)",
+                camera.name
+            );
+        };
+        let sweep = StereoScale::new(
+            &camera.model,
+            &partner.model,
+            body_from_partner.inverse() * body_from_camera,
+            SweepSettings::default(),
+        )
+        .with_context(|| format!("--partner {name}: no stereo scale from `{}`", camera.name))?;
+        let Some(spec) = args.source.as_deref() else {
+            bail!("--partner {name}: needs --source, a recording that holds both cameras");
+        };
+        let mut replay = args.replay.clone();
+        replay.asl_camera = Some(index);
+        let (_, source) = source::open_for_camera(
+            Some(spec),
+            None,
+            partner,
+            &replay,
+            config.source_retry,
+            None,
+            args.seed,
+        )
+        .with_context(|| format!("--partner {name}: cannot open its frames in `{spec}`"))?;
+        if (source.width(), source.height()) != (partner.model.width(), partner.model.height()) {
+            bail!(
+                "--partner {name}: the recording's frames are {}x{}, the camera is {}x{}",
+                source.width(),
+                source.height(),
+                partner.model.width(),
+                partner.model.height()
+            );
+        }
+        let pixels = partner.model.width() as usize * partner.model.height() as usize;
+        Ok(Self {
+            name: name.to_owned(),
+            source,
+            frame: vec![0; pixels],
+            meta: None,
+            ended: false,
+            sweep,
+            filter: ScaleFilter::new(FilterSettings::default()),
+            csv: "timestamp_ns,source,scale,log_sigma,confidence,points,stale_frames\n".to_owned(),
+            unscaled: 0,
+        })
+    }
+
+    /// The partner frame nearest in time at or after `timestamp_ns`, within the gap.
+    fn frame_at(&mut self, timestamp_ns: u64) -> anyhow::Result<bool> {
+        while !self.ended && self.meta.is_none_or(|m| m.timestamp_ns < timestamp_ns) {
+            match self.source.next_frame(&mut self.frame) {
+                Ok(Next::Frame(meta)) => self.meta = Some(meta),
+                Ok(Next::EndOfStream) => self.ended = true,
+                Err(error) if error.is_reconnecting() => {}
+                Err(error) => return Err(error.into()),
+            }
+        }
+        Ok(self
+            .meta
+            .is_some_and(|m| m.timestamp_ns.abs_diff(timestamp_ns) <= MAX_PAIR_GAP_NS))
+    }
+
+    /// Multiplies `depth` by the frame's filtered scale (once one is known) and logs it.
+    pub fn scale(
+        &mut self,
+        meta: &FrameMeta,
+        frame: &[u8],
+        depth: &mut [f32],
+    ) -> anyhow::Result<()> {
+        let measurement = if self.frame_at(meta.timestamp_ns)? {
+            self.sweep.measure(depth, frame, &self.frame)
+        } else {
+            None
+        };
+        let state = self.filter.update(measurement);
+        if state.source == ScaleSource::None {
+            self.unscaled += 1;
+        } else {
+            let scale = state.scale as f32;
+            for d in depth.iter_mut() {
+                *d *= scale;
+            }
+        }
+        let source = match state.source {
+            ScaleSource::None => "none",
+            ScaleSource::Stereo => "stereo",
+        };
+        let _ = writeln!(
+            self.csv,
+            "{},{source},{},{},{},{},{}",
+            meta.timestamp_ns,
+            state.scale,
+            state.log_sigma,
+            state.confidence,
+            state.points,
+            state.stale_frames
+        );
+        Ok(())
+    }
+
+    pub fn finish(self, out: &Path) -> anyhow::Result<()> {
+        let path = out.join("scale.csv");
+        fisheye_depth::files::write_output(&path, self.csv.as_bytes())
+            .with_context(|| format!("{}: cannot write", path.display()))?;
+        if self.unscaled > 0 {
+            tracing::warn!(
+                partner = %self.name,
+                frames = self.unscaled,
+                "no metric scale for these frames (the partner gave no sure measurement yet): \
+                 their depth is up to the student's scale (scale.csv says `none`)"
+            );
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,253 @@
+//! Metric scale from the stereo partner (crates/fisheye-depth/src/stereo) on rendered pairs of
+//! the example rig (configs/glasses.toml: two 640x400 fisheyes 6.4 cm apart, toed out 10 degrees
+//! each): the scale of a depth map off by a known factor is found, a wrong extrinsic is unsure
+//! rather than wrong, and cameras that do not overlap are refused.
+
+use fisheye_depth::camera::KannalaBrandt;
+use fisheye_depth::config::Config;
+use fisheye_depth::stereo::{FilterSettings, StereoError, StereoScale, SweepSettings};
+use fisheye_depth::synth::{Condition, FrameOut, SceneKind, SynthSettings, SyntheticRig};
+use glam::{DAffine3, DQuat, DVec3};
+
+use crate::common::repo_path;
+
+fn min_confidence() -> f64 {
+    FilterSettings::default().min_confidence
+}
+
+struct Pair {
+    image0: Vec<u8>,
+    depth0: Vec<f32>,
+    image1: Vec<u8>,
+}
+
+fn rig() -> (Vec<(KannalaBrandt, DAffine3)>, DAffine3) {
+    let config = Config::load(&repo_path("configs/glasses.toml")).expect("loads");
+    let cameras: Vec<_> = config
+        .cameras
+        .iter()
+        .map(|c| (c.model, c.body_from_camera.expect("posed")))
+        .collect();
+    let partner_from_camera = cameras[1].1.inverse() * cameras[0].1;
+    (cameras, partner_from_camera)
+}
+
+fn render(seed: u64, frames: &[u64], condition: Condition) -> Vec<Pair> {
+    let (cameras, _) = rig();
+    let settings = SynthSettings {
+        seed,
+        room: seed,
+        condition,
+        scene: SceneKind::Standard,
+        ..SynthSettings::default()
+    };
+    let mut synth = SyntheticRig::new(&cameras, settings);
+    let n = 640 * 400;
+    frames
+        .iter()
+        .map(|&frame| {
+            let (mut image0, mut depth0, mut image1) = (vec![0; n], vec![0.0; n], vec![0; n]);
+            synth
+                .render(
+                    0,
+                    frame,
+                    FrameOut {
+                        image: &mut image0,
+                        depth_m: Some(&mut depth0),
+                        labels: None,
+                    },
+                )
+                .expect("cam0");
+            synth
+                .render(
+                    1,
+                    frame,
+                    FrameOut {
+                        image: &mut image1,
+                        depth_m: None,
+                        labels: None,
+                    },
+                )
+                .expect("cam1");
+            Pair {
+                image0,
+                depth0,
+                image1,
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn the_scale_of_a_depth_map_off_by_a_known_factor_is_found() {
+    let (cameras, partner_from_camera) = rig();
+    let mut stereo = StereoScale::new(
+        &cameras[0].0,
+        &cameras[1].0,
+        partner_from_camera,
+        SweepSettings::default(),
+    )
+    .expect("overlapping rig");
+    for (seed, condition) in [
+        (3, Condition::Normal),
+        (11, Condition::LowLight),
+        (20, Condition::Normal),
+    ] {
+        for pair in render(seed, &[5, 45], condition) {
+            for true_scale in [0.37, 2.7] {
+                // The student's depth: the truth over the unknown factor, bent by 10 % across
+                // the image as a student's shape errors would.
+                let student: Vec<f32> = pair
+                    .depth0
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &d)| {
+                        let u = (i % 640) as f32 / 640.0;
+                        d / true_scale * (0.95 + 0.1 * u)
+                    })
+                    .collect();
+                let m = stereo
+                    .measure(&student, &pair.image0, &pair.image1)
+                    .expect("a measurement");
+                let ratio = m.scale / f64::from(true_scale);
+                assert!(
+                    (ratio - 1.0).abs() < 0.05,
+                    "seed {seed} {condition:?}: scale {} for {true_scale} ({m:?})",
+                    m.scale
+                );
+                assert!(m.confidence > min_confidence() && m.points > 200, "{m:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_wrong_extrinsic_is_unsure_and_no_overlap_is_refused() {
+    let (cameras, partner_from_camera) = rig();
+    let pairs = render(3, &[5], Condition::Normal);
+    let pair = &pairs[0];
+    let right = StereoScale::new(
+        &cameras[0].0,
+        &cameras[1].0,
+        partner_from_camera,
+        SweepSettings::default(),
+    )
+    .expect("rig")
+    .measure(&pair.depth0, &pair.image0, &pair.image1)
+    .expect("measured");
+    // The partner put on the other side (baseline sign flipped): the epipolar curves are wrong.
+    let mut flipped = partner_from_camera;
+    flipped.translation = -flipped.translation;
+    let wrong = StereoScale::new(
+        &cameras[0].0,
+        &cameras[1].0,
+        flipped,
+        SweepSettings::default(),
+    )
+    .expect("still overlapping")
+    .measure(&pair.depth0, &pair.image0, &pair.image1);
+    // Measured: 0.04 against 0.31 (and 0.11..0.15 for the low-light frames above): the filter
+    // refuses it, so the scale stays unknown (and flagged) rather than wrong.
+    if let Some(wrong) = wrong {
+        assert!(
+            wrong.confidence < min_confidence() && right.confidence > min_confidence(),
+            "wrong {wrong:?} against right {right:?}"
+        );
+    }
+    // A partner looking backwards sees nothing of the camera's view.
+    let backwards = DAffine3::from_rotation_translation(
+        DQuat::from_rotation_y(std::f64::consts::PI),
+        DVec3::new(0.064, 0.0, 0.0),
+    );
+    let error = StereoScale::new(
+        &cameras[0].0,
+        &cameras[1].0,
+        backwards,
+        SweepSettings::default(),
+    )
+    .err()
+    .expect("refused");
+    assert!(matches!(error, StereoError::NoOverlap { .. }), "{error}");
+    assert!(error.to_string().contains("do not overlap"));
+}
+
+#[test]
+fn infer_with_a_partner_writes_metric_depth_and_its_scales() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let data = dir.path().join("pair");
+    let config = repo_path("configs/glasses.toml");
+    let synth = crate::common::binary()
+        .args([
+            "synth", "--stereo", "--frames", "3", "--seed", "3", "--config",
+        ])
+        .arg(&config)
+        .arg("--out")
+        .arg(&data)
+        .output()
+        .expect("synth");
+    assert!(
+        synth.status.success(),
+        "{}",
+        String::from_utf8_lossy(&synth.stderr)
+    );
+    let out = dir.path().join("out");
+    let infer = |partner: &str| {
+        crate::common::binary()
+            .args([
+                "infer",
+                "--backend",
+                "tract",
+                "--save",
+                "depth",
+                "--partner",
+                partner,
+            ])
+            .arg("--config")
+            .arg(&config)
+            .arg("--model")
+            .arg(repo_path("models/student-r18w50-320x192.onnx"))
+            .arg("--source")
+            .arg(&data)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .expect("infer")
+    };
+    let run = infer("cam1");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let csv = std::fs::read_to_string(out.join("scale.csv")).expect("scale.csv");
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), 3, "{csv}");
+    assert!(rows.iter().all(|r| r.contains(",stereo,")), "{csv}");
+    // Metric: the truth over the prediction is near 1 (median over the valid pixels).
+    let truth_dir = data.join("mav0/cam0/depth");
+    for entry in std::fs::read_dir(out.join("depth")).expect("depth/") {
+        let path = entry.expect("entry").path();
+        let predicted = fisheye_depth::npy::read_f32_hw(&path).expect("npy");
+        let truth =
+            fisheye_depth::npy::read_f32_hw(&truth_dir.join(path.file_name().expect("name")))
+                .expect("truth");
+        let mut ratios: Vec<f32> = predicted
+            .data
+            .iter()
+            .zip(&truth.data)
+            .filter(|(p, t)| p.is_finite() && t.is_finite() && **t > 0.05)
+            .map(|(p, t)| t / p)
+            .collect();
+        ratios.sort_by(f32::total_cmp);
+        let median = ratios[ratios.len() / 2];
+        assert!(
+            (median - 1.0).abs() < 0.15,
+            "{}: truth / prediction {median}",
+            path.display()
+        );
+    }
+    let wrong = infer("cam7");
+    assert!(!wrong.status.success());
+    let text = String::from_utf8_lossy(&wrong.stderr);
+    assert!(text.contains("no camera `cam7`"), "{text}");
+}
