@@ -5,7 +5,8 @@
 # and off, `eval --depth-kind range --max-angle-deg 80`; the training lens from STD_TEST.
 #   training/scripts/eval_lenses.sh BINARY MODEL.onnx STD_TEST OUT
 # STD_TEST: the held-out standard set (make_synthetic_sets.sh's DATA/test). Writes
-# OUT/<lens>-<on|off>/eval.json and prints one line each.
+# OUT/<lens>-<on|off>/eval.json and prints one line each; the predictions are deleted unless
+# KEEP_PREDICTIONS is set (about 0.5 GB per run).
 set -euo pipefail
 bin=${1:?fisheye-depth binary}; model=${2:?model}; std=${3:?held-out standard set}; out=${4:?output}
 repo=$(cd "$(dirname "$0")/../.." && pwd)
@@ -41,5 +42,6 @@ import json, sys
 r = json.load(open(sys.argv[1]))
 print(sys.argv[2], sys.argv[3], 'abs_rel', round(r['abs_rel'], 4), 'coverage', round(r['coverage'], 3),
       'furniture', round(r['classes']['furniture']['abs_rel'], 4))" "$run/eval.json" "$lens" "$mode"
+    [ -n "${KEEP_PREDICTIONS:-}" ] || rm -rf "$run/pred"
   done
 done

@@ -43,12 +43,12 @@ impl Default for SweepSettings {
         Self {
             min_scale: 0.1,
             max_scale: 10.0,
-            coarse_steps: 48,
-            fine_steps: 16,
+            coarse_steps: 32,
+            fine_steps: 12,
             grid_px: 6,
             min_gradient: 10.0,
             truncation: 20.0,
-            max_points: 2500,
+            max_points: 600,
             min_points: 40,
         }
     }
