@@ -167,6 +167,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--teacher-weight", type=float, default=0.5)
     p.add_argument("--wide-weight", type=float, default=1.0,
                    help="weight of the wide student's term (0: the teacher alone)")
+    p.add_argument("--decoder-lr-scale", type=float, default=1.0,
+                   help="the decoder learns at this multiple of --lr (the encoder at --lr)")
     p.add_argument("--gradient-weight", type=float, default=1.0,
                    help="multiplies the gradient matching (the edges) inside the teacher's term")
     p.add_argument("--image-width", type=int, default=320)
@@ -212,7 +214,11 @@ def main(argv: list[str]) -> int:
                   file=sys.stderr)
             return 2
         narrow.load_state_dict(state["depth"])
-    optimizer = torch.optim.Adam(narrow.parameters(), lr=a.lr)
+    # One group as before, or the decoder apart at its own rate (--decoder-lr-scale).
+    groups = ([{"params": narrow.parameters(), "scale": 1.0}] if a.decoder_lr_scale == 1.0 else
+              [{"params": narrow.encoder.parameters(), "scale": 1.0},
+               {"params": narrow.decoder.parameters(), "scale": a.decoder_lr_scale}])
+    optimizer = torch.optim.Adam(groups, lr=a.lr)
     rng = random.Random(a.seed)
     augment_rng = torch.Generator().manual_seed(a.seed + 7919)
     step = 0
@@ -261,7 +267,7 @@ def main(argv: list[str]) -> int:
     while step < a.steps:
         lr = a.lr * (0.1 if step >= a.lr_drop_at * a.steps else 1.0)
         for group in optimizer.param_groups:
-            group["lr"] = lr
+            group["lr"] = lr * group.get("scale", 1.0)
         chosen = rng.sample(items, a.batch)
         frames = torch.from_numpy(np.stack([s.images[t] for s, t in chosen])).float()
         frames = frames.div_(255.0).unsqueeze(1)

@@ -23,7 +23,9 @@ for seq in "$data"/test/*/; do
     fi
 done
 mkdir -p "$out"
-"$bin" eval "${pairs[@]}" --json "$out/eval.json" >/dev/null
+# z-depth on every pixel, as the tables of models/README.md were scored (and as
+# fisheye_distill.evaluate scores); eval's own default is range (docs/eval.md).
+"$bin" eval "${pairs[@]}" --depth-kind z --max-angle-deg 180 --min-depth 0 --json "$out/eval.json" >/dev/null
 python3 - "$out/eval.json" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))

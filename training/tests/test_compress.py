@@ -95,6 +95,17 @@ def test_the_command_trains_saves_and_resumes(tmp_path):
     first = torch.load(again / "depth-00001.pt", weights_only=True)["depth"]
     saved = torch.load(out / "depth-00002.pt", weights_only=True)["depth"]
     assert all(torch.equal(first[k], saved[k]) for k in saved)
+    # --decoder-lr-scale 0: the encoder learns, the decoder stays as it started.
+    frozen = tmp_path / "frozen"
+    args3 = [a if a != str(out) else str(frozen) for a in args]
+    assert main(args3 + ["--steps", "1", "--init", str(out / "depth-00002.pt"),
+                         "--decoder-lr-scale", "0"]) == 0
+    after = torch.load(frozen / "depth-00001.pt", weights_only=True)["depth"]
+    decoder = [k for k in saved if k.startswith("decoder.") and saved[k].is_floating_point()]
+    encoder = [k for k in saved if k.startswith("encoder.") and k.endswith("conv1.weight")]
+    assert decoder and encoder
+    assert all(torch.equal(after[k], saved[k]) for k in decoder)
+    assert any(not torch.equal(after[k], saved[k]) for k in encoder)
 
 
 def test_int8_stored_weights_run_in_float32_and_come_back_through_import_and_quantize():

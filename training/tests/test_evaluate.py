@@ -180,7 +180,9 @@ def test_python_and_rust_agree(tmp_path):
     pred = tmp_path / "pred"
     py = ev.evaluate([data], predict, 1, 20.0, pred_out=pred)
     out = tmp_path / "rust.json"
+    # The NumPy evaluator scores z-depth on every pixel with 0 < gt (docs/eval.md).
     run = subprocess.run([str(binary), "eval", "--pred", str(pred / "seq"), "--gt", str(data),
+                          "--depth-kind", "z", "--max-angle-deg", "180", "--min-depth", "0",
                           "--json", str(out)], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     rs = json.loads(out.read_text())
