@@ -251,3 +251,72 @@ fn infer_with_a_partner_writes_metric_depth_and_its_scales() {
     let text = String::from_utf8_lossy(&wrong.stderr);
     assert!(text.contains("no camera `cam7`"), "{text}");
 }
+
+#[test]
+fn a_missing_partner_frame_keeps_the_last_scale_flagged_stale() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let data = dir.path().join("pair");
+    let config = repo_path("configs/synthetic-stereo.toml");
+    let synth = crate::common::binary()
+        .args([
+            "synth", "--stereo", "--frames", "4", "--seed", "5", "--config",
+        ])
+        .arg(&config)
+        .arg("--out")
+        .arg(&data)
+        .output()
+        .expect("synth");
+    assert!(
+        synth.status.success(),
+        "{}",
+        String::from_utf8_lossy(&synth.stderr)
+    );
+    // The partner's third frame is lost: its line goes from cam1's data.csv.
+    let csv_path = data.join("mav0/cam1/data.csv");
+    let csv = std::fs::read_to_string(&csv_path).expect("data.csv");
+    let kept: Vec<&str> = csv
+        .lines()
+        .filter(|l| !l.starts_with("66666666,"))
+        .collect();
+    assert_eq!(kept.len(), csv.lines().count() - 1, "{csv}");
+    std::fs::write(&csv_path, kept.join("\n") + "\n").expect("write");
+    let out = dir.path().join("out");
+    let run = crate::common::binary()
+        .args([
+            "infer",
+            "--backend",
+            "tract",
+            "--save",
+            "depth",
+            "--partner",
+            "cam1",
+        ])
+        .arg("--config")
+        .arg(&config)
+        .arg("--model")
+        .arg(repo_path("models/student-r18w50-320x192.onnx"))
+        .arg("--source")
+        .arg(&data)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("infer");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let scales = std::fs::read_to_string(out.join("scale.csv")).expect("scale.csv");
+    let rows: Vec<Vec<&str>> = scales
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 4, "{scales}");
+    // timestamp_ns, source, scale, log_sigma, confidence, points, stale_frames
+    assert_eq!(rows[2][0], "66666666");
+    assert_eq!(rows[2][6], "1", "the lost frame is stale: {scales}");
+    assert_eq!(rows[2][1], "stereo", "with the last scale: {scales}");
+    assert_eq!(rows[2][2], rows[1][2], "the same scale as before: {scales}");
+    assert_eq!(rows[3][6], "0", "the next pair measures again: {scales}");
+}
