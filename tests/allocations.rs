@@ -296,19 +296,11 @@ fn openvino_and_ort_runs_allocate_nothing_per_frame() {
 
 #[test]
 fn lens_resampling_allocates_nothing_per_frame() {
-    use fisheye_depth::camera::{KannalaBrandt, KannalaBrandtParams};
     use fisheye_depth::infer::{DepthBounds, FrameFit, InputChannels, Postprocessor, Preprocessor};
     let training = Config::synthetic_default().cameras[0].model;
-    let sensor = KannalaBrandt::new(KannalaBrandtParams {
-        fx: 190.98,
-        fy: 190.97,
-        cx: 254.93,
-        cy: 256.90,
-        k: [0.0035, 0.0007, -0.0021, 0.0002],
-        width: 512,
-        height: 512,
-    })
-    .expect("valid");
+    // TUM VI's 512x512 lens, another than the student's.
+    let tum_vi = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tum-vi-512.toml");
+    let sensor = Config::load(&tum_vi).expect("tum-vi-512.toml").cameras[0].model;
     let rays = RayTable::new(&sensor);
     let mut pre = Preprocessor::resampled(
         &sensor,

@@ -41,8 +41,8 @@ pub struct EvalArgs {
     pub min_depth: f64,
     /// `median`: each prediction median-scaled against the truth (depth up to scale); `none`:
     /// scored as it is (metric depth; the median ratio is still reported).
-    #[arg(long, default_value = "median", value_parser = ["median", "none"])]
-    pub scaling: String,
+    #[arg(long, value_enum, default_value_t = Scaling::Median)]
+    pub scaling: Scaling,
     /// Camera folder of the datasets (mav0/<camera>).
     #[arg(long, default_value = "cam0")]
     pub camera: String,
@@ -88,11 +88,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
         min_edge_pixels: args.min_edge_pixels,
         pictures: args.pictures.clone(),
         pictures_every: args.pictures_every,
-        scaling: if args.scaling == "none" {
-            Scaling::None
-        } else {
-            Scaling::Median
-        },
+        scaling: args.scaling,
         selection: Selection {
             depth_kind: args.depth_kind,
             max_angle_deg: args.max_angle_deg,

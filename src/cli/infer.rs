@@ -12,10 +12,8 @@ use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::{npy, output};
 
 use super::common::{load_config, warn_about_model, BackendFlag, PrecisionFlag};
+use super::infer_stereo::Partner;
 use super::source;
-
-#[path = "infer_stereo.rs"]
-mod stereo;
 
 #[derive(Debug, Args)]
 pub struct InferArgs {
@@ -124,7 +122,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
     let mut partner = args
         .partner
         .as_deref()
-        .map(|name| stereo::Partner::open(args, &config, camera, name))
+        .map(|name| Partner::open(args, &config, camera, name))
         .transpose()?;
     let dirs = OutputDirs::create(&args.out, &args.save, args.dump_tensors)?;
     let pixels = width as usize * height as usize;

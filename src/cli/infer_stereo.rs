@@ -10,7 +10,8 @@ use fisheye_depth::capture::{FrameMeta, FrameSource, Next};
 use fisheye_depth::config::Config;
 use fisheye_depth::stereo::{FilterSettings, ScaleFilter, ScaleSource, StereoScale, SweepSettings};
 
-use super::{source, InferArgs};
+use super::infer::InferArgs;
+use super::source;
 
 /// Partner frames further than this from the camera's frame in time are not used (ns).
 const MAX_PAIR_GAP_NS: u64 = 5_000_000;

@@ -15,6 +15,7 @@ mod devices;
 mod echo;
 mod eval;
 mod infer;
+mod infer_stereo;
 mod record;
 mod run;
 mod source;

@@ -44,14 +44,7 @@ onnx.save(model, sys.argv[2])
 "#;
 
 fn succeed(command: &mut Command) -> String {
-    let output = command.output().expect("starts");
-    assert!(
-        output.status.success(),
-        "{command:?}: {}\n{}",
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    String::from_utf8_lossy(&output.stdout).into_owned()
+    String::from_utf8_lossy(&crate::common::succeed(command).stdout).into_owned()
 }
 
 fn quantize(model: &Path, out: &Path, frames: &[PathBuf]) -> String {

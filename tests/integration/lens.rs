@@ -193,18 +193,7 @@ fn infer_resamples_another_lens_into_the_students_and_says_so() {
     let dir = tempfile::tempdir().expect("tempdir");
     let data = dir.path().join("tum");
     let config = repo_path("configs/tum-vi-512.toml");
-    let synth = binary()
-        .args(["synth", "--frames", "2", "--seed", "3", "--config"])
-        .arg(&config)
-        .arg("--out")
-        .arg(&data)
-        .output()
-        .expect("synth");
-    assert!(
-        synth.status.success(),
-        "{}",
-        String::from_utf8_lossy(&synth.stderr)
-    );
+    crate::common::synth(&config, &data, &["--frames", "2", "--seed", "3"]);
     let run = |model: &Path, extra: &[&str]| {
         let out = dir.path().join(format!("out-{}", extra.len()));
         let output = binary()

@@ -3,6 +3,8 @@
 //! each): the scale of a depth map off by a known factor is found, a wrong extrinsic is unsure
 //! rather than wrong, and cameras that do not overlap are refused.
 
+use std::path::Path;
+
 use fisheye_depth::camera::KannalaBrandt;
 use fisheye_depth::config::Config;
 use fisheye_depth::stereo::{FilterSettings, StereoError, StereoScale, SweepSettings};
@@ -171,48 +173,47 @@ fn a_wrong_extrinsic_is_unsure_and_no_overlap_is_refused() {
     assert!(error.to_string().contains("do not overlap"));
 }
 
+/// `infer --partner PARTNER` with the light student on tract, depth saved.
+fn infer_with_partner(
+    config: &Path,
+    data: &Path,
+    out: &Path,
+    partner: &str,
+) -> std::process::Output {
+    crate::common::binary()
+        .args([
+            "infer",
+            "--backend",
+            "tract",
+            "--save",
+            "depth",
+            "--partner",
+            partner,
+        ])
+        .arg("--config")
+        .arg(config)
+        .arg("--model")
+        .arg(repo_path("models/student-r18w50-320x192.onnx"))
+        .arg("--source")
+        .arg(data)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("infer")
+}
+
 #[test]
 fn infer_with_a_partner_writes_metric_depth_and_its_scales() {
     let dir = tempfile::tempdir().expect("tempdir");
     let data = dir.path().join("pair");
     let config = repo_path("configs/glasses.toml");
-    let synth = crate::common::binary()
-        .args([
-            "synth", "--stereo", "--frames", "3", "--seed", "3", "--config",
-        ])
-        .arg(&config)
-        .arg("--out")
-        .arg(&data)
-        .output()
-        .expect("synth");
-    assert!(
-        synth.status.success(),
-        "{}",
-        String::from_utf8_lossy(&synth.stderr)
+    crate::common::synth(
+        &config,
+        &data,
+        &["--stereo", "--frames", "3", "--seed", "3"],
     );
     let out = dir.path().join("out");
-    let infer = |partner: &str| {
-        crate::common::binary()
-            .args([
-                "infer",
-                "--backend",
-                "tract",
-                "--save",
-                "depth",
-                "--partner",
-                partner,
-            ])
-            .arg("--config")
-            .arg(&config)
-            .arg("--model")
-            .arg(repo_path("models/student-r18w50-320x192.onnx"))
-            .arg("--source")
-            .arg(&data)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .expect("infer")
-    };
+    let infer = |partner: &str| infer_with_partner(&config, &data, &out, partner);
     let run = infer("cam1");
     assert!(
         run.status.success(),
@@ -257,19 +258,10 @@ fn a_missing_partner_frame_keeps_the_last_scale_flagged_stale() {
     let dir = tempfile::tempdir().expect("tempdir");
     let data = dir.path().join("pair");
     let config = repo_path("configs/synthetic-stereo.toml");
-    let synth = crate::common::binary()
-        .args([
-            "synth", "--stereo", "--frames", "4", "--seed", "5", "--config",
-        ])
-        .arg(&config)
-        .arg("--out")
-        .arg(&data)
-        .output()
-        .expect("synth");
-    assert!(
-        synth.status.success(),
-        "{}",
-        String::from_utf8_lossy(&synth.stderr)
+    crate::common::synth(
+        &config,
+        &data,
+        &["--stereo", "--frames", "4", "--seed", "5"],
     );
     // The partner's third frame is lost: its line goes from cam1's data.csv.
     let csv_path = data.join("mav0/cam1/data.csv");
@@ -281,26 +273,7 @@ fn a_missing_partner_frame_keeps_the_last_scale_flagged_stale() {
     assert_eq!(kept.len(), csv.lines().count() - 1, "{csv}");
     std::fs::write(&csv_path, kept.join("\n") + "\n").expect("write");
     let out = dir.path().join("out");
-    let run = crate::common::binary()
-        .args([
-            "infer",
-            "--backend",
-            "tract",
-            "--save",
-            "depth",
-            "--partner",
-            "cam1",
-        ])
-        .arg("--config")
-        .arg(&config)
-        .arg("--model")
-        .arg(repo_path("models/student-r18w50-320x192.onnx"))
-        .arg("--source")
-        .arg(&data)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("infer");
+    let run = infer_with_partner(&config, &data, &out, "cam1");
     assert!(
         run.status.success(),
         "{}",

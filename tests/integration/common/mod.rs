@@ -68,6 +68,31 @@ pub fn binary() -> Command {
     command
 }
 
+/// Runs `command`, which must succeed (else its stdout and stderr are shown), and its output.
+pub fn succeed(command: &mut Command) -> std::process::Output {
+    let output = command.output().expect("starts");
+    assert!(
+        output.status.success(),
+        "{command:?}: {}\n{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    output
+}
+
+/// `synth --config CONFIG --out OUT` with `args` (frames, seed, `--stereo`, ...).
+pub fn synth(config: &std::path::Path, out: &std::path::Path, args: &[&str]) {
+    succeed(
+        binary()
+            .arg("synth")
+            .args(args)
+            .arg("--config")
+            .arg(config)
+            .arg("--out")
+            .arg(out),
+    );
+}
+
 /// The small student that fits the model contract and runs fast.
 pub fn tiny_model() -> PathBuf {
     repo_path("tests/fixtures/models/tiny-student.onnx")

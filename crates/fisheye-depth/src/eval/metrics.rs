@@ -81,8 +81,9 @@ pub fn median(values: &mut [f64]) -> Option<f64> {
     })
 }
 
-/// Whether predictions are median-scaled before they are scored.
+/// Whether predictions are median-scaled before they are scored (`eval --scaling`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Scaling {
     /// Monodepth2's per-image median scaling (for depth up to an unknown scale).
     #[default]

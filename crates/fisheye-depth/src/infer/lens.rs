@@ -20,7 +20,7 @@ use glam::DVec3;
 use crate::camera::{KannalaBrandt, KannalaBrandtParams, RayTable};
 
 use super::contract::ModelSignature;
-use super::{FrameFit, ModelError, ModelSettings};
+use super::{ModelError, ModelSettings};
 
 /// The metadata key of a student's training camera: the Kannala-Brandt intrinsics and image size
 /// of the frames it was trained on, as JSON (`{"model": "kannala-brandt", "fx": .., "fy": ..,
@@ -216,37 +216,6 @@ pub fn choose_lens(
         "lens resampling on: frames are resampled into the student's training camera and its depth back"
     );
     Ok((Some(training), LensChoice::Resampled))
-}
-
-/// The training camera as the network sees it: resized to the network's size or centre-cropped,
-/// as the frame of a matching camera would be.
-pub fn network_camera(
-    training: &KannalaBrandt,
-    network_width: u32,
-    network_height: u32,
-    fit: FrameFit,
-) -> Result<KannalaBrandt, ModelError> {
-    let camera_error = |error| ModelError::NetworkCamera {
-        network_width,
-        network_height,
-        error,
-    };
-    match fit {
-        FrameFit::Resize => training
-            .resized(network_width, network_height)
-            .map_err(camera_error),
-        FrameFit::Crop => {
-            let (left, top) = super::preprocess::crop_origin(
-                training.width(),
-                training.height(),
-                network_width,
-                network_height,
-            )?;
-            training
-                .cropped(left, top, network_width, network_height)
-                .map_err(camera_error)
-        }
-    }
 }
 
 #[cfg(test)]

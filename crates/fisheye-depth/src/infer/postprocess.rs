@@ -26,20 +26,28 @@ pub struct Postprocessor {
     sensor_height: u32,
     network_width: u32,
     network_height: u32,
-    /// For each sensor row/column: where it samples the network output (`None`: outside a crop).
-    rows: Vec<Option<Tap>>,
-    columns: Vec<Option<Tap>>,
-    /// 0 for a valid sensor pixel, NaN for an invalid one: added to the depth, it makes the
-    /// vertical pass branch-free.
-    invalid: Vec<f32>,
     bounds: DepthBounds,
-    /// Every network row interpolated to the sensor's columns (network height x sensor width),
-    /// once per frame: each output row then blends two of these, so the horizontal taps are
-    /// applied once per network row instead of twice per sensor pixel. Allocated once.
-    widened: Vec<f32>,
-    /// Lens resampling: where each sensor pixel samples the network output (`rows`, `columns`
-    /// and `widened` then go unused).
-    gather: Option<Vec<PointTap>>,
+    mapping: Mapping,
+}
+
+/// Where each sensor pixel samples the network output.
+#[derive(Clone, Debug)]
+enum Mapping {
+    /// The inverse of the input's resize or crop: a tap per sensor row and column.
+    Separable {
+        /// For each sensor row/column: where it samples the output (`None`: outside a crop).
+        rows: Vec<Option<Tap>>,
+        columns: Vec<Option<Tap>>,
+        /// 0 for a valid sensor pixel, NaN for an invalid one: added to the depth, it makes
+        /// the vertical pass branch-free.
+        invalid: Vec<f32>,
+        /// Every network row interpolated to the sensor's columns (network height x sensor
+        /// width), once per frame: each output row then blends two of these, so the horizontal
+        /// taps are applied once per network row instead of twice per sensor pixel.
+        widened: Vec<f32>,
+    },
+    /// Lens resampling: a bilinear tap per sensor pixel (`OUTSIDE` for invalid pixels too).
+    Gather(Vec<PointTap>),
 }
 
 impl Postprocessor {
@@ -88,12 +96,13 @@ impl Postprocessor {
             sensor_height: sh,
             network_width,
             network_height,
-            rows,
-            columns,
-            invalid: nan_if_invalid(sensor_rays.valid()),
             bounds,
-            widened: vec![0.0; network_height as usize * sw as usize],
-            gather: None,
+            mapping: Mapping::Separable {
+                rows,
+                columns,
+                invalid: nan_if_invalid(sensor_rays.valid()),
+                widened: vec![0.0; network_height as usize * sw as usize],
+            },
         })
     }
 
@@ -110,12 +119,8 @@ impl Postprocessor {
             sensor_height: sensor_rays.height(),
             network_width: network_camera.width(),
             network_height: network_camera.height(),
-            rows: Vec::new(),
-            columns: Vec::new(),
-            invalid: Vec::new(),
             bounds,
-            widened: Vec::new(),
-            gather: Some(lens::point_taps(sensor_rays, network_camera)),
+            mapping: Mapping::Gather(lens::point_taps(sensor_rays, network_camera)),
         }
     }
 
@@ -148,56 +153,81 @@ impl Postprocessor {
         let nw = self.network_width as usize;
         let sw = self.sensor_width as usize;
         let DepthBounds { scale, offset } = self.bounds;
-        if let Some(taps) = &self.gather {
-            let mut valid_pixels = 0;
-            // Invalid sensor pixels are `OUTSIDE` in the taps.
-            for (out, &tap) in depth.iter_mut().zip(taps) {
-                let d = if tap.index == OUTSIDE {
-                    f32::NAN
-                } else {
-                    // Extrapolated at the border (`lens::PointTap`): kept a sigmoid.
-                    let s = lens::sample(disparity, nw, tap).clamp(0.0, 1.0);
-                    1.0 / (scale * s + offset)
-                };
-                let keep = d.is_finite();
-                valid_pixels += usize::from(keep);
-                *out = if keep { d } else { f32::NAN };
-            }
-            stats.valid_pixels = valid_pixels;
-            return Ok(stats);
-        }
-        // Horizontal pass: each network row at the sensor's columns (NaN outside a crop).
-        for (network_row, widened) in disparity
-            .chunks_exact(nw)
-            .zip(self.widened.chunks_exact_mut(sw))
-        {
-            for (out, column) in widened.iter_mut().zip(&self.columns) {
-                *out = match column {
-                    Some(c) => {
-                        let (c0, c1, wx) = (c.first as usize, c.second as usize, c.second_weight);
-                        let (left, right) = (network_row[c0], network_row[c1]);
-                        left + wx * (right - left)
+        stats.valid_pixels = match &mut self.mapping {
+            Mapping::Gather(taps) => gather(taps, disparity, nw, scale, offset, depth),
+            Mapping::Separable {
+                rows,
+                columns,
+                invalid,
+                widened,
+            } => {
+                // Horizontal pass: each network row at the sensor's columns (NaN outside a crop).
+                for (network_row, widened) in
+                    disparity.chunks_exact(nw).zip(widened.chunks_exact_mut(sw))
+                {
+                    for (out, column) in widened.iter_mut().zip(columns.iter()) {
+                        *out = match column {
+                            Some(c) => {
+                                let (c0, c1) = (c.first as usize, c.second as usize);
+                                let (left, right) = (network_row[c0], network_row[c1]);
+                                left + c.second_weight * (right - left)
+                            }
+                            None => f32::NAN,
+                        };
                     }
-                    None => f32::NAN,
-                };
+                }
+                // Vertical pass and D = 1 / (a s + b); NaN stays NaN, invalid pixels are NaN.
+                let mut valid_pixels = 0;
+                for (v, row_tap) in rows.iter().enumerate() {
+                    let out_row = &mut depth[v * sw..][..sw];
+                    let Some(row_tap) = row_tap else {
+                        out_row.fill(f32::NAN);
+                        continue;
+                    };
+                    let top = &widened[row_tap.first as usize * sw..][..sw];
+                    let bottom = &widened[row_tap.second as usize * sw..][..sw];
+                    let invalid_row = &invalid[v * sw..][..sw];
+                    valid_pixels += vertical_row(
+                        out_row,
+                        top,
+                        bottom,
+                        invalid_row,
+                        row_tap.second_weight,
+                        scale,
+                        offset,
+                    );
+                }
+                valid_pixels
             }
-        }
-        // Vertical pass and D = 1 / (a s + b); NaN stays NaN, invalid pixels are NaN.
-        for (v, row_tap) in self.rows.iter().enumerate() {
-            let out_row = &mut depth[v * sw..][..sw];
-            let Some(row_tap) = row_tap else {
-                out_row.fill(f32::NAN);
-                continue;
-            };
-            let top = &self.widened[row_tap.first as usize * sw..][..sw];
-            let bottom = &self.widened[row_tap.second as usize * sw..][..sw];
-            let wy = row_tap.second_weight;
-            let invalid_row = &self.invalid[v * sw..][..sw];
-            stats.valid_pixels +=
-                vertical_row(out_row, top, bottom, invalid_row, wy, scale, offset);
-        }
+        };
         Ok(stats)
     }
+}
+
+/// The lens-resampled depth: each sensor pixel's bilinear tap into the disparity (`lens`).
+/// Returns the valid pixels written.
+fn gather(
+    taps: &[PointTap],
+    disparity: &[f32],
+    network_width: usize,
+    scale: f32,
+    offset: f32,
+    depth: &mut [f32],
+) -> usize {
+    let mut valid_pixels = 0;
+    for (out, &tap) in depth.iter_mut().zip(taps) {
+        let d = if tap.index == OUTSIDE {
+            f32::NAN
+        } else {
+            // Extrapolated at the border (`lens::PointTap`): kept a sigmoid.
+            let s = lens::sample(disparity, network_width, tap).clamp(0.0, 1.0);
+            1.0 / (scale * s + offset)
+        };
+        let keep = d.is_finite();
+        valid_pixels += usize::from(keep);
+        *out = if keep { d } else { f32::NAN };
+    }
+    valid_pixels
 }
 
 fn nan_if_invalid(valid: &[bool]) -> Vec<f32> {

@@ -17,15 +17,23 @@ pub struct Preprocessor {
     network_width: u32,
     network_height: u32,
     channels: InputChannels,
-    rows: Vec<Tap>,
-    columns: Vec<Tap>,
-    columns_identity: bool,
     network_camera: KannalaBrandt,
-    /// One blended source row, reused every frame.
-    row_scratch: Vec<f32>,
-    /// Lens resampling: where each network pixel samples the frame (`rows` and `columns` then
-    /// go unused).
-    gather: Option<Vec<PointTap>>,
+    mapping: Mapping,
+}
+
+/// Where the network's pixels come from in the frame.
+#[derive(Clone, Debug)]
+enum Mapping {
+    /// Resize or crop: a tap per network row and column.
+    Separable {
+        rows: Vec<Tap>,
+        columns: Vec<Tap>,
+        columns_identity: bool,
+        /// One blended source row, reused every frame.
+        row_scratch: Vec<f32>,
+    },
+    /// Lens resampling: where each network pixel samples the frame.
+    Gather(Vec<PointTap>),
 }
 
 const INV_255: f32 = 1.0 / 255.0;
@@ -39,18 +47,11 @@ impl Preprocessor {
         channels: InputChannels,
     ) -> Result<Self, ModelError> {
         let (sw, sh) = (sensor.width(), sensor.height());
-        let camera_error = |error| ModelError::NetworkCamera {
-            network_width,
-            network_height,
-            error,
-        };
-        let (rows, columns, network_camera) = match fit {
+        let network_camera = network_camera(sensor, network_width, network_height, fit)?;
+        let (rows, columns) = match fit {
             FrameFit::Resize => (
                 resize_taps(sh, network_height),
                 resize_taps(sw, network_width),
-                sensor
-                    .resized(network_width, network_height)
-                    .map_err(camera_error)?,
             ),
             FrameFit::Crop => {
                 let (left, top) = crop_origin(sw, sh, network_width, network_height)?;
@@ -63,28 +64,22 @@ impl Preprocessor {
                         })
                         .collect::<Vec<_>>()
                 };
-                (
-                    offset(top, network_height),
-                    offset(left, network_width),
-                    sensor
-                        .cropped(left, top, network_width, network_height)
-                        .map_err(camera_error)?,
-                )
+                (offset(top, network_height), offset(left, network_width))
             }
         };
-        let columns_identity = is_identity(&columns);
         Ok(Self {
             sensor_width: sw,
             sensor_height: sh,
             network_width,
             network_height,
             channels,
-            rows,
-            columns,
-            columns_identity,
             network_camera,
-            row_scratch: vec![0.0; sw as usize],
-            gather: None,
+            mapping: Mapping::Separable {
+                columns_identity: is_identity(&columns),
+                rows,
+                columns,
+                row_scratch: vec![0.0; sw as usize],
+            },
         })
     }
 
@@ -98,7 +93,7 @@ impl Preprocessor {
         fit: FrameFit,
         channels: InputChannels,
     ) -> Result<Self, ModelError> {
-        let network_camera = lens::network_camera(training, network_width, network_height, fit)?;
+        let network_camera = network_camera(training, network_width, network_height, fit)?;
         let taps = lens::point_taps(&crate::camera::RayTable::new(&network_camera), sensor);
         Ok(Self {
             sensor_width: sensor.width(),
@@ -106,12 +101,8 @@ impl Preprocessor {
             network_width,
             network_height,
             channels,
-            rows: Vec::new(),
-            columns: Vec::new(),
-            columns_identity: false,
             network_camera,
-            row_scratch: Vec::new(),
-            gather: Some(taps),
+            mapping: Mapping::Gather(taps),
         })
     }
 
@@ -147,33 +138,38 @@ impl Preprocessor {
         let nw = self.network_width as usize;
         let plane = nw * self.network_height as usize;
         let (first_plane, other_planes) = input.split_at_mut(plane);
-        if let Some(taps) = &self.gather {
-            for (out, &tap) in first_plane.iter_mut().zip(taps) {
-                *out = if tap.index == OUTSIDE {
-                    0.0
-                } else {
-                    lens::sample_u8(frame, sw, tap) * INV_255
-                };
+        match &mut self.mapping {
+            Mapping::Gather(taps) => {
+                for (out, &tap) in first_plane.iter_mut().zip(taps.iter()) {
+                    *out = if tap.index == OUTSIDE {
+                        0.0
+                    } else {
+                        lens::sample_u8(frame, sw, tap) * INV_255
+                    };
+                }
             }
-            for channel in other_planes.chunks_exact_mut(plane) {
-                channel.copy_from_slice(first_plane);
-            }
-            return Ok(());
-        }
-        for (out_row, tap) in first_plane.chunks_exact_mut(nw).zip(&self.rows) {
-            let a = &frame[tap.first as usize * sw..][..sw];
-            let b = &frame[tap.second as usize * sw..][..sw];
-            let w = tap.second_weight;
-            for ((s, &pa), &pb) in self.row_scratch.iter_mut().zip(a).zip(b) {
-                *s = (f32::from(pa) + w * (f32::from(pb) - f32::from(pa))) * INV_255;
-            }
-            if self.columns_identity {
-                out_row.copy_from_slice(&self.row_scratch[..nw]);
-            } else {
-                for (o, c) in out_row.iter_mut().zip(&self.columns) {
-                    let pa = self.row_scratch[c.first as usize];
-                    let pb = self.row_scratch[c.second as usize];
-                    *o = pa + c.second_weight * (pb - pa);
+            Mapping::Separable {
+                rows,
+                columns,
+                columns_identity,
+                row_scratch,
+            } => {
+                for (out_row, tap) in first_plane.chunks_exact_mut(nw).zip(rows.iter()) {
+                    let a = &frame[tap.first as usize * sw..][..sw];
+                    let b = &frame[tap.second as usize * sw..][..sw];
+                    let w = tap.second_weight;
+                    for ((s, &pa), &pb) in row_scratch.iter_mut().zip(a).zip(b) {
+                        *s = (f32::from(pa) + w * (f32::from(pb) - f32::from(pa))) * INV_255;
+                    }
+                    if *columns_identity {
+                        out_row.copy_from_slice(&row_scratch[..nw]);
+                    } else {
+                        for (o, c) in out_row.iter_mut().zip(columns.iter()) {
+                            let pa = row_scratch[c.first as usize];
+                            let pb = row_scratch[c.second as usize];
+                            *o = pa + c.second_weight * (pb - pa);
+                        }
+                    }
                 }
             }
         }
@@ -182,6 +178,36 @@ impl Preprocessor {
             channel.copy_from_slice(first_plane);
         }
         Ok(())
+    }
+}
+
+/// `camera` as the network sees it: resized to the network's size or centre-cropped (`fit`).
+pub(crate) fn network_camera(
+    camera: &KannalaBrandt,
+    network_width: u32,
+    network_height: u32,
+    fit: FrameFit,
+) -> Result<KannalaBrandt, ModelError> {
+    let camera_error = |error| ModelError::NetworkCamera {
+        network_width,
+        network_height,
+        error,
+    };
+    match fit {
+        FrameFit::Resize => camera
+            .resized(network_width, network_height)
+            .map_err(camera_error),
+        FrameFit::Crop => {
+            let (left, top) = crop_origin(
+                camera.width(),
+                camera.height(),
+                network_width,
+                network_height,
+            )?;
+            camera
+                .cropped(left, top, network_width, network_height)
+                .map_err(camera_error)
+        }
     }
 }
 

@@ -100,12 +100,12 @@ impl ScaleFilter {
                     Some(m)
                 }
                 Some((mean, variance)) => {
-                    let gate = s.gate_sigmas * (variance + r).sqrt();
-                    if (z - mean).abs() > gate && self.rejections < s.max_rejections {
+                    let outlier = (z - mean).abs() > s.gate_sigmas * (variance + r).sqrt();
+                    if outlier && self.rejections < s.max_rejections {
                         self.rejections += 1;
                         return None;
                     }
-                    let (mean, variance) = if (z - mean).abs() > gate {
+                    let (mean, variance) = if outlier {
                         (z, r) // too many outliers in a row: the state was wrong
                     } else {
                         let gain = variance / (variance + r);

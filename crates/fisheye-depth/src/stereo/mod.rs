@@ -177,8 +177,9 @@ impl StereoScale {
     }
 
     /// The scale that makes `depth` (the student's z-depth of `frame`, the camera's image, both
-    /// row-major at its size) agree with `partner_frame`. `None` when too few textured points
-    /// with a depth exist, or when no candidate stands out.
+    /// row-major at its size) agree with `partner_frame`. `None` when a buffer is not of its
+    /// camera's size (the caller checks sizes once, at open) or too few textured points with a
+    /// depth exist; an unsure measurement comes back with a low confidence.
     pub fn measure(
         &mut self,
         depth: &[f32],
