@@ -183,6 +183,7 @@ fn depth_and_cloud_path(test: &str, source: Box<dyn FrameSource>, lock_stepped: 
         max_frames: None,
         gate: worker_gate,
         progress: Progress::default(),
+        stereo: None,
     };
     let mut frames = worker.subscribe().expect("frame subscriber");
     let client = Client::new(&prefix).expect("client");

@@ -124,3 +124,32 @@ pub fn depth_kind_parser() -> impl clap::builder::TypedValueParser<Value = Depth
     clap::builder::PossibleValuesParser::new(DepthKind::ALL.map(DepthKind::name))
         .map(|name| DepthKind::from_name(&name).unwrap_or_default())
 }
+
+/// The stereo stage of camera `index` when the config gives it a partner (`stereo-partner`):
+/// the partner's frames subscribed on `node`, the pair checked.
+pub fn stereo_stage(
+    node: &fisheye_depth::publish::StreamNode,
+    config: &fisheye_depth::config::Config,
+    index: usize,
+) -> anyhow::Result<Option<fisheye_depth::pipeline::StereoStage>> {
+    let Some(partner) = config.stereo_partners.get(index).copied().flatten() else {
+        return Ok(None);
+    };
+    let (camera, partner) = (&config.cameras[index], &config.cameras[partner]);
+    let subscriber = node.frame_subscriber(&partner.name).with_context(|| {
+        format!(
+            "camera `{}`: cannot subscribe to `{}`'s frames",
+            camera.name, partner.name
+        )
+    })?;
+    let stage =
+        fisheye_depth::pipeline::StereoStage::new(camera, partner, subscriber, &config.stereo)
+            .with_context(|| {
+                format!(
+                    "camera `{}`: no stereo scale from `{}`",
+                    camera.name, partner.name
+                )
+            })?;
+    tracing::info!(camera = %camera.name, partner = %partner.name, "metric depth: the scale comes from the stereo partner");
+    Ok(Some(stage))
+}

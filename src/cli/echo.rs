@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 
 use clap::{Args, ValueEnum};
 use fisheye_depth::pipeline::monotonic_ns;
+use fisheye_depth_wire::{ScaleInfo, ScaleSource};
 
 use super::common::skip_invalid;
 use fisheye_depth_client::{
@@ -157,18 +158,52 @@ fn depth_line(
             "min": finite_or_null(min), "median": finite_or_null(median),
             "model": h.model_id(), "inference_ns": h.inference_ns, "lost": lost,
             "non_finite_outputs": h.non_finite_outputs,
+            "scale_units_per_m": h.scale_units_per_m, "scale": scale_json(&h.scale),
         })
         .to_string();
     }
     format!(
-                "depth seq {} frame {} age {age:.2} ms {}x{} min {min:.3} median {median:.3} model {} drops {lost} non-finite {}",
-                h.sequence,
-                h.frame_sequence,
-                h.width,
-                h.height,
-                h.model_id(),
-                h.non_finite_outputs
+        "depth seq {} frame {} age {age:.2} ms {}x{} min {min:.3} median {median:.3} {} model {} drops {lost} non-finite {}",
+        h.sequence,
+        h.frame_sequence,
+        h.width,
+        h.height,
+        scale_text(&h.scale),
+        h.model_id(),
+        h.non_finite_outputs
+    )
+}
+
+/// The scale as a JSON object.
+fn scale_json(scale: &ScaleInfo) -> serde_json::Value {
+    serde_json::json!({
+        "source": scale.source().map_or("unknown", ScaleSource::name),
+        "stale": scale.is_stale(), "factor": scale.factor, "confidence": scale.confidence,
+        "log_sigma": scale.log_sigma, "points": scale.points, "age_ms": scale.age_ns as f64 / 1e6,
+    })
+}
+
+/// `metric (stereo x2.513 conf 0.31 from 412 points)`, `relative` without a scale; `stale
+/// 120 ms` when the factor is carried over.
+fn scale_text(scale: &ScaleInfo) -> String {
+    match scale.source() {
+        Some(ScaleSource::None) => "relative".to_owned(),
+        Some(source) => {
+            let stale = if scale.is_stale() {
+                format!(" stale {:.0} ms", scale.age_ns as f64 / 1e6)
+            } else {
+                String::new()
+            };
+            format!(
+                "metric ({} x{:.3} conf {:.2} from {} points{stale})",
+                source.name(),
+                scale.factor,
+                scale.confidence,
+                scale.points
             )
+        }
+        None => format!("scale source {}", scale.source),
+    }
 }
 
 /// The text line, or the JSON object, of one cloud message.
@@ -190,12 +225,17 @@ fn cloud_line(
             "stream": "cloud", "sequence": h.sequence, "frame_sequence": h.frame_sequence,
             "age_ms": age, "columns": h.columns, "rows": h.rows, "stride": h.stride,
             "valid": valid, "lost": lost,
+            "scale_units_per_m": h.scale_units_per_m, "scale": scale_json(&h.scale),
         })
         .to_string();
     }
     format!(
-        "cloud seq {} frame {} age {age:.2} ms {}x{} points, {valid} valid, drops {lost}",
-        h.sequence, h.frame_sequence, h.columns, h.rows
+        "cloud seq {} frame {} age {age:.2} ms {}x{} points, {valid} valid, {}, drops {lost}",
+        h.sequence,
+        h.frame_sequence,
+        h.columns,
+        h.rows,
+        scale_text(&h.scale)
     )
 }
 

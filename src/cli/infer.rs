@@ -53,11 +53,15 @@ pub struct InferArgs {
     /// Seed of the synthetic source.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// The stereo partner (a camera of the config, e.g. `cam1`): its frames, from the same
-    /// recording, give each depth map its metric scale (docs/stereo.md); the depth is written
-    /// in metres and the scales to OUT/scale.csv.
+    /// The stereo partner (a camera of the config, e.g. `cam1`; default: the camera's
+    /// `stereo-partner`): its frames, from the same recording, give each depth map its metric
+    /// scale (docs/stereo.md); the depth is written in metres and the scales to OUT/scale.csv.
     #[arg(long)]
     pub partner: Option<String>,
+    /// MCAP recordings: the partner's image topic (default: `--topic` with the camera's name
+    /// replaced by the partner's, e.g. /cam0/image -> /cam1/image).
+    #[arg(long)]
+    pub partner_topic: Option<String>,
     #[command(flatten)]
     pub replay: source::ReplayFlags,
 }
@@ -107,7 +111,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
         &args.replay,
         config.source_retry,
         args.frames,
-        args.seed,
+        source::SyntheticView::seed(args.seed),
     )?;
     let (width, height) = (camera.model.width(), camera.model.height());
     if (source.width(), source.height()) != (width, height) {
@@ -119,9 +123,16 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
             camera.name
         );
     }
+    let configured_partner = config
+        .stereo_partners
+        .get(index)
+        .copied()
+        .flatten()
+        .map(|p| config.cameras[p].name.as_str());
     let mut partner = args
         .partner
         .as_deref()
+        .or(configured_partner)
         .map(|name| Partner::open(args, &config, camera, name))
         .transpose()?;
     let dirs = OutputDirs::create(&args.out, &args.save, args.dump_tensors)?;

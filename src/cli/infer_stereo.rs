@@ -8,13 +8,10 @@ use anyhow::{bail, Context};
 use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::capture::{FrameMeta, FrameSource, Next};
 use fisheye_depth::config::Config;
-use fisheye_depth::stereo::{FilterSettings, ScaleFilter, ScaleSource, StereoScale, SweepSettings};
+use fisheye_depth::stereo::{ScaleFilter, ScaleSource, StereoScale};
 
 use super::infer::InferArgs;
 use super::source;
-
-/// Partner frames further than this from the camera's frame in time are not used (ns).
-const MAX_PAIR_GAP_NS: u64 = 5_000_000;
 
 pub struct Partner {
     name: String,
@@ -24,6 +21,8 @@ pub struct Partner {
     ended: bool,
     sweep: StereoScale,
     filter: ScaleFilter,
+    /// Partner frames further than this from the camera's frame in time are not used.
+    max_gap_ns: u64,
     csv: String,
     unscaled: u64,
 }
@@ -47,27 +46,20 @@ impl Partner {
                 camera.name
             );
         }
-        let (Some(body_from_camera), Some(body_from_partner)) =
-            (camera.body_from_camera, partner.body_from_camera)
-        else {
-            bail!(
-                "--partner {name}: both `{}` and `{name}` need `body-from-camera` in the config \
-                 (the extrinsic between them)",
-                camera.name
-            );
-        };
-        let sweep = StereoScale::new(
-            &camera.model,
-            &partner.model,
-            body_from_partner.inverse() * body_from_camera,
-            SweepSettings::default(),
-        )
-        .with_context(|| format!("--partner {name}: no stereo scale from `{}`", camera.name))?;
+        let sweep = StereoScale::for_pair(camera, partner, config.stereo.sweep)
+            .with_context(|| format!("--partner {name}: no stereo scale from `{}`", camera.name))?;
         let Some(spec) = args.source.as_deref() else {
             bail!("--partner {name}: needs --source, a recording that holds both cameras");
         };
         let mut replay = args.replay.clone();
         replay.asl_camera = Some(index);
+        replay.topic = args.partner_topic.clone().or_else(|| {
+            args.replay
+                .topic
+                .as_ref()
+                .filter(|topic| topic.contains(camera.name.as_str()))
+                .map(|topic| topic.replacen(camera.name.as_str(), name, 1))
+        });
         let (_, source) = source::open_for_camera(
             Some(spec),
             None,
@@ -75,7 +67,7 @@ impl Partner {
             &replay,
             config.source_retry,
             None,
-            args.seed,
+            source::SyntheticView::seed(args.seed),
         )
         .with_context(|| format!("--partner {name}: cannot open its frames in `{spec}`"))?;
         if (source.width(), source.height()) != (partner.model.width(), partner.model.height()) {
@@ -95,7 +87,8 @@ impl Partner {
             meta: None,
             ended: false,
             sweep,
-            filter: ScaleFilter::new(FilterSettings::default()),
+            filter: ScaleFilter::new(config.stereo.filter),
+            max_gap_ns: config.stereo.max_pair_gap_ns,
             csv: "timestamp_ns,source,scale,log_sigma,confidence,points,stale_frames\n".to_owned(),
             unscaled: 0,
         })
@@ -113,7 +106,7 @@ impl Partner {
         }
         Ok(self
             .meta
-            .is_some_and(|m| m.timestamp_ns.abs_diff(timestamp_ns) <= MAX_PAIR_GAP_NS))
+            .is_some_and(|m| m.timestamp_ns.abs_diff(timestamp_ns) <= self.max_gap_ns))
     }
 
     /// Multiplies `depth` by the frame's filtered scale (once one is known) and logs it.

@@ -13,7 +13,7 @@ use clap::Args;
 use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::memory::MemoryLoop;
-use fisheye_depth::capture::pacing::{Paced, Pacing, PacingSpeed};
+use fisheye_depth::capture::pacing::{Paced, Pacing, PacingSpeed, SharedAnchor};
 use fisheye_depth::capture::retry::RetrySettings;
 use fisheye_depth::config::{CameraSource, Config};
 use fisheye_depth::infer::DepthEstimator;
@@ -23,8 +23,8 @@ use fisheye_depth::pipeline::{
 };
 use fisheye_depth::publish::{CameraStreamSpec, StreamNode};
 
-use super::common::{load_config, warn_about_model, BackendFlag, PrecisionFlag};
-use super::source;
+use super::common::{load_config, stereo_stage, warn_about_model, BackendFlag, PrecisionFlag};
+use super::source::{self, SyntheticView};
 use super::systemd::{Notifier, Watchdog};
 
 /// What every process of the daemon shares.
@@ -204,6 +204,12 @@ fn serve(
     // camera would start late.
     let mut pending: Vec<(String, Box<dyn FnOnce() + Send>)> = Vec::new();
     let mut watched = Vec::new();
+    // The cameras of a stereo pair play their (replayed or synthetic) frames in step.
+    let anchors: Vec<SharedAnchor> = config
+        .cameras
+        .iter()
+        .map(|_| SharedAnchor::default())
+        .collect();
     for (index, camera) in config.cameras.iter().enumerate() {
         let spec = CameraStreamSpec {
             camera: camera.name.clone(),
@@ -234,7 +240,10 @@ fn serve(
                 configured,
                 config.source_retry,
                 source_args,
-                index,
+                SyntheticView::of(&config, index, source_args.seed),
+                config
+                    .stereo_group(index)
+                    .map(|group| anchors[group].clone()),
                 capture_gate,
                 capture_progress.clone(),
             )?;
@@ -258,7 +267,7 @@ fn serve(
             let worker = inference_worker(
                 &node,
                 &spec,
-                camera,
+                index,
                 &config,
                 max_frames,
                 worker_gate,
@@ -276,6 +285,9 @@ fn serve(
                         skipped = report.skipped,
                         errors = report.errors,
                         non_finite_outputs = report.non_finite_outputs,
+                        stereo_paired = report.stereo.paired,
+                        stereo_unpaired = report.stereo.unpaired,
+                        stereo_accepted = report.stereo.accepted,
                         "inference stopped"
                     );
                 }),
@@ -361,12 +373,12 @@ fn capture_loop(
     configured: Option<&CameraSource>,
     source_retry: RetrySettings,
     args: &SourceArgs,
-    index: usize,
+    view: SyntheticView,
+    anchor: Option<SharedAnchor>,
     gate: Option<CaptureGate>,
     progress: Progress,
 ) -> anyhow::Result<CaptureLoop> {
     // The source first: a missing camera fails before shared memory is set up.
-    let seed = args.seed + index as u64;
     let (name, mut source) = source::open_for_camera(
         args.source.as_deref(),
         configured,
@@ -374,7 +386,7 @@ fn capture_loop(
         &args.replay,
         source_retry,
         None,
-        seed,
+        view,
     )?;
     if name.starts_with("synthetic") {
         source = Box::new(MemoryLoop::new(source, SYNTHETIC_LOOP_FRAMES));
@@ -388,19 +400,23 @@ fn capture_loop(
     let publishers = node
         .capture_publishers(spec)
         .with_context(|| format!("camera `{}`", camera.name))?;
+    let mut paced = Paced::new(
+        source,
+        Pacing::new(
+            if args.max_rate {
+                PacingSpeed::Max
+            } else {
+                PacingSpeed::Realtime
+            },
+            args.repeat,
+        ),
+    );
+    if let Some(anchor) = anchor {
+        paced = paced.with_shared_anchor(anchor);
+    }
     Ok(CaptureLoop {
         camera: camera.name.clone(),
-        source: Paced::new(
-            source,
-            Pacing::new(
-                if args.max_rate {
-                    PacingSpeed::Max
-                } else {
-                    PacingSpeed::Realtime
-                },
-                args.repeat,
-            ),
-        ),
+        source: paced,
         frames: publishers.frame,
         calibration: publishers.calibration,
         calibration_message: calibration_message(camera),
@@ -414,15 +430,17 @@ fn capture_loop(
 fn inference_worker(
     node: &Arc<StreamNode>,
     spec: &CameraStreamSpec,
-    camera: &RigCamera,
+    index: usize,
     config: &Config,
     max_frames: Option<u64>,
     gate: Option<WorkerGate>,
     progress: Progress,
 ) -> anyhow::Result<InferenceWorker> {
+    let camera = &config.cameras[index];
     let publishers = node
         .depth_publishers(spec)
         .with_context(|| format!("camera `{}`", camera.name))?;
+    let stereo = stereo_stage(node, config, index)?;
     let rays = RayTable::new(&camera.model);
     let estimator = DepthEstimator::new(&camera.model, &rays, &config.model)
         .with_context(|| format!("camera `{}`: cannot load the depth model", camera.name))?;
@@ -437,6 +455,7 @@ fn inference_worker(
         max_frames,
         gate,
         progress,
+        stereo,
     })
 }
 

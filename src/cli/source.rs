@@ -13,6 +13,35 @@ use fisheye_depth::capture::v4l2::{is_device_path, DeviceSelector, V4l2Settings,
 use fisheye_depth::capture::FrameSource;
 use fisheye_depth::config::{parse_camera_folder, CameraSource};
 use fisheye_depth::synth::{Condition, SynthSettings};
+use glam::DAffine3;
+
+/// What the synthetic camera renders: its scene (the seed) and where the camera sits on the
+/// head (`None`: at the head's origin; the cameras of a stereo pair each at their pose, one scene).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SyntheticView {
+    pub seed: u64,
+    pub pose: Option<DAffine3>,
+}
+
+impl SyntheticView {
+    /// The view of camera `index` of `config` under the command line's `seed`.
+    pub fn of(config: &fisheye_depth::config::Config, index: usize, seed: u64) -> Self {
+        match config.stereo_group(index) {
+            Some(group) => Self {
+                seed: seed + group as u64,
+                pose: config.cameras[index].body_from_camera,
+            },
+            None => Self {
+                seed: seed + index as u64,
+                pose: None,
+            },
+        }
+    }
+
+    pub fn seed(seed: u64) -> Self {
+        Self { seed, pose: None }
+    }
+}
 
 /// How a recording is read: the options of [`ReplayOptions`] a command line can set.
 #[derive(Clone, Debug, Default, Args)]
@@ -64,13 +93,13 @@ pub fn open_for_camera(
     replay: &ReplayFlags,
     retry: RetrySettings,
     frames: Option<u64>,
-    seed: u64,
+    view: SyntheticView,
 ) -> anyhow::Result<(String, Box<dyn FrameSource>)> {
     let device = configured.and_then(CameraSource::device);
     let in_camera = || format!("camera `{}`", camera.name);
     match (spec, configured) {
         (Some(spec), _) => {
-            let source = open(spec, &camera.model, replay, device, retry, frames, seed)?;
+            let source = open(spec, &camera.model, replay, device, retry, frames, view)?;
             Ok((spec.to_owned(), source))
         }
         (None, Some(CameraSource::Device(settings))) => Ok((
@@ -95,7 +124,7 @@ pub fn open_for_camera(
                 None,
                 retry,
                 frames,
-                seed,
+                view,
             )?;
             Ok(("synthetic".to_owned(), source))
         }
@@ -115,7 +144,7 @@ pub fn open(
     configured: Option<&V4l2Settings>,
     retry: RetrySettings,
     frames: Option<u64>,
-    seed: u64,
+    view: SyntheticView,
 ) -> anyhow::Result<Box<dyn FrameSource>> {
     if is_device_path(spec) {
         let device = DeviceSelector::Path(PathBuf::from(spec));
@@ -142,13 +171,16 @@ pub fn open(
             None => anyhow::bail!("source `{spec}`: expected `synthetic` or `synthetic:<condition>`"),
         };
         let settings = SynthSettings {
-            seed,
-            room: seed,
+            seed: view.seed,
+            room: view.seed,
             condition,
             supersample: false,
             ..SynthSettings::default()
         };
-        return Ok(Box::new(SyntheticSource::new(camera, settings, frames)));
+        let pose = view.pose.unwrap_or(DAffine3::IDENTITY);
+        return Ok(Box::new(SyntheticSource::at_pose(
+            camera, pose, settings, frames,
+        )));
     }
     let options = replay.options((camera.width(), camera.height()));
     let source = open_replay(Path::new(spec), &options)

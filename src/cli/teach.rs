@@ -170,7 +170,7 @@ pub fn run(args: &TeachArgs) -> anyhow::Result<ExitCode> {
             configured,
             config.source_retry,
             limit,
-            args.seed,
+            source::SyntheticView::seed(args.seed),
         )?;
         (camera, opened, None, None)
     };

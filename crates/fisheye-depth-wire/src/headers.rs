@@ -6,7 +6,7 @@
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
-use crate::{DepthKind, WIRE_VERSION};
+use crate::{DepthKind, ScaleSource, WIRE_VERSION};
 
 /// Length of the NUL-padded model identifier in depth and cloud headers.
 pub const MODEL_ID_LEN: usize = 32;
@@ -70,7 +70,7 @@ impl PointFormat {
 /// User header of a camera frame; the payload is `[u8]` of `stride_bytes * height` bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("fisheye_depth_FrameHeader_v3")]
+#[type_name("fisheye_depth_FrameHeader_v4")]
 pub struct FrameHeader {
     pub wire_version: u32,
     /// [`PixelFormat`] as `u32`.
@@ -120,10 +120,62 @@ impl FrameHeader {
     }
 }
 
+/// Where the metric scale of a depth map or cloud comes from and how sure it is. The same 32 bytes
+/// end [`DepthHeader`] and [`CloudHeader`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("fisheye_depth_ScaleInfo_v4")]
+pub struct ScaleInfo {
+    /// [`ScaleSource`] as `u32`.
+    pub source: u32,
+    /// [`ScaleInfo::STALE`] and nothing else yet; unknown bits are ignored.
+    pub flags: u32,
+    /// Metric depth = `factor` x the student's depth. Already applied to the payload when
+    /// `source` is not none (then the header's `scale_units_per_m` is 1); 1 when none.
+    pub factor: f32,
+    /// 0..1: how clearly the measurement behind `factor` stood out from its rivals.
+    pub confidence: f32,
+    /// Standard deviation of ln(`factor`): about the relative error of the metric depth.
+    pub log_sigma: f32,
+    /// Sample points behind the measurement.
+    pub points: u32,
+    /// Capture time of this frame less that of the frame whose measurement was last accepted
+    /// (0: this frame's own).
+    pub age_ns: u64,
+}
+
+impl ScaleInfo {
+    /// Flag: this frame gave no accepted measurement (its partner frame was missing, late or
+    /// unsure); `factor` is the last good scale, carried over.
+    pub const STALE: u32 = 1;
+
+    pub fn source(&self) -> Option<ScaleSource> {
+        ScaleSource::from_wire(self.source)
+    }
+
+    pub fn is_stale(&self) -> bool {
+        self.flags & Self::STALE != 0
+    }
+}
+
+impl Default for ScaleInfo {
+    fn default() -> Self {
+        Self {
+            source: ScaleSource::None as u32,
+            flags: 0,
+            factor: 1.0,
+            confidence: 0.0,
+            log_sigma: 0.0,
+            points: 0,
+            age_ns: 0,
+        }
+    }
+}
+
 /// User header of a depth map; the payload is `[f32]` of `width * height` values, row-major.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("fisheye_depth_DepthHeader_v3")]
+#[type_name("fisheye_depth_DepthHeader_v4")]
 pub struct DepthHeader {
     pub wire_version: u32,
     /// [`DepthKind`] as `u32`.
@@ -142,7 +194,8 @@ pub struct DepthHeader {
     pub gain: f32,
     pub width: u32,
     pub height: u32,
-    /// Depth units per metre (1.0: metres); 0 when the scale is unknown (relative depth).
+    /// Depth units per metre (1.0: metres, the scale known: see `scale`); 0 when the scale is
+    /// unknown (relative depth).
     pub scale_units_per_m: f32,
     /// Network outputs of this map that were NaN or infinite (their pixels are NaN); saturates
     /// at `u32::MAX`. Version 2 had a reserved 0 here.
@@ -152,6 +205,8 @@ pub struct DepthHeader {
     pub capture_to_inference_start_ns: u64,
     pub inference_ns: u64,
     pub postprocess_ns: u64,
+    /// The metric scale (version 4).
+    pub scale: ScaleInfo,
 }
 
 impl Default for DepthHeader {
@@ -174,6 +229,7 @@ impl Default for DepthHeader {
             capture_to_inference_start_ns: 0,
             inference_ns: 0,
             postprocess_ns: 0,
+            scale: ScaleInfo::default(),
         }
     }
 }
@@ -197,7 +253,7 @@ impl DepthHeader {
 /// point, row-major), one point per `stride`-th pixel in both directions.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("fisheye_depth_CloudHeader_v3")]
+#[type_name("fisheye_depth_CloudHeader_v4")]
 pub struct CloudHeader {
     pub wire_version: u32,
     pub depth_kind: u32,
@@ -226,6 +282,8 @@ pub struct CloudHeader {
     pub capture_to_inference_start_ns: u64,
     pub inference_ns: u64,
     pub postprocess_ns: u64,
+    /// The metric scale (version 4).
+    pub scale: ScaleInfo,
 }
 
 impl Default for CloudHeader {
@@ -252,6 +310,7 @@ impl Default for CloudHeader {
             capture_to_inference_start_ns: 0,
             inference_ns: 0,
             postprocess_ns: 0,
+            scale: ScaleInfo::default(),
         }
     }
 }
@@ -278,7 +337,7 @@ impl CloudHeader {
 /// so that a late subscriber gets it at once.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("fisheye_depth_Calibration_v3")]
+#[type_name("fisheye_depth_Calibration_v4")]
 pub struct Calibration {
     pub wire_version: u32,
     pub width: u32,
@@ -386,15 +445,17 @@ mod layout_tests {
                 <DepthHeader as ZeroCopySend>::type_name(),
                 <CloudHeader as ZeroCopySend>::type_name(),
                 <Calibration as ZeroCopySend>::type_name(),
+                <ScaleInfo as ZeroCopySend>::type_name(),
             ]
         };
         assert_eq!(
             names,
             [
-                "fisheye_depth_FrameHeader_v3",
-                "fisheye_depth_DepthHeader_v3",
-                "fisheye_depth_CloudHeader_v3",
-                "fisheye_depth_Calibration_v3",
+                "fisheye_depth_FrameHeader_v4",
+                "fisheye_depth_DepthHeader_v4",
+                "fisheye_depth_CloudHeader_v4",
+                "fisheye_depth_Calibration_v4",
+                "fisheye_depth_ScaleInfo_v4",
             ]
         );
     }
@@ -421,7 +482,7 @@ mod layout_tests {
         ];
         assert_eq!(offsets, [0, 4, 8, 16, 24, 32, 40, 44, 48, 52, 56, 60]);
         let header = FrameHeader {
-            wire_version: 3,
+            wire_version: 4,
             pixel_format: 0,
             sequence: 0x0102_0304_0506_0708,
             capture_timestamp_monotonic_ns: 1_000_000_007,
@@ -436,7 +497,7 @@ mod layout_tests {
         };
         assert_eq!(
             hex(&bytes_of(&header)),
-            "0300000000000000\
+            "0400000000000000\
              0807060504030201\
              07ca9a3b00000000\
              00002a36fe9c9717\
@@ -451,7 +512,7 @@ mod layout_tests {
     fn depth_header_layout() {
         assert_eq!(
             (size_of::<DepthHeader>(), align_of::<DepthHeader>()),
-            (128, 8)
+            (160, 8)
         );
         let offsets = [
             offset_of!(DepthHeader, wire_version),
@@ -471,10 +532,11 @@ mod layout_tests {
             offset_of!(DepthHeader, capture_to_inference_start_ns),
             offset_of!(DepthHeader, inference_ns),
             offset_of!(DepthHeader, postprocess_ns),
+            offset_of!(DepthHeader, scale),
         ];
         assert_eq!(
             offsets,
-            [0, 4, 8, 16, 24, 32, 40, 48, 52, 56, 60, 64, 68, 72, 104, 112, 120]
+            [0, 4, 8, 16, 24, 32, 40, 48, 52, 56, 60, 64, 68, 72, 104, 112, 120, 128]
         );
         let mut header = DepthHeader {
             depth_kind: DepthKind::Range as u32,
@@ -492,13 +554,22 @@ mod layout_tests {
             capture_to_inference_start_ns: 4,
             inference_ns: 5,
             postprocess_ns: 6,
+            scale: ScaleInfo {
+                source: ScaleSource::Stereo as u32,
+                flags: ScaleInfo::STALE,
+                factor: 2.0,
+                confidence: 0.5,
+                log_sigma: 0.25,
+                points: 300,
+                age_ns: 33_333_333,
+            },
             ..DepthHeader::default()
         };
         header.set_model_id("r18");
         assert_eq!(header.model_id(), "r18");
         assert_eq!(
             hex(&bytes_of(&header)),
-            "0300000001000000\
+            "0400000001000000\
              0700000000000000\
              0800000000000000\
              0100000000000000\
@@ -510,15 +581,21 @@ mod layout_tests {
              7231380000000000000000000000000000000000000000000000000000000000\
              0400000000000000\
              0500000000000000\
-             0600000000000000"
+             0600000000000000\
+             0100000001000000\
+             000000400000003f\
+             0000803e2c010000\
+             55a0fc0100000000"
         );
+        assert_eq!(header.scale.source(), Some(ScaleSource::Stereo));
+        assert!(header.scale.is_stale());
     }
 
     #[test]
     fn cloud_header_layout() {
         assert_eq!(
             (size_of::<CloudHeader>(), align_of::<CloudHeader>()),
-            (144, 8)
+            (176, 8)
         );
         let offsets = [
             offset_of!(CloudHeader, wire_version),
@@ -542,10 +619,14 @@ mod layout_tests {
             offset_of!(CloudHeader, capture_to_inference_start_ns),
             offset_of!(CloudHeader, inference_ns),
             offset_of!(CloudHeader, postprocess_ns),
+            offset_of!(CloudHeader, scale),
         ];
         assert_eq!(
             offsets,
-            [0, 4, 8, 16, 24, 32, 40, 48, 52, 56, 60, 64, 68, 72, 76, 80, 84, 88, 120, 128, 136]
+            [
+                0, 4, 8, 16, 24, 32, 40, 48, 52, 56, 60, 64, 68, 72, 76, 80, 84, 88, 120, 128, 136,
+                144
+            ]
         );
         let header = CloudHeader {
             sequence: 9,
@@ -560,7 +641,7 @@ mod layout_tests {
         };
         assert_eq!(
             hex(&bytes_of(&header)),
-            "0300000000000000\
+            "0400000000000000\
              0900000000000000\
              0a00000000000000\
              0000000000000000\
@@ -574,8 +655,25 @@ mod layout_tests {
              0000000000000000000000000000000000000000000000000000000000000000\
              0000000000000000\
              0000000000000000\
-             0000000000000000"
+             0000000000000000\
+             00000000000000000000803f0000000000000000000000000000000000000000"
         );
+    }
+
+    #[test]
+    fn scale_info_layout() {
+        assert_eq!((size_of::<ScaleInfo>(), align_of::<ScaleInfo>()), (32, 8));
+        let offsets = [
+            offset_of!(ScaleInfo, source),
+            offset_of!(ScaleInfo, flags),
+            offset_of!(ScaleInfo, factor),
+            offset_of!(ScaleInfo, confidence),
+            offset_of!(ScaleInfo, log_sigma),
+            offset_of!(ScaleInfo, points),
+            offset_of!(ScaleInfo, age_ns),
+        ];
+        assert_eq!(offsets, [0, 4, 8, 12, 16, 20, 24]);
+        assert_eq!(ScaleInfo::default().source(), Some(ScaleSource::None));
     }
 
     #[test]
@@ -614,7 +712,7 @@ mod layout_tests {
         let bytes = bytes_of(&calibration);
         assert_eq!(
             hex(&bytes[..112]),
-            "0300000080020000\
+            "0400000080020000\
              9001000000000000\
              63616d3000000000\
              0000000000000000\

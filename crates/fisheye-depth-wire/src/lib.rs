@@ -12,13 +12,13 @@ mod headers;
 mod validate;
 
 pub use headers::{
-    Calibration, CloudHeader, DepthHeader, FrameHeader, PixelFormat, PointFormat, CAMERA_NAME_LEN,
-    MODEL_ID_LEN,
+    Calibration, CloudHeader, DepthHeader, FrameHeader, PixelFormat, PointFormat, ScaleInfo,
+    CAMERA_NAME_LEN, MODEL_ID_LEN,
 };
 pub use validate::{validate, Validate, WireError, MAX_DIMENSION};
 
 /// Version of the wire format; bumped on any layout change. Part of every type name.
-pub const WIRE_VERSION: u32 = 3;
+pub const WIRE_VERSION: u32 = 4;
 
 /// Default prefix of every service this project publishes: `fisheye-depth/<camera>/<stream>`.
 pub const SERVICE_PREFIX: &str = "fisheye-depth";
@@ -101,6 +101,35 @@ impl DepthKind {
         match value {
             0 => Some(Self::Z),
             1 => Some(Self::Range),
+            _ => None,
+        }
+    }
+}
+
+/// Where the metric scale of a depth map comes from ([`ScaleInfo::source`]).
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum ScaleSource {
+    /// No scale: the depth is up to the student's unknown scale (`scale_units_per_m` 0).
+    #[default]
+    None = 0,
+    /// From the stereo partner camera (docs/stereo.md): metric.
+    Stereo = 1,
+}
+
+impl ScaleSource {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Stereo => "stereo",
+        }
+    }
+
+    /// The source from its wire value, `None` for an unknown value.
+    pub fn from_wire(value: u32) -> Option<Self> {
+        match value {
+            0 => Some(Self::None),
+            1 => Some(Self::Stereo),
             _ => None,
         }
     }

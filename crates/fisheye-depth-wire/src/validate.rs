@@ -3,9 +3,9 @@
 //! the payload only after the header passed.
 
 use crate::headers::{
-    Calibration, CloudHeader, DepthHeader, FrameHeader, PixelFormat, PointFormat,
+    Calibration, CloudHeader, DepthHeader, FrameHeader, PixelFormat, PointFormat, ScaleInfo,
 };
-use crate::{DepthKind, WIRE_VERSION};
+use crate::{DepthKind, ScaleSource, WIRE_VERSION};
 
 /// Largest width or height any message may claim; far above any camera, far below overflow.
 pub const MAX_DIMENSION: u32 = 16_384;
@@ -134,6 +134,7 @@ impl Validate for DepthHeader {
         const MESSAGE: &str = "depth";
         check_version(MESSAGE, self.wire_version)?;
         check_depth_kind(MESSAGE, self.depth_kind)?;
+        check_scale(MESSAGE, &self.scale)?;
         check_dimension(MESSAGE, "width", self.width)?;
         check_dimension(MESSAGE, "height", self.height)?;
         check_len(
@@ -152,11 +153,30 @@ fn check_depth_kind(message: &'static str, found: u32) -> Result<DepthKind, Wire
     })
 }
 
+/// A known source and, for a metric one, a finite positive factor (a reader multiplies by it).
+fn check_scale(message: &'static str, scale: &ScaleInfo) -> Result<(), WireError> {
+    let source = ScaleSource::from_wire(scale.source).ok_or(WireError::UnknownEnum {
+        message,
+        field: "scale.source",
+        found: scale.source,
+    })?;
+    if source != ScaleSource::None && !(scale.factor.is_finite() && scale.factor > 0.0) {
+        return Err(WireError::Inconsistent {
+            message,
+            field: "scale.factor (bits)",
+            found: scale.factor.to_bits(),
+            why: "a metric scale must be finite and positive",
+        });
+    }
+    Ok(())
+}
+
 impl Validate for CloudHeader {
     fn validate(&self, payload_len: usize) -> Result<(), WireError> {
         const MESSAGE: &str = "cloud";
         check_version(MESSAGE, self.wire_version)?;
         check_depth_kind(MESSAGE, self.depth_kind)?;
+        check_scale(MESSAGE, &self.scale)?;
         let format = PointFormat::from_wire(self.point_format).ok_or(WireError::UnknownEnum {
             message: MESSAGE,
             field: "point_format",
@@ -314,6 +334,28 @@ mod tests {
             unknown_kind.validate(32),
             Err(WireError::UnknownEnum { found: 5, .. })
         ));
+        let mut unknown_scale = depth;
+        unknown_scale.scale.source = 7;
+        assert!(matches!(
+            unknown_scale.validate(32),
+            Err(WireError::UnknownEnum {
+                field: "scale.source",
+                found: 7,
+                ..
+            })
+        ));
+        let mut bad_factor = depth;
+        bad_factor.scale.source = ScaleSource::Stereo as u32;
+        bad_factor.scale.factor = f32::NAN;
+        assert!(matches!(
+            bad_factor.validate(32),
+            Err(WireError::Inconsistent {
+                field: "scale.factor (bits)",
+                ..
+            })
+        ));
+        bad_factor.scale.factor = 2.5;
+        assert_eq!(bad_factor.validate(32), Ok(()));
 
         let cloud = CloudHeader {
             width: 9,

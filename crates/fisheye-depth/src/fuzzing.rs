@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use fisheye_depth_wire::{
-    validate, Calibration, CloudHeader, DepthHeader, FrameHeader, PointFormat, MAX_DIMENSION,
+    validate, Calibration, CloudHeader, DepthHeader, FrameHeader, PointFormat, ScaleInfo,
+    MAX_DIMENSION,
 };
 
 use crate::capture::replay::{
@@ -315,6 +316,7 @@ fn depth_header(fields: &mut FieldReader<'_>) -> DepthHeader {
         capture_to_inference_start_ns: fields.u64(),
         inference_ns: fields.u64(),
         postprocess_ns: fields.u64(),
+        scale: scale_info(fields),
     }
 }
 
@@ -341,6 +343,19 @@ fn cloud_header(fields: &mut FieldReader<'_>) -> CloudHeader {
         capture_to_inference_start_ns: fields.u64(),
         inference_ns: fields.u64(),
         postprocess_ns: fields.u64(),
+        scale: scale_info(fields),
+    }
+}
+
+fn scale_info(fields: &mut FieldReader<'_>) -> ScaleInfo {
+    ScaleInfo {
+        source: fields.u32(),
+        flags: fields.u32(),
+        factor: fields.f32(),
+        confidence: fields.f32(),
+        log_sigma: fields.f32(),
+        points: fields.u32(),
+        age_ns: fields.u64(),
     }
 }
 

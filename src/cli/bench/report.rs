@@ -8,12 +8,13 @@ use fisheye_depth::pipeline::quantile_index;
 use super::threads::CameraRun;
 
 /// The stages of the report, in pipeline order.
-pub const STAGES: [&str; 8] = [
+pub const STAGES: [&str; 9] = [
     "source",
     "handoff",
     "preprocess",
     "inference",
     "postprocess",
+    "scale",
     "cloud",
     "publish",
     "end_to_end",
@@ -201,10 +202,17 @@ impl Report {
         let outside_model = OutsideModel {
             ms: outside_ms,
             share_of_end_to_end: outside_ms / end_to_end_ms.max(f64::MIN_POSITIVE),
-            stage_sum_ms: ["handoff", "preprocess", "postprocess", "cloud", "publish"]
-                .iter()
-                .map(|stage| stage_p50(&stages, stage))
-                .sum(),
+            stage_sum_ms: [
+                "handoff",
+                "preprocess",
+                "postprocess",
+                "scale",
+                "cloud",
+                "publish",
+            ]
+            .iter()
+            .map(|stage| stage_p50(&stages, stage))
+            .sum(),
         };
         let frame_ms = 1e3 / fps.max(f64::MIN_POSITIVE);
         let reference = totals.bare.map(|bare| Reference {

@@ -98,6 +98,7 @@ pub fn camera_pipeline(
         max_frames: None,
         gate: worker_gate,
         progress: Progress::default(),
+        stereo: super::super::common::stereo_stage(node, config, index)?,
     };
     let capture = CaptureLoop {
         camera: camera.name.clone(),
@@ -151,7 +152,7 @@ fn bench_source(
         &args.replay,
         config.source_retry,
         None,
-        args.seed + index as u64,
+        source::SyntheticView::of(config, index, args.seed),
     )?;
     let frame_bytes = (camera.model.width() as usize * camera.model.height() as usize).max(1);
     let frames = match args.preload {

@@ -49,6 +49,7 @@ impl CameraRun {
             "preprocess" => &stages.preprocess,
             "inference" => &stages.inference,
             "postprocess" => &stages.postprocess,
+            "scale" => &stages.scale,
             "cloud" => &stages.cloud,
             "publish" => &stages.publish,
             _ => return Vec::new(),
@@ -399,6 +400,7 @@ mod tests {
             max_frames: None,
             gate: None,
             progress: Progress::default(),
+            stereo: None,
         };
         let mut frames = worker.subscribe().expect("frame subscriber");
         let synthetic = SyntheticSource::new(&camera.model, SynthSettings::default(), None);

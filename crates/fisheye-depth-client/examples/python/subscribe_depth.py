@@ -16,12 +16,41 @@ import numpy as np
 
 import iceoryx2 as iox2
 
-WIRE_VERSION = 3
+WIRE_VERSION = 4
 WIRE_VERSION_KEY = "fisheye-depth.wire-version"
 
 
+class ScaleInfo(ctypes.Structure):
+    """Mirror of `fisheye_depth_wire::ScaleInfo` (32 bytes, align 8): the metric scale."""
+
+    SOURCES = {0: "none", 1: "stereo"}
+    STALE = 1
+
+    _fields_ = [
+        ("source", ctypes.c_uint32),
+        ("flags", ctypes.c_uint32),
+        ("factor", ctypes.c_float),
+        ("confidence", ctypes.c_float),
+        ("log_sigma", ctypes.c_float),
+        ("points", ctypes.c_uint32),
+        ("age_ns", ctypes.c_uint64),
+    ]
+
+    def describe(self) -> str:
+        source = self.SOURCES.get(self.source)
+        if source is None:
+            return f"scale source {self.source}"
+        if source == "none":
+            return "relative"
+        stale = f" stale {self.age_ns / 1e6:.0f} ms" if self.flags & self.STALE else ""
+        return f"metric ({source} x{self.factor:.3f} conf {self.confidence:.2f}{stale})"
+
+
+assert ctypes.sizeof(ScaleInfo) == 32 and ctypes.alignment(ScaleInfo) == 8
+
+
 class DepthHeader(ctypes.Structure):
-    """Mirror of `fisheye_depth_wire::DepthHeader` (128 bytes, align 8)."""
+    """Mirror of `fisheye_depth_wire::DepthHeader` (160 bytes, align 8)."""
 
     _fields_ = [
         ("wire_version", ctypes.c_uint32),
@@ -41,15 +70,16 @@ class DepthHeader(ctypes.Structure):
         ("capture_to_inference_start_ns", ctypes.c_uint64),
         ("inference_ns", ctypes.c_uint64),
         ("postprocess_ns", ctypes.c_uint64),
+        ("scale", ScaleInfo),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The cross-language type name the Rust side declares."""
-        return "fisheye_depth_DepthHeader_v3"
+        return "fisheye_depth_DepthHeader_v4"
 
 
-assert ctypes.sizeof(DepthHeader) == 128 and ctypes.alignment(DepthHeader) == 8
+assert ctypes.sizeof(DepthHeader) == 160 and ctypes.alignment(DepthHeader) == 8
 
 
 def open_depth(node, prefix: str, camera: str):
@@ -118,7 +148,11 @@ def main() -> int:
             # built from it would reach past the payload.
             elements = sample.header.number_of_elements
             # Never trust the header's sizes: check them against the payload before indexing.
-            if header.wire_version != WIRE_VERSION or header.width * header.height != elements:
+            if (
+                header.wire_version != WIRE_VERSION
+                or header.width * header.height != elements
+                or header.scale.source not in ScaleInfo.SOURCES
+            ):
                 invalid += 1
                 print(
                     f"invalid seq {header.sequence} wire_version {header.wire_version} "
@@ -138,7 +172,8 @@ def main() -> int:
             if received == 1 or received % max(args.every, 1) == 0:
                 print(
                     f"seq {header.sequence} {header.width}x{header.height} "
-                    f"median {float(np.nanmedian(depth)):.3f} inference {header.inference_ns / 1e6:.2f} ms",
+                    f"median {float(np.nanmedian(depth)):.3f} {header.scale.describe()} "
+                    f"inference {header.inference_ns / 1e6:.2f} ms",
                     flush=True,
                 )
             del depth, values

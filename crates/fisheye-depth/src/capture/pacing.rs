@@ -8,6 +8,7 @@
 
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use super::{FrameMeta, FrameSource, Next, SourceError};
@@ -138,12 +139,40 @@ pub fn sleep_unless_stopped(wait: Duration, stop: &AtomicBool) -> bool {
 /// timestamp's distance from the anchor (the first frame, or the last re-anchored one); a frame
 /// due more than [`MAX_WAIT`] ahead (a gap in the recording) becomes the new anchor and goes out
 /// at once, and so does a frame stamped before the anchor.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Debug, Default)]
 pub struct Schedule {
     anchor: Option<(Instant, u64)>,
+    /// The anchor this schedule shares with others (a stereo pair), adopted at its first frame.
+    shared: Option<SharedAnchor>,
+    adopted: bool,
+}
+
+/// One anchor for the schedules of cameras that play in step (a stereo pair): the first of them
+/// to pace a frame sets it and the others adopt it, so frames with the same timestamp go out
+/// together whatever each camera's start-up took. A rewind or a gap re-anchors a schedule on
+/// its own.
+#[derive(Clone, Debug, Default)]
+pub struct SharedAnchor(Arc<Mutex<Option<(Instant, u64)>>>);
+
+impl SharedAnchor {
+    fn adopt(&self, now: Instant, timestamp_ns: u64) -> (Instant, u64) {
+        let mut anchor = self
+            .0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        *anchor.get_or_insert((now, timestamp_ns))
+    }
 }
 
 impl Schedule {
+    /// A schedule that adopts `shared` at its first frame.
+    pub fn shared(shared: SharedAnchor) -> Self {
+        Self {
+            shared: Some(shared),
+            ..Self::default()
+        }
+    }
+
     /// Starts over: the next frame becomes the anchor (after a rewind).
     pub fn reset(&mut self) {
         self.anchor = None;
@@ -151,6 +180,12 @@ impl Schedule {
 
     /// How long after `now` the frame stamped `timestamp_ns` is due; `None`: at once.
     pub fn wait_for(&mut self, timestamp_ns: u64, now: Instant) -> Option<Duration> {
+        if self.anchor.is_none() && !self.adopted {
+            if let Some(shared) = &self.shared {
+                self.adopted = true;
+                self.anchor = Some(shared.adopt(now, timestamp_ns));
+            }
+        }
         let Some((anchor_instant, anchor_timestamp_ns)) = self.anchor else {
             self.anchor = Some((now, timestamp_ns));
             return None;
@@ -222,6 +257,13 @@ impl<S: FrameSource, C: Clock> Paced<S, C> {
             frames_this_pass: 0,
             loops_completed: 0,
         }
+    }
+
+    /// Paces in step with every other source given the same `anchor` (a stereo pair).
+    #[must_use]
+    pub fn with_shared_anchor(mut self, anchor: SharedAnchor) -> Self {
+        self.schedule = Schedule::shared(anchor);
+        self
     }
 
     /// How many times the recording has been started over.
@@ -557,6 +599,30 @@ mod tests {
         assert_eq!(schedule.wait_for(u64::MAX, start), None);
         schedule.reset();
         assert_eq!(schedule.wait_for(5, start), None);
+    }
+
+    #[test]
+    fn schedules_sharing_an_anchor_play_in_step() {
+        let start = Instant::now();
+        let anchor = SharedAnchor::default();
+        let (mut first, mut second) = (Schedule::shared(anchor.clone()), Schedule::shared(anchor));
+        assert_eq!(
+            first.wait_for(0, start),
+            None,
+            "the first frame sets the anchor"
+        );
+        // The second camera started 40 ms later: its frame 0 is overdue, goes at once, and its
+        // frame at 100 ms is due when the first camera's is, not 40 ms after.
+        let later = start + Duration::from_millis(40);
+        assert_eq!(second.wait_for(0, later), None);
+        assert_eq!(
+            second.wait_for(100_000_000, later),
+            Some(Duration::from_millis(60))
+        );
+        assert_eq!(
+            first.wait_for(100_000_000, later),
+            Some(Duration::from_millis(60))
+        );
     }
 
     #[test]

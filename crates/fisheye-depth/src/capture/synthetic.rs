@@ -22,7 +22,18 @@ impl SyntheticSource {
     /// A source for `camera` (placed at the head's origin) under `settings`; `frame_count`
     /// `None` never ends.
     pub fn new(camera: &KannalaBrandt, settings: SynthSettings, frame_count: Option<u64>) -> Self {
-        let rig = SyntheticRig::new(&[(*camera, DAffine3::IDENTITY)], settings);
+        Self::at_pose(camera, DAffine3::IDENTITY, settings, frame_count)
+    }
+
+    /// A source for `camera` at `body_from_camera` on the head: the cameras of a stereo pair,
+    /// each its own source with the same settings, see one scene from their own places.
+    pub fn at_pose(
+        camera: &KannalaBrandt,
+        body_from_camera: DAffine3,
+        settings: SynthSettings,
+        frame_count: Option<u64>,
+    ) -> Self {
+        let rig = SyntheticRig::new(&[(*camera, body_from_camera)], settings);
         Self {
             rig,
             width: camera.width(),

@@ -42,6 +42,10 @@ pub struct RawCamera {
     pub distortion: Option<[f64; 4]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub body_from_camera: Option<RawPose>,
+    /// Another camera of the config whose frames give this one's depth its metric scale
+    /// (`[stereo]`, docs/stereo.md).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stereo_partner: Option<String>,
     /// The V4L2 device this camera is read from by `run` (and `infer` without `--source`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub source: Option<RawSource>,

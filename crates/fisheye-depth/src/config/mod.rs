@@ -14,6 +14,7 @@ mod camera;
 mod capture;
 mod model;
 mod source;
+mod stereo;
 mod streams;
 mod teacher;
 
@@ -25,6 +26,8 @@ use model::validate_model;
 pub use model::RawModel;
 use source::validate_source;
 pub use source::{parse_camera_folder, CameraSource, RawSource, RecordingSource};
+use stereo::validate_stereo;
+pub use stereo::RawStereo;
 use streams::validate_streams;
 pub use streams::RawStreams;
 use teacher::validate_teacher;
@@ -45,6 +48,8 @@ pub struct RawConfig {
     pub capture: RawCapture,
     #[serde(default)]
     pub teacher: RawTeacher,
+    #[serde(default)]
+    pub stereo: RawStereo,
 }
 
 impl Default for RawConfig {
@@ -55,6 +60,7 @@ impl Default for RawConfig {
             streams: RawStreams::default(),
             capture: RawCapture::default(),
             teacher: RawTeacher::default(),
+            stereo: RawStereo::default(),
         }
     }
 }
@@ -77,6 +83,11 @@ pub struct Config {
     pub source_retry: RetrySettings,
     /// The teacher `teach` runs (`[teacher]`).
     pub teacher: crate::infer::teacher::TeacherSettings,
+    /// How stereo pairs give metric scale (`[stereo]`).
+    pub stereo: crate::stereo::PairSettings,
+    /// Per camera (in the order of `cameras`), the index of its stereo partner
+    /// (`stereo-partner`); `None` for a camera without one.
+    pub stereo_partners: Vec<Option<usize>>,
 }
 
 /// Why a config file could not be used. Every variant names the file.
@@ -209,6 +220,13 @@ impl Config {
         let model = validate_model(&raw.model, &shown, base_dir)?;
         let streams = validate_streams(&raw.streams, &shown)?;
         let teacher = validate_teacher(&raw.teacher, &shown, base_dir)?;
+        let (stereo, stereo_partners) = validate_stereo(
+            &raw.stereo,
+            &raw.cameras,
+            &cameras,
+            model.depth_kind,
+            &shown,
+        )?;
         Ok(Self {
             path: path.map(Path::to_owned),
             cameras,
@@ -218,7 +236,22 @@ impl Config {
             cloud_stride: raw.streams.cloud_stride,
             source_retry,
             teacher,
+            stereo,
+            stereo_partners,
         })
+    }
+
+    /// The lowest index among camera `index` and the cameras it pairs with (either way) when it
+    /// is part of a stereo pair: the synthetic camera renders one scene (this seed offset) for a
+    /// pair, each camera at its pose. `None` for a camera in no pair.
+    pub fn stereo_group(&self, index: usize) -> Option<usize> {
+        let partner = self.stereo_partners.get(index).copied().flatten();
+        let partnered_by = self.stereo_partners.iter().position(|p| *p == Some(index));
+        [Some(index), partner, partnered_by]
+            .into_iter()
+            .flatten()
+            .min()
+            .filter(|_| partner.is_some() || partnered_by.is_some())
     }
 
     /// The default text of a config file, as `config print-default` prints it.

@@ -7,12 +7,13 @@
 
 mod lock_step;
 mod stats;
+mod stereo;
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use fisheye_depth_wire::{Calibration, FrameHeader};
+use fisheye_depth_wire::{Calibration, FrameHeader, ScaleInfo, ScaleSource};
 
 use crate::calibration::RigCamera;
 use crate::camera::RayTable;
@@ -29,6 +30,7 @@ pub use crate::clock::{monotonic_ns, realtime_ns};
 use crate::clock::{process_cpu_ns, realtime_of_monotonic};
 pub use lock_step::{lock_step, CaptureGate, WorkerGate};
 pub use stats::{quantile_index, LatencyWindow, StageStats};
+pub use stereo::{StereoReport, StereoStage};
 
 /// How many frames a pipeline thread has got through (capture: frames sent; worker: depth maps
 /// sent), shared with a supervisor that watches the pipeline move while it runs (systemd's
@@ -293,6 +295,8 @@ pub struct WorkerReport {
     /// Frames sent whose network output held a NaN or infinite value.
     pub frames_with_non_finite: u64,
     pub stages: StageStats,
+    /// The stereo stage's counters (all 0 without a partner).
+    pub stereo: StereoReport,
 }
 
 impl WorkerReport {
@@ -332,6 +336,8 @@ pub struct InferenceWorker {
     pub gate: Option<WorkerGate>,
     /// Counts the depth maps sent.
     pub progress: Progress,
+    /// The metric scale from a stereo partner (`None`: depth up to the student's scale).
+    pub stereo: Option<StereoStage>,
 }
 
 /// What one worker step did.
@@ -379,6 +385,13 @@ impl InferenceWorker {
                 let stats = frames.stats();
                 let skipped = stats.skipped + stats.lost;
                 let frames_seen = report.frames_in + skipped;
+                let stereo = self.stereo.as_ref().map_or_else(String::new, |stage| {
+                    let r = stage.report;
+                    format!(
+                        "paired {} unpaired {} accepted {} unscaled {}",
+                        r.paired, r.unpaired, r.accepted, r.unscaled
+                    )
+                });
                 tracing::info!(
                     camera = %self.camera,
                     fps_in = format!("{:.1}", (frames_seen - window_start.0) as f64 / seconds),
@@ -387,6 +400,7 @@ impl InferenceWorker {
                     non_finite_total = report.non_finite_outputs,
                     process_cpu_pct = format!("{cpu_pct:.0}"),
                     stages = %report.stages.summary(),
+                    stereo,
                     "stats"
                 );
                 window_start = (frames_seen, report.frames_out);
@@ -395,6 +409,9 @@ impl InferenceWorker {
         }
         let stats = frames.stats();
         report.skipped = stats.skipped + stats.lost;
+        if let Some(stage) = &self.stereo {
+            report.stereo = stage.report;
+        }
         if let Some(gate) = &self.gate {
             gate.close();
         }
@@ -473,8 +490,21 @@ impl InferenceWorker {
         inference_start_ns: u64,
         stages: &mut StageStats,
     ) -> Result<usize, FrameError> {
+        let pairing_started = Instant::now();
+        let paired = self
+            .stereo
+            .as_mut()
+            .and_then(|stage| stage.pair(frame_header));
+        let pairing_time = pairing_started.elapsed();
         let mut depth = self.depth.loan()?;
         let (timings, stats) = self.estimator.estimate(pixels, depth.payload_mut())?;
+        let scale_started = Instant::now();
+        let scale = match &mut self.stereo {
+            Some(stage) => stage.apply(frame_header, paired, pixels, depth.payload_mut()),
+            None => ScaleInfo::default(),
+        };
+        let scale_time = pairing_time + scale_started.elapsed();
+        let metric = scale.source() != Some(ScaleSource::None);
         let depth_kind = self.estimator.settings().depth_kind;
         let model_id = self.estimator.runner().model_id();
         let cloud_started = Instant::now();
@@ -487,7 +517,8 @@ impl InferenceWorker {
             cloud.payload_mut(),
         )?;
         let cloud_time = cloud_started.elapsed();
-        let postprocess_ns = (timings.postprocess + cloud_time).as_nanos() as u64;
+        // Everything after the network: the depth map, its scale and the cloud.
+        let postprocess_ns = (timings.postprocess + scale_time + cloud_time).as_nanos() as u64;
         // Depth and cloud headers share these fields by name.
         macro_rules! stamp {
             ($header:expr) => {{
@@ -499,7 +530,8 @@ impl InferenceWorker {
                 h.exposure_us = frame_header.exposure_us;
                 h.gain = frame_header.gain;
                 h.depth_kind = depth_kind as u32;
-                h.scale_units_per_m = 0.0;
+                h.scale_units_per_m = if metric { 1.0 } else { 0.0 };
+                h.scale = scale;
                 h.set_model_id(model_id);
                 h.capture_to_inference_start_ns =
                     inference_start_ns.saturating_sub(frame_header.capture_timestamp_monotonic_ns);
@@ -517,6 +549,9 @@ impl InferenceWorker {
         stages.preprocess.push(timings.preprocess);
         stages.inference.push(timings.inference);
         stages.postprocess.push(timings.postprocess);
+        if self.stereo.is_some() {
+            stages.scale.push(scale_time);
+        }
         stages.cloud.push(cloud_time);
         stages.publish.push(publish_started.elapsed());
         Ok(stats.non_finite_outputs)

@@ -77,6 +77,8 @@ pub struct StageStats {
     pub preprocess: LatencyWindow,
     pub inference: LatencyWindow,
     pub postprocess: LatencyWindow,
+    /// The stereo stage: pairing, the scale's sweep and filter, depth scaled.
+    pub scale: LatencyWindow,
     pub cloud: LatencyWindow,
     pub publish: LatencyWindow,
     pub end_to_end: LatencyWindow,
@@ -91,6 +93,7 @@ impl StageStats {
             ("preprocess", &mut self.preprocess),
             ("inference", &mut self.inference),
             ("postprocess", &mut self.postprocess),
+            ("scale", &mut self.scale),
             ("cloud", &mut self.cloud),
             ("publish", &mut self.publish),
             ("end_to_end", &mut self.end_to_end),

@@ -144,8 +144,8 @@ mod tests {
         };
         let budget = SharedMemoryBudget::new(&settings, &spec);
         assert_eq!(budget.frame_bytes, 34 * (64 + 256_000));
-        assert_eq!(budget.depth_bytes, 34 * (128 + 1_024_000));
-        assert_eq!(budget.cloud_bytes, 34 * (144 + 3_072_000));
+        assert_eq!(budget.depth_bytes, 34 * (160 + 1_024_000));
+        assert_eq!(budget.cloud_bytes, 34 * (176 + 3_072_000));
         assert!(budget.total_bytes() > 140_000_000);
     }
 }

@@ -2,17 +2,9 @@
 //! scale drifts slowly from frame to frame), measurements weighted by their variance, gated
 //! against outliers, and the last good scale kept (flagged stale) when a frame gives none.
 
-use super::ScaleMeasurement;
+use fisheye_depth_wire::{ScaleInfo, ScaleSource};
 
-/// Where a published scale comes from (the wire's `scale_source`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum ScaleSource {
-    /// No scale yet: the depth is up to the student's unknown scale.
-    #[default]
-    None,
-    /// From the stereo partner.
-    Stereo,
-}
+use super::ScaleMeasurement;
 
 /// The filtered scale after a frame.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -45,6 +37,25 @@ pub struct FilterSettings {
     pub gate_sigmas: f64,
     /// After this many outliers in a row the state restarts from the next measurement.
     pub max_rejections: u32,
+}
+
+impl ScaleState {
+    /// The wire's form; `age_ns` is the capture time since the last accepted measurement.
+    pub fn to_wire(&self, age_ns: u64) -> ScaleInfo {
+        ScaleInfo {
+            source: self.source as u32,
+            flags: if self.stale_frames > 0 {
+                ScaleInfo::STALE
+            } else {
+                0
+            },
+            factor: self.scale as f32,
+            confidence: self.confidence as f32,
+            log_sigma: self.log_sigma as f32,
+            points: u32::try_from(self.points).unwrap_or(u32::MAX),
+            age_ns,
+        }
+    }
 }
 
 impl Default for FilterSettings {

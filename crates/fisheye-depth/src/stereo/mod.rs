@@ -11,10 +11,13 @@
 
 mod filter;
 
-pub use filter::{FilterSettings, ScaleFilter, ScaleSource, ScaleState};
+pub use filter::{FilterSettings, ScaleFilter, ScaleState};
+pub use fisheye_depth_wire::ScaleSource;
 
+use fisheye_depth_wire::DepthKind;
 use glam::{DAffine3, DVec2, DVec3};
 
+use crate::calibration::RigCamera;
 use crate::camera::{KannalaBrandt, RayTable};
 
 /// How the sweep samples and scores.
@@ -36,6 +39,8 @@ pub struct SweepSettings {
     pub max_points: usize,
     /// A frame with fewer usable points gives no measurement.
     pub min_points: usize,
+    /// What the depth maps measured hold: z along the optical axis or range along the ray.
+    pub depth_kind: DepthKind,
 }
 
 impl Default for SweepSettings {
@@ -50,6 +55,7 @@ impl Default for SweepSettings {
             truncation: 20.0,
             max_points: 600,
             min_points: 40,
+            depth_kind: DepthKind::Z,
         }
     }
 }
@@ -79,6 +85,8 @@ pub enum StereoError {
     NoOverlap { seen: f64, min: f64 },
     #[error("the baseline is {found_m} m (expected 0.01..=1 m between the two cameras' centres)")]
     Baseline { found_m: f64 },
+    #[error("camera `{camera}` has no pose in the body frame (`body-from-camera`)")]
+    NoPose { camera: String },
     #[error("bad sweep setting {field}: {expected}")]
     Setting {
         field: &'static str,
@@ -113,7 +121,41 @@ pub struct StereoScale {
     costs: Vec<f64>,
 }
 
+/// What a stereo pair needs beyond the cameras: how far apart in time two frames may be to
+/// pair, the sweep and the filter (config `[stereo]`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairSettings {
+    pub max_pair_gap_ns: u64,
+    pub sweep: SweepSettings,
+    pub filter: FilterSettings,
+}
+
+impl Default for PairSettings {
+    fn default() -> Self {
+        Self {
+            max_pair_gap_ns: 5_000_000,
+            sweep: SweepSettings::default(),
+            filter: FilterSettings::default(),
+        }
+    }
+}
+
 impl StereoScale {
+    /// The sweep of `camera` against `partner` from their poses in the body frame.
+    pub fn for_pair(
+        camera: &RigCamera,
+        partner: &RigCamera,
+        settings: SweepSettings,
+    ) -> Result<Self, StereoError> {
+        let pose = |c: &RigCamera| {
+            c.body_from_camera.ok_or_else(|| StereoError::NoPose {
+                camera: c.name.clone(),
+            })
+        };
+        let partner_from_camera = pose(partner)?.inverse() * pose(camera)?;
+        Self::new(&camera.model, &partner.model, partner_from_camera, settings)
+    }
+
     /// The sweep for `camera` against `partner`, `partner_from_camera` mapping points of the
     /// camera's frame into the partner's. Refused when the baseline is implausible or when the
     /// cameras do not overlap.
@@ -176,7 +218,7 @@ impl StereoScale {
         })
     }
 
-    /// The scale that makes `depth` (the student's z-depth of `frame`, the camera's image, both
+    /// The scale that makes `depth` (the student's depth of `frame`, the camera's image, both
     /// row-major at its size) agree with `partner_frame`. `None` when a buffer is not of its
     /// camera's size (the caller checks sizes once, at open) or too few textured points with a
     /// depth exist; an unsure measurement comes back with a low confidence.
@@ -288,9 +330,12 @@ impl StereoScale {
             let scale = (lo + i as f64 * step).exp();
             let mut total = 0.0;
             for sample in &self.samples {
-                // z-depth along a unit ray: the point is ray * z / ray.z.
-                let z = f64::from(depth[sample.index]) * scale;
-                let point = sample.ray * (z / sample.ray.z);
+                // z-depth along a unit ray: the point is ray * z / ray.z; range: ray * range.
+                let d = f64::from(depth[sample.index]) * scale;
+                let point = match self.settings.depth_kind {
+                    DepthKind::Z => sample.ray * (d / sample.ray.z),
+                    DepthKind::Range => sample.ray * d,
+                };
                 let pixel = self
                     .partner
                     .project(self.partner_from_camera.transform_point3(point));
