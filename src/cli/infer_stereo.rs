@@ -8,7 +8,7 @@ use anyhow::{bail, Context};
 use fisheye_depth::calibration::RigCamera;
 use fisheye_depth::capture::{FrameMeta, FrameSource, Next};
 use fisheye_depth::config::Config;
-use fisheye_depth::stereo::{ScaleFilter, ScaleSource, StereoScale};
+use fisheye_depth::stereo::ScaleTracker;
 
 use super::infer::InferArgs;
 use super::source;
@@ -19,12 +19,10 @@ pub struct Partner {
     frame: Vec<u8>,
     meta: Option<FrameMeta>,
     ended: bool,
-    sweep: StereoScale,
-    filter: ScaleFilter,
+    tracker: ScaleTracker,
     /// Partner frames further than this from the camera's frame in time are not used.
     max_gap_ns: u64,
     csv: String,
-    unscaled: u64,
 }
 
 impl Partner {
@@ -46,7 +44,7 @@ impl Partner {
                 camera.name
             );
         }
-        let sweep = StereoScale::for_pair(camera, partner, config.stereo.sweep)
+        let tracker = ScaleTracker::new(camera, partner, &config.stereo)
             .with_context(|| format!("--partner {name}: no stereo scale from `{}`", camera.name))?;
         let Some(spec) = args.source.as_deref() else {
             bail!("--partner {name}: needs --source, a recording that holds both cameras");
@@ -86,11 +84,9 @@ impl Partner {
             frame: vec![0; pixels],
             meta: None,
             ended: false,
-            sweep,
-            filter: ScaleFilter::new(config.stereo.filter),
+            tracker,
             max_gap_ns: config.stereo.max_pair_gap_ns,
             csv: "timestamp_ns,source,scale,log_sigma,confidence,points,stale_frames\n".to_owned(),
-            unscaled: 0,
         })
     }
 
@@ -116,24 +112,13 @@ impl Partner {
         frame: &[u8],
         depth: &mut [f32],
     ) -> anyhow::Result<()> {
-        let measurement = if self.frame_at(meta.timestamp_ns)? {
-            self.sweep.measure(depth, frame, &self.frame)
+        let partner = if self.frame_at(meta.timestamp_ns)? {
+            Some(self.frame.as_slice())
         } else {
             None
         };
-        let state = self.filter.update(measurement);
-        if state.source == ScaleSource::None {
-            self.unscaled += 1;
-        } else {
-            let scale = state.scale as f32;
-            for d in depth.iter_mut() {
-                *d *= scale;
-            }
-        }
-        let source = match state.source {
-            ScaleSource::None => "none",
-            ScaleSource::Stereo => "stereo",
-        };
+        let (state, _) = self.tracker.apply(meta.timestamp_ns, frame, partner, depth);
+        let source = state.source.name();
         let _ = writeln!(
             self.csv,
             "{},{source},{},{},{},{},{}",
@@ -151,10 +136,11 @@ impl Partner {
         let path = out.join("scale.csv");
         fisheye_depth::files::write_output(&path, self.csv.as_bytes())
             .with_context(|| format!("{}: cannot write", path.display()))?;
-        if self.unscaled > 0 {
+        let unscaled = self.tracker.report.unscaled;
+        if unscaled > 0 {
             tracing::warn!(
                 partner = %self.name,
-                frames = self.unscaled,
+                frames = unscaled,
                 "no metric scale for these frames (the partner gave no sure measurement yet): \
                  their depth is up to the student's scale (scale.csv says `none`)"
             );

@@ -293,3 +293,119 @@ fn a_missing_partner_frame_keeps_the_last_scale_flagged_stale() {
     assert_eq!(rows[2][2], rows[1][2], "the same scale as before: {scales}");
     assert_eq!(rows[3][6], "0", "the next pair measures again: {scales}");
 }
+
+#[test]
+fn the_daemon_publishes_metric_depth_and_clouds_from_the_partner() {
+    use fisheye_depth_client::Client;
+    use fisheye_depth_wire::ScaleSource;
+    use std::process::Stdio;
+    use std::time::{Duration, Instant};
+
+    let prefix = crate::common::unique_prefix("stereo-daemon");
+    let client = Client::new(&prefix).expect("client");
+    let mut depth = client.depth("cam0").expect("depth subscriber");
+    let mut cloud = client.cloud("cam1").expect("cloud subscriber");
+    let mut daemon = crate::common::binary()
+        .args(["run", "--prefix", &prefix])
+        .arg("--config")
+        .arg(repo_path("configs/synthetic-stereo.toml"))
+        .arg("--model")
+        .arg(repo_path("models/student-r18w50-320x192.onnx"))
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("daemon starts");
+    let started = Instant::now();
+    let (mut metric, mut relative) = (0, 0);
+    while metric < 4 && started.elapsed() < crate::common::DEADLINE {
+        let Some(message) = depth.recv(Duration::from_millis(100)).expect("receive") else {
+            continue;
+        };
+        let header = message.header();
+        header.validate(message.data().len()).expect("valid");
+        match header.scale.source() {
+            Some(ScaleSource::Stereo) => {
+                metric += 1;
+                assert_eq!(header.scale_units_per_m, 1.0, "{header:?}");
+                let s = header.scale;
+                // The light student's synthetic rooms are near metric already; the scale is
+                // measured, not assumed: a sure one from hundreds of points.
+                assert!((0.5..2.0).contains(&s.factor), "{s:?}");
+                assert!(s.points >= 40 && s.confidence > 0.08, "{s:?}");
+                assert!(s.log_sigma.is_finite() && s.log_sigma > 0.0, "{s:?}");
+            }
+            Some(ScaleSource::None) => {
+                relative += 1;
+                assert_eq!(header.scale_units_per_m, 0.0, "{header:?}");
+            }
+            None => panic!("unknown scale source {}", header.scale.source),
+        }
+    }
+    assert!(
+        metric >= 4,
+        "{metric} metric, {relative} relative depth maps"
+    );
+    assert!(
+        relative <= 2,
+        "only the first frames may lack a scale: {relative}"
+    );
+    // The partner gets its scale from cam0 in turn; its cloud carries it.
+    let mut cloud_scale = None;
+    while cloud_scale.is_none() && started.elapsed() < crate::common::DEADLINE {
+        if let Some(message) = cloud.recv(Duration::from_millis(100)).expect("receive") {
+            let header = message.header();
+            header.validate(message.data().len()).expect("valid");
+            if header.scale.source() == Some(ScaleSource::Stereo) {
+                cloud_scale = Some(header.scale);
+            }
+        }
+    }
+    let cloud_scale = cloud_scale.expect("a metric cloud of cam1");
+    assert!((0.5..2.0).contains(&cloud_scale.factor), "{cloud_scale:?}");
+    // The Python mirror of the wire reads the same fields.
+    let python = std::process::Command::new(crate::common::venv_python())
+        .arg(repo_path(
+            "crates/fisheye-depth-client/examples/python/subscribe_depth.py",
+        ))
+        .args(["--prefix", &prefix, "--camera", "cam0", "--count", "2"])
+        .args(["--every", "1", "--timeout-s", "60"])
+        .output()
+        .expect("python subscriber");
+    crate::common::signal(&daemon, "-TERM");
+    let status = daemon.wait().expect("daemon exits");
+    let text = String::from_utf8_lossy(&python.stdout);
+    assert!(python.status.success(), "{text}");
+    assert!(text.contains("metric (stereo x"), "{text}");
+    assert!(status.success(), "daemon after SIGTERM: {status}");
+}
+
+#[test]
+fn a_wrong_extrinsic_warns_and_leaves_the_depth_relative() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let data = dir.path().join("pair");
+    let right = repo_path("configs/synthetic-stereo.toml");
+    crate::common::synth(
+        &right,
+        &data,
+        &["--stereo", "--frames", "32", "--seed", "7"],
+    );
+    // The same rig with cam1 on the wrong side of cam0.
+    let text = std::fs::read_to_string(&right).expect("config");
+    let flipped = text
+        .replace("translation-m = [0.064,", "translation-m = [-0.064,")
+        .replace("../models/", &format!("{}/", repo_path("models").display()));
+    assert_ne!(flipped, text);
+    let config = dir.path().join("flipped.toml");
+    std::fs::write(&config, flipped).expect("write");
+    let out = dir.path().join("out");
+    let run = infer_with_partner(&config, &data, &out, "cam1");
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("no sure metric scale from the stereo partner")
+            && stderr.contains("body-from-camera"),
+        "{stderr}"
+    );
+    let scales = std::fs::read_to_string(out.join("scale.csv")).expect("scale.csv");
+    let stereo_rows = scales.lines().filter(|l| l.contains(",stereo,")).count();
+    assert!(stereo_rows <= 2, "a wrong extrinsic gave a scale: {scales}");
+}

@@ -110,3 +110,82 @@ pub(super) fn validate_stereo(
     }
     Ok((settings, partners))
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use crate::config::Config;
+
+    /// Two cameras of the built-in lens, cam1 at `cam1_pose` (TOML of `[camera.body-from-camera]`
+    /// keys; empty: none), cam0 with partner `partner`.
+    fn pair(partner: &str, cam1_pose: &str) -> String {
+        let camera = |name: &str| {
+            format!(
+                "[[camera]]\nname = \"{name}\"\nwidth = 640\nheight = 400\nfx-px = 294.0\n\
+                 fy-px = 294.0\ncx-px = 319.2\ncy-px = 200.4\n\
+                 distortion = [-0.013, 0.0021, -0.0005, 0.00003]\n"
+            )
+        };
+        let mut text = camera("cam0");
+        text += &format!("stereo-partner = \"{partner}\"\n");
+        text += "[camera.body-from-camera]\ntranslation-m = [0.0, 0.0, 0.0]\n\
+                 rotation-wxyz = [1.0, 0.0, 0.0, 0.0]\n";
+        text += &camera("cam1");
+        if !cam1_pose.is_empty() {
+            text += "[camera.body-from-camera]\n";
+            text += cam1_pose;
+        }
+        text
+    }
+
+    const RIGHT: &str = "translation-m = [0.064, 0.0, 0.0]\nrotation-wxyz = [1.0, 0.0, 0.0, 0.0]\n";
+
+    fn error(text: &str) -> String {
+        Config::parse(text, Path::new("rig.toml"))
+            .expect_err("refused")
+            .to_string()
+    }
+
+    #[test]
+    fn a_partner_is_another_camera_of_the_config() {
+        let config = Config::parse(&pair("cam1", RIGHT), Path::new("rig.toml")).expect("valid");
+        assert_eq!(config.stereo_partners, vec![Some(1), None]);
+        assert_eq!(
+            (config.stereo_group(0), config.stereo_group(1)),
+            (Some(0), Some(0))
+        );
+        assert!(config.stereo.max_pair_gap_ns == 5_000_000);
+        let message = error(&pair("cam7", RIGHT));
+        assert!(
+            message.contains("rig.toml")
+                && message.contains("camera[0].stereo-partner")
+                && message.contains("cam0, cam1"),
+            "{message}"
+        );
+        let message = error(&pair("cam0", RIGHT));
+        assert!(message.contains("another camera"), "{message}");
+    }
+
+    #[test]
+    fn a_pair_without_an_extrinsic_or_overlap_is_refused_with_the_reason() {
+        let message = error(&pair("cam1", ""));
+        assert!(
+            message.contains("body-from-camera") && message.contains("`cam1` has none"),
+            "{message}"
+        );
+        // cam1 looking backwards: nothing of cam0's view reaches it.
+        let backwards = "translation-m = [0.064, 0.0, 0.0]\nrotation-wxyz = [0.0, 0.0, 1.0, 0.0]\n";
+        let message = error(&pair("cam1", backwards));
+        assert!(
+            message.contains("camera[0].stereo-partner") && message.contains("do not overlap"),
+            "{message}"
+        );
+        // The same place: no baseline.
+        let same = "translation-m = [0.0, 0.0, 0.0]\nrotation-wxyz = [1.0, 0.0, 0.0, 0.0]\n";
+        let message = error(&pair("cam1", same));
+        assert!(message.contains("baseline"), "{message}");
+        let bad_gap = pair("cam1", RIGHT) + "[stereo]\nmax-pair-gap-ms = -1.0\n";
+        assert!(error(&bad_gap).contains("stereo.max-pair-gap-ms"));
+    }
+}

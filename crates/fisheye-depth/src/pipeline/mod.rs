@@ -28,9 +28,10 @@ use crate::publish::{
 
 pub use crate::clock::{monotonic_ns, realtime_ns};
 use crate::clock::{process_cpu_ns, realtime_of_monotonic};
+use crate::stereo::StereoReport;
 pub use lock_step::{lock_step, CaptureGate, WorkerGate};
 pub use stats::{quantile_index, LatencyWindow, StageStats};
-pub use stereo::{StereoReport, StereoStage};
+pub use stereo::{Paired, StereoStage};
 
 /// How many frames a pipeline thread has got through (capture: frames sent; worker: depth maps
 /// sent), shared with a supervisor that watches the pipeline move while it runs (systemd's
@@ -386,7 +387,7 @@ impl InferenceWorker {
                 let skipped = stats.skipped + stats.lost;
                 let frames_seen = report.frames_in + skipped;
                 let stereo = self.stereo.as_ref().map_or_else(String::new, |stage| {
-                    let r = stage.report;
+                    let r = stage.report();
                     format!(
                         "paired {} unpaired {} accepted {} unscaled {}",
                         r.paired, r.unpaired, r.accepted, r.unscaled
@@ -410,7 +411,7 @@ impl InferenceWorker {
         let stats = frames.stats();
         report.skipped = stats.skipped + stats.lost;
         if let Some(stage) = &self.stereo {
-            report.stereo = stage.report;
+            report.stereo = stage.report();
         }
         if let Some(gate) = &self.gate {
             gate.close();

@@ -5,14 +5,17 @@
 //! whose patches agree best (a truncated, mean-removed patch difference, so occlusions and
 //! exposure differences weigh little) is the frame's measurement, refined by a parabola.
 //! `ScaleFilter` then filters log-scale over time (a random walk, its variance known) and keeps
-//! the last good scale, flagged, when a measurement is missing or unsure.
+//! the last good scale, flagged, when a measurement is missing or unsure; `ScaleTracker` applies
+//! it to a camera's depth frame after frame.
 //!
 //! Everything per frame works in buffers sized at construction: nothing is allocated per frame.
 
 mod filter;
+mod tracker;
 
 pub use filter::{FilterSettings, ScaleFilter, ScaleState};
 pub use fisheye_depth_wire::ScaleSource;
+pub use tracker::{ScaleTracker, StereoReport};
 
 use fisheye_depth_wire::DepthKind;
 use glam::{DAffine3, DVec2, DVec3};
