@@ -325,7 +325,11 @@ fn the_daemon_publishes_metric_depth_and_clouds_from_the_partner() {
         match header.scale.source() {
             Some(ScaleSource::Stereo) => {
                 metric += 1;
-                assert_eq!(header.scale_units_per_m, 1.0, "{header:?}");
+                assert_eq!(
+                    header.scale_units_per_m.to_bits(),
+                    1.0f32.to_bits(),
+                    "{header:?}"
+                );
                 let s = header.scale;
                 // The light student's synthetic rooms are near metric already; the scale is
                 // measured, not assumed: a sure one from hundreds of points.
@@ -335,7 +339,11 @@ fn the_daemon_publishes_metric_depth_and_clouds_from_the_partner() {
             }
             Some(ScaleSource::None) => {
                 relative += 1;
-                assert_eq!(header.scale_units_per_m, 0.0, "{header:?}");
+                assert_eq!(
+                    header.scale_units_per_m.to_bits(),
+                    0.0f32.to_bits(),
+                    "{header:?}"
+                );
             }
             None => panic!("unknown scale source {}", header.scale.source),
         }
