@@ -64,6 +64,9 @@ def finite(values: np.ndarray) -> np.ndarray:
 
 def summarise(schema: str, m) -> dict:
     """The fields a test or a person checks, per schema."""
+    if schema == "fisheye_depth.DepthScale":
+        return {"source": m["source"], "metric": m["metric"], "factor": m["factor"],
+                "stamp_ns": m["timestamp"]["sec"] * 1_000_000_000 + m["timestamp"]["nsec"]}
     stamp = m.timestamp.seconds * 1_000_000_000 + m.timestamp.nanos if m.HasField("timestamp") else 0
     if schema == "foxglove.RawImage":
         out = {"frame_id": m.frame_id, "width": m.width, "height": m.height,
@@ -119,7 +122,10 @@ async def check(url: str, messages: int, timeout_s: float, stall_until: str | No
                 elif op.get("op") == "advertise":
                     new = []
                     for channel in op["channels"]:
-                        channel["class"] = message_class(channel["schemaName"], channel["schema"])
+                        if channel["encoding"] == "json":
+                            channel["class"] = None
+                        else:
+                            channel["class"] = message_class(channel["schemaName"], channel["schema"])
                         channels[channel["id"]] = channel
                         subscription = len(subscriptions) + 1
                         subscriptions[subscription] = channel["id"]
@@ -130,7 +136,10 @@ async def check(url: str, messages: int, timeout_s: float, stall_until: str | No
                 return
             subscription, log_time = struct.unpack_from("<IQ", frame, 1)
             channel = channels[subscriptions[subscription]]
-            message = channel["class"].FromString(frame[13:])
+            if channel["class"] is None:
+                message = json.loads(frame[13:])
+            else:
+                message = channel["class"].FromString(frame[13:])
             topic = channel["topic"]
             counts[topic] = counts.get(topic, 0) + 1
             summaries[topic] = {"schema": channel["schemaName"], "log_time_ns": log_time,

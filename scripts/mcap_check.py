@@ -7,7 +7,7 @@ Decodes every message with the `mcap` package's own decoders (`mcap-ros2-support
 compiled in), and prints one JSON object: the file's profile and, per topic, the schema name,
 the message count, whether every message's own stamp equals its log time, and a summary of the
 last message (image size, encoding and pixel statistics, point count and fields with the value
-ranges, calibration, transforms). Exits non-zero when a message does not decode.
+ranges, calibration, transforms, the depth scale's JSON). Exits non-zero when a message does not decode.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import math
 import sys
 
 import numpy as np
+from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
@@ -113,6 +114,13 @@ def transform_summary(t, ros: bool) -> dict:
     }
 
 
+class JsonDecoderFactory(McapDecoderFactory):
+    """JSON messages (the depth scale), as Foxglove decodes them: the payload is the object."""
+
+    def decoder_for(self, message_encoding, schema):
+        return json.loads if message_encoding == "json" else None
+
+
 def summarize(schema_name: str, decoded) -> tuple[dict, list[int]]:
     """A summary of one decoded message and the stamps it carries."""
     ros = "/msg/" in schema_name
@@ -130,6 +138,9 @@ def summarize(schema_name: str, decoded) -> tuple[dict, list[int]]:
         return {"transforms": transforms}, [stamp_ns(t.header.stamp) for t in decoded.transforms]
     if schema_name == "foxglove.FrameTransform":
         return {"transforms": [transform_summary(decoded, False)]}, [stamp_ns(decoded.timestamp)]
+    if schema_name == "fisheye_depth.DepthScale":
+        stamp = decoded["timestamp"]
+        return decoded, [stamp["sec"] * 1_000_000_000 + stamp["nsec"]]
     return {"unknown_schema": True}, []
 
 
@@ -140,7 +151,7 @@ def main() -> int:
     topics: dict[str, dict] = {}
     with open(args.file, "rb") as stream:
         reader = make_reader(
-            stream, decoder_factories=[Ros2DecoderFactory(), ProtobufDecoderFactory()]
+            stream, decoder_factories=[Ros2DecoderFactory(), ProtobufDecoderFactory(), JsonDecoderFactory()]
         )
         profile = reader.get_header().profile
         for schema, channel, message, decoded in reader.iter_decoded_messages():

@@ -22,6 +22,7 @@ use clap::Args;
 use fisheye_depth::interop::foxglove::{
     body_to_camera, camera_calibration, point_cloud, raw_image,
 };
+use fisheye_depth::interop::scale::{scale_json, SCALE_JSON_SCHEMA, SCALE_SCHEMA_NAME};
 use fisheye_depth::interop::{CloudGrid, RecentFrames};
 use fisheye_depth::output::colorize_depth;
 use fisheye_depth_client::{
@@ -30,7 +31,7 @@ use fisheye_depth_client::{
 };
 use fisheye_depth_wire::Calibration;
 use foxglove::schemas::{CameraCalibration, FrameTransform, PointCloud, RawImage};
-use foxglove::{Channel, WebSocketServer};
+use foxglove::{Channel, ChannelBuilder, PartialMetadata, RawChannel, Schema, WebSocketServer};
 
 use super::common::{capture_time_ns, skip_invalid};
 
@@ -105,7 +106,7 @@ pub fn run(args: &BridgeArgs) -> anyhow::Result<ExitCode> {
     let mut tasks = Vec::new();
     let mut counters = Vec::new();
     for camera in &args.cameras {
-        let channels = Arc::new(CameraChannels::new(camera));
+        let channels = Arc::new(CameraChannels::new(camera)?);
         let mut receiving = |stream: &str| {
             let counter = Arc::new(Counter::default());
             counters.push((format!("{camera}/{stream}"), Arc::clone(&counter)));
@@ -196,6 +197,8 @@ struct CameraChannels {
     image: Channel<RawImage>,
     depth: Channel<RawImage>,
     depth_color: Channel<RawImage>,
+    /// The depth's metric scale, JSON (`interop::scale`).
+    depth_scale: Arc<RawChannel>,
     points: Channel<PointCloud>,
     calibration: Channel<CameraCalibration>,
     transform: Channel<FrameTransform>,
@@ -207,8 +210,17 @@ struct CameraChannels {
 }
 
 impl CameraChannels {
-    fn new(camera: &str) -> Self {
-        Self {
+    fn new(camera: &str) -> anyhow::Result<Self> {
+        let depth_scale = ChannelBuilder::new(format!("/{camera}/depth_scale"))
+            .message_encoding("json")
+            .schema(Schema::new(
+                SCALE_SCHEMA_NAME,
+                "jsonschema",
+                SCALE_JSON_SCHEMA.as_bytes(),
+            ))
+            .build_raw()
+            .context("cannot make the depth scale's channel")?;
+        Ok(Self {
             camera: camera.to_owned(),
             image: Channel::new(format!("/{camera}/image")),
             depth: Channel::new(format!("/{camera}/depth")),
@@ -219,7 +231,8 @@ impl CameraChannels {
             last_calibration: Mutex::new(None),
             last_calibration_sent: Mutex::new(None),
             frames: Mutex::new(RecentFrames::default()),
-        }
+            depth_scale,
+        })
     }
 
     /// Sends the calibration and the transform if they are due (or `now_due`).
@@ -357,6 +370,16 @@ impl Bridged for DepthStream {
                     rgb,
                 ),
                 timestamp_ns,
+            );
+            sent = true;
+        }
+        if channels.depth_scale.has_sinks() {
+            let scale = scale_json(&h.scale, &channels.camera, h.frame_sequence, timestamp_ns);
+            channels.depth_scale.log_with_meta(
+                &scale,
+                PartialMetadata {
+                    log_time: Some(timestamp_ns),
+                },
             );
             sent = true;
         }

@@ -23,6 +23,7 @@ use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use fisheye_depth::capture::replay::STREAM_METADATA_KEY;
 use fisheye_depth::interop::profile::Schema;
+use fisheye_depth::interop::scale::{scale_json, SCALE_JSON_SCHEMA, SCALE_SCHEMA_NAME};
 use fisheye_depth::interop::{CloudGrid, Profile, RecentFrames};
 use fisheye_depth_client::{
     CalibrationStream, Client, CloudStream, DepthStream, FrameStream, Message, StreamKind,
@@ -116,6 +117,8 @@ struct StreamReport {
 struct CameraChannels {
     image: u16,
     depth: Option<u16>,
+    /// The depth's metric scale (JSON; Foxglove profile).
+    depth_scale: Option<u16>,
     points: Option<u16>,
     calibration: u16,
     transform: u16,
@@ -256,6 +259,8 @@ struct SchemaIds {
     points: u16,
     calibration: u16,
     transform: u16,
+    /// The depth scale's JSON schema (Foxglove profile only).
+    depth_scale: Option<u16>,
 }
 
 impl SchemaIds {
@@ -272,6 +277,18 @@ impl SchemaIds {
             points: add(schemas.points)?,
             calibration: add(schemas.calibration)?,
             transform: add(schemas.transform)?,
+            depth_scale: match profile {
+                Profile::Foxglove => Some(
+                    writer
+                        .add_schema(
+                            SCALE_SCHEMA_NAME,
+                            "jsonschema",
+                            SCALE_JSON_SCHEMA.as_bytes(),
+                        )
+                        .context("cannot write an MCAP schema")?,
+                ),
+                Profile::Ros2 => None,
+            },
         })
     }
 }
@@ -287,8 +304,14 @@ fn add_camera_channels(
     let [image, depth, points, calibration, transform] = topics(args.profile, camera);
     let mut channel = |topic: &str, schema: u16, stream: &str| {
         let metadata = BTreeMap::from([(STREAM_METADATA_KEY.to_owned(), stream.to_owned())]);
+        // The depth scale is JSON in either profile's file; everything else the profile's.
+        let encoding = if stream == "depth_scale" {
+            "json"
+        } else {
+            schemas.message_encoding
+        };
         writer
-            .add_channel(schema, topic, schemas.message_encoding, &metadata)
+            .add_channel(schema, topic, encoding, &metadata)
             .context("cannot write an MCAP channel")
     };
     let recorded = |stream| args.streams.contains(&stream);
@@ -298,6 +321,13 @@ fn add_camera_channels(
             Some(channel(&depth, schemas.image, "depth")?)
         } else {
             None
+        },
+        // The depth's metric scale, JSON (Foxglove profile; ROS 2 has no message for it).
+        depth_scale: match (recorded(Recorded::Depth), schemas.depth_scale) {
+            (true, Some(schema)) => {
+                Some(channel(&format!("{depth}_scale"), schema, "depth_scale")?)
+            }
+            _ => None,
         },
         points: if recorded(Recorded::Cloud) {
             Some(channel(&points, schemas.points, "cloud")?)
@@ -532,6 +562,10 @@ impl Recordable for DepthStream {
             message.data(),
         );
         out.push(encoded(channel, timestamp_ns, payload));
+        if let Some(scale_channel) = state.channels.depth_scale {
+            let scale = scale_json(&h.scale, &state.camera, h.frame_sequence, timestamp_ns);
+            out.push(encoded(scale_channel, timestamp_ns, scale));
+        }
         Ok(true)
     }
 }

@@ -100,7 +100,7 @@ fn a_stalled_viewer_is_dropped_for_and_holds_up_no_one() {
         String::from_utf8_lossy(&other.stdout)
     );
     let other: Value = serde_json::from_slice(&other.stdout).expect("JSON");
-    assert_eq!(other["topics"].as_array().map(Vec::len), Some(6), "{other}");
+    assert_eq!(other["topics"].as_array().map(Vec::len), Some(7), "{other}");
     // The stalled viewer was dropped for, not disconnected: after its stall it gets fresh
     // messages on every channel again.
     let text = String::from_utf8_lossy(&stalled.stdout);
@@ -145,6 +145,7 @@ fn a_foxglove_client_decodes_every_channel_of_a_camera() {
             "/cam0/calibration",
             "/cam0/depth",
             "/cam0/depth_color",
+            "/cam0/depth_scale",
             "/cam0/image",
             "/cam0/points",
             "/cam0/tf"
@@ -179,6 +180,11 @@ fn check_images(messages: &Value) {
     assert_eq!(count(depth, "step"), count(depth, "width") * 4);
     assert!(count(depth, "valid") > pixels / 2, "{depth}");
     assert!(number(depth, "median") > 0.0, "{depth}");
+
+    let scale = &messages["/cam0/depth_scale"];
+    assert_eq!(scale["schema"], "fisheye_depth.DepthScale");
+    assert_eq!(scale["source"], "none", "one camera, no partner: {scale}");
+    assert_eq!(scale["stamp_ns"], scale["log_time_ns"]);
 
     let color = &messages["/cam0/depth_color"];
     assert_eq!(color["encoding"], "rgb8");

@@ -200,6 +200,21 @@ fn a_foxglove_recording_opens_in_the_mcap_reader_and_replays() {
     let transform = topic(&read, "/cam0/tf");
     assert_eq!(transform["schema"], "foxglove.FrameTransform");
     check_transform(transform);
+    // The depth's scale beside it: one camera, no partner, so relative.
+    let scale = topic(&read, "/cam0/depth_scale");
+    assert_eq!(scale["count"].as_u64(), Some(FRAMES), "{scale:#}");
+    assert_eq!(
+        (&scale["schema"], &scale["message_encoding"]),
+        (
+            &Value::from("fisheye_depth.DepthScale"),
+            &Value::from("json")
+        )
+    );
+    assert_eq!(
+        (&scale["last"]["source"], &scale["last"]["metric"]),
+        (&Value::from("none"), &Value::from(false)),
+        "{scale:#}"
+    );
     replay_frames(&recording, &read, "/cam0/image");
 }
 

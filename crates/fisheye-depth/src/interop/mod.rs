@@ -12,6 +12,7 @@ pub mod foxglove;
 pub mod profile;
 pub mod protobuf;
 pub mod ros2;
+pub mod scale;
 
 pub use profile::Profile;
 
