@@ -328,3 +328,107 @@ fn lens_resampling_allocates_nothing_per_frame() {
     }
     assert_eq!(thread_counts().since(before).allocations, 0);
 }
+
+/// The stereo stage: partner frames received from their service into the ring, paired, the
+/// scale measured, filtered and applied; nothing allocated per frame.
+#[test]
+fn the_stereo_stage_allocates_nothing_per_frame() {
+    use fisheye_depth::pipeline::StereoStage;
+    use fisheye_depth_client::wire::FrameHeader;
+
+    let prefix = unique_prefix("alloc-stereo");
+    let node = StreamNode::new(StreamSettings::with_prefix(&prefix)).expect("node");
+    let config = Config::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/synthetic-stereo.toml"),
+    )
+    .expect("synthetic-stereo.toml");
+    let (cam0, cam1) = (&config.cameras[0], &config.cameras[1]);
+    let settings = SynthSettings {
+        seed: 2,
+        room: 2,
+        supersample: false,
+        ..SynthSettings::default()
+    };
+    let at_pose = |camera: &fisheye_depth::calibration::RigCamera| {
+        SyntheticSource::at_pose(
+            &camera.model,
+            camera.body_from_camera.expect("posed"),
+            settings,
+            None,
+        )
+    };
+    // Four rendered frames each, looped (timestamps go on), and cam0's exact depth of them.
+    const LOOPED: usize = 4;
+    let pixels = 640 * 400;
+    let mut truth = at_pose(cam0);
+    let depths: Vec<Vec<f32>> = (0..LOOPED)
+        .map(|_| {
+            let (mut image, mut depth) = (vec![0; pixels], vec![0.0; pixels]);
+            truth
+                .next_with_truth(&mut image, Some(&mut depth), None)
+                .expect("renders")
+                .expect("a frame");
+            depth
+        })
+        .collect();
+    let mut left = MemoryLoop::new(Box::new(at_pose(cam0)), LOOPED);
+    let spec1 = CameraStreamSpec {
+        camera: "cam1".into(),
+        ..spec()
+    };
+    let mut right = capture_loop(
+        &node,
+        &spec1,
+        Box::new(MemoryLoop::new(Box::new(at_pose(cam1)), LOOPED)),
+        None,
+    );
+    let subscriber = node.frame_subscriber("cam1").expect("partner subscriber");
+    let mut stage = StereoStage::new(cam0, cam1, subscriber, &config.stereo).expect("a pair");
+    let mut state = right.start();
+    let (mut image, mut depth) = (vec![0u8; pixels], vec![0.0f32; pixels]);
+    let mut allocations = 0;
+    let mut metric = 0;
+    for index in 0..WARM_UP_FRAMES + MEASURED_FRAMES {
+        let meta = match left.next_frame(&mut image).expect("frame") {
+            fisheye_depth::capture::Next::Frame(meta) => meta,
+            fisheye_depth::capture::Next::EndOfStream => panic!("endless"),
+        };
+        assert_eq!(right.step(&mut state), CaptureStep::Sent);
+        depth.copy_from_slice(&depths[index % LOOPED]);
+        // Stamped as the capture loop does (the synthetic clock's first frame is at 0, which
+        // pairs by the capture stamps).
+        let header = FrameHeader {
+            source_timestamp_ns: meta.timestamp_ns,
+            capture_timestamp_monotonic_ns: fisheye_depth::pipeline::monotonic_ns(),
+            width: 640,
+            height: 400,
+            stride_bytes: 640,
+            ..FrameHeader::default()
+        };
+        let before = thread_counts();
+        let paired = stage.pair(&header);
+        let scale = stage.apply(&header, paired, &image, &mut depth);
+        let spent = thread_counts().since(before);
+        assert!(paired.is_some(), "frame {index} unpaired");
+        if index >= WARM_UP_FRAMES {
+            allocations += spent.allocations;
+            metric += u32::from(scale.source != 0 && !scale.is_stale());
+        }
+    }
+    assert!(metric > 0, "no measurement accepted: {:?}", stage.report());
+    // A partner frame that does not come: the stage waits for it a little, in vain.
+    let late = FrameHeader {
+        source_timestamp_ns: u64::MAX / 2,
+        ..FrameHeader::default()
+    };
+    let before = thread_counts();
+    let paired = stage.pair(&late);
+    let _ = stage.apply(&late, paired, &image, &mut depth);
+    let waited = thread_counts().since(before).allocations;
+    assert!(paired.is_none());
+    assert_eq!(waited, 0, "allocations while waiting for a partner frame");
+    assert_eq!(
+        allocations, 0,
+        "allocations in the stereo stage over {MEASURED_FRAMES} frames"
+    );
+}

@@ -210,6 +210,7 @@ fn serve(
         .iter()
         .map(|_| SharedAnchor::default())
         .collect();
+    let mut workers_to_make = Vec::with_capacity(config.cameras.len());
     for (index, camera) in config.cameras.iter().enumerate() {
         let spec = CameraStreamSpec {
             camera: camera.name.clone(),
@@ -261,6 +262,11 @@ fn serve(
                 }),
             ));
         }
+        workers_to_make.push((spec, capture_done, worker_gate));
+    }
+    // The workers once every camera's streams exist: a stereo stage subscribes to its partner's
+    // frames from the start.
+    for (index, (spec, capture_done, worker_gate)) in workers_to_make.into_iter().enumerate() {
         if let Some((_, max_frames)) = model {
             let progress = Progress::default();
             watched.push(progress.clone());

@@ -185,8 +185,14 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     let mut capture_threads = Vec::new();
     let mut worker_threads = Vec::new();
     let mut subscriber_threads = Vec::new();
-    for index in 0..cameras {
-        let pipeline = setup::camera_pipeline(args, &config, &model_settings, &node, index)?;
+    // Every camera's streams exist before a stereo stage subscribes to its partner's frames.
+    let mut pipelines = (0..cameras)
+        .map(|index| setup::camera_pipeline(args, &config, &model_settings, &node, index))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    for (index, pipeline) in pipelines.iter_mut().enumerate() {
+        pipeline.worker.stereo = super::common::stereo_stage(&node, &config, index)?;
+    }
+    for (index, pipeline) in pipelines.into_iter().enumerate() {
         setup.shared_memory_bytes += pipeline.shared_memory_bytes;
         setup.preloaded_frames = setup.preloaded_frames.max(pipeline.preloaded);
         setup.source.push(pipeline.source_name);

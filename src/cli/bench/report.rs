@@ -8,12 +8,13 @@ use fisheye_depth::pipeline::quantile_index;
 use super::threads::CameraRun;
 
 /// The stages of the report, in pipeline order.
-pub const STAGES: [&str; 9] = [
+pub const STAGES: [&str; 10] = [
     "source",
     "handoff",
     "preprocess",
     "inference",
     "postprocess",
+    "pairing",
     "scale",
     "cloud",
     "publish",

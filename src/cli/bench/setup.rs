@@ -98,7 +98,8 @@ pub fn camera_pipeline(
         max_frames: None,
         gate: worker_gate,
         progress: Progress::default(),
-        stereo: super::super::common::stereo_stage(node, config, index)?,
+        // Set once every camera's streams exist (`bench::run`).
+        stereo: None,
     };
     let capture = CaptureLoop {
         camera: camera.name.clone(),

@@ -49,6 +49,7 @@ impl CameraRun {
             "preprocess" => &stages.preprocess,
             "inference" => &stages.inference,
             "postprocess" => &stages.postprocess,
+            "pairing" => &stages.pairing,
             "scale" => &stages.scale,
             "cloud" => &stages.cloud,
             "publish" => &stages.publish,

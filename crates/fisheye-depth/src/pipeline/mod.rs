@@ -389,8 +389,8 @@ impl InferenceWorker {
                 let stereo = self.stereo.as_ref().map_or_else(String::new, |stage| {
                     let r = stage.report();
                     format!(
-                        "paired {} unpaired {} accepted {} unscaled {}",
-                        r.paired, r.unpaired, r.accepted, r.unscaled
+                        "paired {} unpaired {} accepted {} unscaled {} bad partner frames {}",
+                        r.paired, r.unpaired, r.accepted, r.unscaled, r.bad_partner_frames
                     )
                 });
                 tracing::info!(
@@ -504,7 +504,7 @@ impl InferenceWorker {
             Some(stage) => stage.apply(frame_header, paired, pixels, depth.payload_mut()),
             None => ScaleInfo::default(),
         };
-        let scale_time = pairing_time + scale_started.elapsed();
+        let scale_time = scale_started.elapsed();
         let metric = scale.source() != Some(ScaleSource::None);
         let depth_kind = self.estimator.settings().depth_kind;
         let model_id = self.estimator.runner().model_id();
@@ -519,7 +519,8 @@ impl InferenceWorker {
         )?;
         let cloud_time = cloud_started.elapsed();
         // Everything after the network: the depth map, its scale and the cloud.
-        let postprocess_ns = (timings.postprocess + scale_time + cloud_time).as_nanos() as u64;
+        let postprocess_ns =
+            (timings.postprocess + pairing_time + scale_time + cloud_time).as_nanos() as u64;
         // Depth and cloud headers share these fields by name.
         macro_rules! stamp {
             ($header:expr) => {{
@@ -551,6 +552,7 @@ impl InferenceWorker {
         stages.inference.push(timings.inference);
         stages.postprocess.push(timings.postprocess);
         if self.stereo.is_some() {
+            stages.pairing.push(pairing_time);
             stages.scale.push(scale_time);
         }
         stages.cloud.push(cloud_time);

@@ -77,7 +77,10 @@ pub struct StageStats {
     pub preprocess: LatencyWindow,
     pub inference: LatencyWindow,
     pub postprocess: LatencyWindow,
-    /// The stereo stage: pairing, the scale's sweep and filter, depth scaled.
+    /// The stereo stage's pairing: the partner's frames taken in and the one for this frame
+    /// found (waiting for it when it is not there yet).
+    pub pairing: LatencyWindow,
+    /// The stereo stage's scale: the sweep, the filter, the depth scaled.
     pub scale: LatencyWindow,
     pub cloud: LatencyWindow,
     pub publish: LatencyWindow,
@@ -93,6 +96,7 @@ impl StageStats {
             ("preprocess", &mut self.preprocess),
             ("inference", &mut self.inference),
             ("postprocess", &mut self.postprocess),
+            ("pairing", &mut self.pairing),
             ("scale", &mut self.scale),
             ("cloud", &mut self.cloud),
             ("publish", &mut self.publish),
