@@ -333,6 +333,7 @@ fn lens_resampling_allocates_nothing_per_frame() {
 /// scale measured, filtered and applied; nothing allocated per frame.
 #[test]
 fn the_stereo_stage_allocates_nothing_per_frame() {
+    const LOOPED: usize = 4;
     use fisheye_depth::pipeline::StereoStage;
     use fisheye_depth_client::wire::FrameHeader;
 
@@ -358,7 +359,6 @@ fn the_stereo_stage_allocates_nothing_per_frame() {
         )
     };
     // Four rendered frames each, looped (timestamps go on), and cam0's exact depth of them.
-    const LOOPED: usize = 4;
     let pixels = 640 * 400;
     let mut truth = at_pose(cam0);
     let depths: Vec<Vec<f32>> = (0..LOOPED)
