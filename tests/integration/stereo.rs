@@ -417,3 +417,54 @@ fn a_wrong_extrinsic_warns_and_leaves_the_depth_relative() {
     let stereo_rows = scales.lines().filter(|l| l.contains(",stereo,")).count();
     assert!(stereo_rows <= 2, "a wrong extrinsic gave a scale: {scales}");
 }
+
+#[test]
+fn a_blank_wall_before_one_camera_keeps_the_scale() {
+    use fisheye_depth::stereo::{PairSettings, ScaleTracker};
+    use fisheye_depth_wire::ScaleSource;
+
+    let config = Config::load(&repo_path("configs/glasses.toml")).expect("loads");
+    let mut tracker = ScaleTracker::new(
+        &config.cameras[0],
+        &config.cameras[1],
+        &PairSettings::default(),
+    )
+    .expect("a pair");
+    let true_scale = 2.0f32;
+    let frames: Vec<u64> = (0..12).map(|k| 5 + 3 * k).collect();
+    // A wall at arm's length: one gray level with a little sensor noise, no texture.
+    let wall: Vec<u8> = (0..640 * 400u32)
+        .map(|i| 120 + u8::try_from(i.wrapping_mul(2_654_435_761) >> 30).expect("0..4"))
+        .collect();
+    let mut before = None;
+    for (k, pair) in render(3, &frames, Condition::Normal)
+        .into_iter()
+        .enumerate()
+    {
+        let mut depth: Vec<f32> = pair.depth0.iter().map(|d| d / true_scale).collect();
+        let capture_ns = k as u64 * 33_333_333;
+        // Frames 4..8: the partner sees the wall; 8..10: the camera itself does.
+        let (image, partner) = match k {
+            4..8 => (&pair.image0, &wall),
+            8..10 => (&wall, &pair.image1),
+            _ => (&pair.image0, &pair.image1),
+        };
+        let (state, info) = tracker.apply(capture_ns, image, Some(partner), &mut depth);
+        assert_eq!(state.source, ScaleSource::Stereo, "frame {k}: {state:?}");
+        let ratio = state.scale / f64::from(true_scale);
+        match k {
+            3 => before = Some(state.scale),
+            4..10 => {
+                let held = state.scale / before.expect("a scale before the wall");
+                assert!(
+                    (held - 1.0).abs() < 0.05 && info.is_stale(),
+                    "frame {k}: the wall moved the scale by {held} ({state:?})"
+                );
+            }
+            _ => {}
+        }
+        assert!((ratio - 1.0).abs() < 0.05, "frame {k}: {ratio} ({state:?})");
+    }
+    // Past the wall the pair measures again.
+    assert!(tracker.report.accepted >= 6, "{:?}", tracker.report);
+}
