@@ -34,9 +34,9 @@ venv="$cache/venv"
 if [ ! -x "$venv/bin/python" ]; then
     python3 -m venv "$venv"
 fi
-if ! cmp -s scripts/requirements.txt "$venv/requirements.installed"; then
+if ! cat scripts/requirements.txt scripts/requirements-runtime.txt | cmp -s - "$venv/requirements.installed"; then
     "$venv/bin/pip" install -q --disable-pip-version-check -r scripts/requirements.txt
-    cp scripts/requirements.txt "$venv/requirements.installed"
+    cat scripts/requirements.txt scripts/requirements-runtime.txt > "$venv/requirements.installed"
 fi
 # Training (PyTorch, large: see training/requirements.txt), installed once into the same venv,
 # only when asked for.

@@ -14,6 +14,7 @@ mod dataset_files;
 mod devices;
 mod echo;
 mod eval;
+mod gateway;
 mod infer;
 mod infer_stereo;
 mod record;
@@ -72,6 +73,10 @@ pub enum Command {
     /// Serve the daemon's streams over the Foxglove WebSocket protocol (frames, depth, point
     /// clouds, calibration and transforms) for Foxglove's Image and 3D panels.
     Bridge(bridge::BridgeArgs),
+    /// Republish the daemon's streams on Zenoh, off the host: the wire format under
+    /// `<prefix>/<camera>/<stream>`, and ROS 2 topics as rmw_zenoh lays them out (a ROS 2 graph
+    /// on another machine sees `/cam0/depth`).
+    Gateway(gateway::GatewayArgs),
     /// Print a line per message of one stream (frame, depth, cloud, calibration) of a camera.
     Echo(echo::EchoArgs),
     /// Benchmark the whole pipeline on a replay or the synthetic camera: fps, per-stage
@@ -140,6 +145,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Capture(args) => run::capture(&args),
         Command::InferWorker(args) => run::infer_worker(&args),
         Command::Bridge(args) => bridge::run(&args),
+        Command::Gateway(args) => gateway::run(&args),
         Command::Echo(args) => echo::run(&args),
         Command::Record(args) => record::run(&args),
         Command::Bench(args) => bench::run(&args),

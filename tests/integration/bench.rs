@@ -231,3 +231,62 @@ fn bench_reads_each_camera_from_its_configured_recording() {
     // Three recorded frames each, preloaded and looped.
     assert_eq!(report["preloaded_frames"], 3, "{report}");
 }
+
+/// The container image's layout (Dockerfile): only the runtimes' libraries, under
+/// `$FISHEYE_DEPTH_CACHE/venv/lib/python3.11/site-packages/{openvino/libs,onnxruntime/capi}`,
+/// no Python and no `$HOME` cache. Laid out here from this machine's venv (links to its wheels'
+/// libraries); `backend = auto` must find OpenVINO there, and `--backend ort` ONNX Runtime.
+#[test]
+fn bench_finds_the_runtimes_in_the_container_images_layout() {
+    let venv_lib = crate::common::venv_python()
+        .parent()
+        .and_then(Path::parent)
+        .expect("venv")
+        .join("lib");
+    let site = std::fs::read_dir(&venv_lib)
+        .expect("venv/lib")
+        .filter_map(Result::ok)
+        .map(|e| e.path().join("site-packages"))
+        .find(|p| p.join("openvino/libs").is_dir())
+        .expect("the venv's openvino wheel");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let image_site = dir
+        .path()
+        .join("cache/venv/lib/python3.11/site-packages");
+    std::fs::create_dir_all(image_site.join("openvino")).expect("mkdir");
+    std::fs::create_dir_all(image_site.join("onnxruntime/capi")).expect("mkdir");
+    std::os::unix::fs::symlink(site.join("openvino/libs"), image_site.join("openvino/libs"))
+        .expect("link openvino/libs");
+    for entry in std::fs::read_dir(site.join("onnxruntime/capi")).expect("capi") {
+        let path = entry.expect("entry").path();
+        let name = path.file_name().expect("name").to_string_lossy().into_owned();
+        if name.starts_with("libonnxruntime.so") {
+            std::os::unix::fs::symlink(&path, image_site.join("onnxruntime/capi").join(&name))
+                .expect("link libonnxruntime");
+        }
+    }
+    for (backend, expected) in [("auto", "openvino"), ("ort", "ort")] {
+        let json = dir.path().join(format!("{backend}.json"));
+        let output = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"))
+            .args(["bench", "--frames", "10", "--warmup", "1", "--backend", backend])
+            .arg("--model")
+            .arg(tiny_model())
+            .arg("--json")
+            .arg(&json)
+            .env("FISHEYE_DEPTH_CACHE", dir.path().join("cache"))
+            .env("HOME", dir.path().join("no-home"))
+            .env_remove("OPENVINO_LIB_PATH")
+            .env_remove("ORT_DYLIB_PATH")
+            .env("RUST_LOG", "warn")
+            .output()
+            .expect("bench runs");
+        assert!(
+            output.status.success(),
+            "{backend}: {}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("json");
+        assert_eq!(report["backend"], expected, "{report:#}");
+    }
+}

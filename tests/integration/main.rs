@@ -11,6 +11,7 @@ mod daemon;
 mod eval;
 mod faults;
 mod fuzz_corpus;
+mod gateway;
 mod hostile;
 mod int8;
 mod lens;

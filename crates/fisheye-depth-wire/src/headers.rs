@@ -390,6 +390,43 @@ impl Calibration {
     }
 }
 
+mod sealed {
+    pub trait Sealed {}
+}
+
+/// A message type whose every byte is defined: `repr(C)` with its padding spelled out as
+/// `reserved` fields (the layout tests check that each size is the sum of its fields). Its bytes
+/// are what another process reads from shared memory, and what `gateway` sends off the host.
+pub trait WireBytes: sealed::Sealed + Sized {
+    /// The value's bytes, little-endian as laid out in shared memory.
+    fn wire_bytes(&self) -> &[u8] {
+        #[allow(unsafe_code)]
+        // SAFETY: implemented (sealed) only for the `repr(C)` types of this file, none of which
+        // has a padding byte, so all `size_of::<Self>()` bytes are initialised; the slice
+        // borrows `self`.
+        unsafe {
+            core::slice::from_raw_parts(
+                core::ptr::from_ref(self).cast::<u8>(),
+                core::mem::size_of::<Self>(),
+            )
+        }
+    }
+}
+
+macro_rules! wire_bytes {
+    ($($t:ty),*) => {$(
+        impl sealed::Sealed for $t {}
+        impl WireBytes for $t {}
+    )*};
+}
+wire_bytes!(
+    FrameHeader,
+    DepthHeader,
+    CloudHeader,
+    Calibration,
+    ScaleInfo
+);
+
 /// The text before the first NUL; the longest valid UTF-8 prefix if a writer sent bad bytes.
 fn fixed_str(bytes: &[u8]) -> &str {
     let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
@@ -417,14 +454,8 @@ mod layout_tests {
     use core::mem::{align_of, offset_of, size_of};
 
     /// The bytes of a value, as another process sees them.
-    #[allow(unsafe_code)]
-    fn bytes_of<T: ZeroCopySend>(value: &T) -> Vec<u8> {
-        // SAFETY: every type passed here is `repr(C)` with explicit `reserved` fields in place of
-        // padding (its size is the sum of its fields, checked below), so all bytes are initialised.
-        unsafe {
-            core::slice::from_raw_parts(core::ptr::from_ref(value).cast::<u8>(), size_of::<T>())
-        }
-        .to_vec()
+    fn bytes_of<T: WireBytes>(value: &T) -> Vec<u8> {
+        value.wire_bytes().to_vec()
     }
 
     fn hex(bytes: &[u8]) -> String {

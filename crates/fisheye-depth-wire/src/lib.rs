@@ -13,7 +13,7 @@ mod validate;
 
 pub use headers::{
     Calibration, CloudHeader, DepthHeader, FrameHeader, PixelFormat, PointFormat, ScaleInfo,
-    CAMERA_NAME_LEN, MODEL_ID_LEN,
+    WireBytes, CAMERA_NAME_LEN, MODEL_ID_LEN,
 };
 pub use validate::{validate, Validate, WireError, MAX_DIMENSION};
 

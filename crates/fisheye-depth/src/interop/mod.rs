@@ -11,6 +11,7 @@ pub mod decode;
 pub mod foxglove;
 pub mod profile;
 pub mod protobuf;
+pub mod rmw_zenoh;
 pub mod ros2;
 pub mod scale;
 

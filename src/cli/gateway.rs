@@ -1,0 +1,642 @@
+//! `gateway`: the daemon's streams on Zenoh, off the host. A client of the daemon like `bridge`
+//! and `record` (the SDK's subscribers, one thread per stream); per camera it republishes the
+//! frames, depth, clouds and calibration in up to two key-expression profiles:
+//!
+//! - **own** (`<zenoh-prefix>/<camera>/<stream>`): each message's header bytes and then its
+//!   payload, exactly the shared-memory wire format (docs/wire.md), so the far side validates it
+//!   as the SDK does;
+//! - **ros2**: ROS 2 over rmw_zenoh (`interop::rmw_zenoh`): `sensor_msgs/Image` (frames and
+//!   32FC1 depth), `PointCloud2`, `CameraInfo` and `tf2_msgs/TFMessage` in CDR on rmw_zenoh's data
+//!   keys with its attachment, and liveliness tokens for the node and each publisher, so a ROS 2
+//!   graph with rmw_zenoh lists and receives `/cam0/depth`.
+//!
+//! Nothing is encoded for a key no subscriber matches (Zenoh's matching status). A slow or
+//! absent remote never holds up the daemon: Zenoh drops what it cannot send (congestion control
+//! `drop`), and the gateway's own subscribers lose the oldest samples when it falls behind
+//! (counted).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use clap::{Args, ValueEnum};
+use fisheye_depth::interop::rmw_zenoh::{
+    self, RosNode, RosType, CAMERA_INFO, IMAGE, POINT_CLOUD2, TF_MESSAGE,
+};
+use fisheye_depth::interop::{CloudGrid, Profile, RecentFrames};
+use fisheye_depth_client::{
+    CalibrationStream, Client, CloudStream, DepthStream, FrameStream, Message, StreamKind,
+    Subscriber,
+};
+use fisheye_depth_wire::{Calibration, WireBytes};
+use zenoh::pubsub::Publisher;
+use zenoh::qos::CongestionControl;
+use zenoh::{Session, Wait};
+
+use super::common::{capture_time_ns, skip_invalid};
+
+#[derive(Debug, Args)]
+pub struct GatewayArgs {
+    /// Cameras to republish (repeat for several).
+    #[arg(long = "camera", default_values_t = [String::from("cam0")])]
+    pub cameras: Vec<String>,
+    /// The daemon's service-name prefix.
+    #[arg(long, default_value = fisheye_depth_wire::SERVICE_PREFIX)]
+    pub prefix: String,
+    /// Key-expression profiles to publish (repeat, or comma-separated).
+    #[arg(long = "profile", value_enum, value_delimiter = ',', default_values_t = [KeyProfile::Own, KeyProfile::Ros2])]
+    pub profiles: Vec<KeyProfile>,
+    /// The own profile's first key chunk: `<zenoh-prefix>/<camera>/<stream>`.
+    #[arg(long, default_value = fisheye_depth_wire::SERVICE_PREFIX)]
+    pub zenoh_prefix: String,
+    /// The ROS 2 domain id (ROS_DOMAIN_ID) of the ros2 profile.
+    #[arg(long, default_value_t = 0)]
+    pub domain: u32,
+    /// The ROS 2 node the ros2 profile's publishers belong to.
+    #[arg(long, default_value = "fisheye_depth_gateway")]
+    pub node_name: String,
+    /// Zenoh mode: `peer` (default) or `client` (through a router).
+    #[arg(long, value_enum, default_value_t = Mode::Peer)]
+    pub mode: Mode,
+    /// Endpoints to connect to (repeat), e.g. `tcp/192.168.1.5:7447` (a router: rmw_zenohd).
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// Endpoints to listen on (repeat), e.g. `tcp/0.0.0.0:7448`.
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// A Zenoh config file (JSON5) to start from; `--mode`, `--connect` and `--listen` go over it.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+    /// Keep every N-th point of the clouds in both directions in the ros2 profile (1: all; the
+    /// default 4 keeps a 640x400 cloud at 16,000 points, 256 KB a message instead of 4 MB).
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub cloud_every: u32,
+    /// Stop after this many seconds (default: until SIGINT or SIGTERM).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+}
+
+/// A key-expression profile.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum KeyProfile {
+    /// `<zenoh-prefix>/<camera>/<stream>`, payload = the wire format.
+    Own,
+    /// ROS 2 over rmw_zenoh.
+    Ros2,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Mode {
+    Peer,
+    Client,
+}
+
+/// Depth of the ros2 profile's best-effort keep-last QoS, as sensor drivers publish.
+const ROS_QOS_DEPTH: u32 = 5;
+/// How often the ros2 profile sends the camera's transform again (no late-joiner cache).
+const TRANSFORM_EVERY: Duration = Duration::from_secs(1);
+/// How long a receive waits before looking at the stop flag.
+const WAIT: Duration = Duration::from_millis(100);
+
+pub fn run(args: &GatewayArgs) -> anyhow::Result<ExitCode> {
+    if args.profiles.is_empty() {
+        bail!("--profile: at least one of own, ros2");
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop))
+            .context("cannot install the signal handlers")?;
+    }
+    let session = open_session(args)?;
+    let zid = session.zid().to_string();
+    tracing::info!(zid = %zid, mode = ?args.mode, connect = ?args.connect, listen = ?args.listen, "zenoh session open");
+    let ros = args.profiles.contains(&KeyProfile::Ros2).then(|| RosNode {
+        domain: args.domain,
+        zid,
+        node_id: 0,
+        namespace: "/".to_owned(),
+        name: args.node_name.clone(),
+    });
+    // The node's token (`ros2 node list`); each publisher declares its own.
+    let _node_token = ros
+        .as_ref()
+        .map(|node| {
+            session
+                .liveliness()
+                .declare_token(node.token())
+                .wait()
+                .map_err(|e| anyhow::anyhow!("cannot declare the node's liveliness token: {e}"))
+        })
+        .transpose()?;
+    let deadline = args
+        .duration_s
+        .map(|s| Instant::now() + Duration::from_secs_f64(s));
+    let mut entity_id = 0;
+    let mut threads = Vec::new();
+    for camera in &args.cameras {
+        let own_profile = args.profiles.contains(&KeyProfile::Own);
+        let own = |stream: &str| -> anyhow::Result<Option<Output>> {
+            own_profile
+                .then(|| {
+                    Output::declare(&session, format!("{}/{camera}/{stream}", args.zenoh_prefix))
+                })
+                .transpose()
+        };
+        let mut ros2 = |topic: &str, ros_type: &RosType| -> anyhow::Result<Option<RosOutput>> {
+            ros.as_ref()
+                .map(|node| {
+                    entity_id += 1;
+                    RosOutput::declare(&session, node, entity_id, topic, ros_type)
+                })
+                .transpose()
+        };
+        let state = Arc::new(CameraState {
+            camera: camera.clone(),
+            cloud_every: args.cloud_every,
+            calibration: Mutex::new(None),
+            frames: Mutex::new(RecentFrames::default()),
+        });
+        let frame_outputs = FrameOutputs {
+            image: Outputs {
+                own: own("frame")?,
+                ros2: ros2(&format!("/{camera}/image_raw"), &IMAGE)?,
+            },
+            camera_info: ros2(&format!("/{camera}/camera_info"), &CAMERA_INFO)?,
+            transform: ros2("/tf_static", &TF_MESSAGE)?,
+            calibration: own("calibration")?,
+            transform_sent: None,
+        };
+        let depth = Outputs {
+            own: own("depth")?,
+            ros2: ros2(&format!("/{camera}/depth"), &IMAGE)?,
+        };
+        let cloud = Outputs {
+            own: own("cloud")?,
+            ros2: ros2(&format!("/{camera}/points"), &POINT_CLOUD2)?,
+        };
+
+        let pump = |name: &str| Pump {
+            state: Arc::clone(&state),
+            stop: Arc::clone(&stop),
+            deadline,
+            prefix: args.prefix.clone(),
+            name: format!("{camera}/{name}"),
+        };
+        threads.push(
+            pump("calibration")
+                .spawn(move |p, client| p.pump(client.calibration(&p.state.camera)?, ()))?,
+        );
+        threads.push(
+            pump("frame")
+                .spawn(move |p, client| p.pump(client.frames(&p.state.camera)?, frame_outputs))?,
+        );
+        threads.push(
+            pump("depth").spawn(move |p, client| p.pump(client.depth(&p.state.camera)?, depth))?,
+        );
+        threads.push(
+            pump("cloud").spawn(move |p, client| p.pump(client.cloud(&p.state.camera)?, cloud))?,
+        );
+    }
+    tracing::info!(cameras = ?args.cameras, profiles = ?args.profiles, "gateway running; SIGINT or SIGTERM stops it");
+    let mut failed = false;
+    for thread in threads {
+        match thread.join() {
+            Ok(Ok(report)) => tracing::info!(
+                stream = %report.name,
+                received = report.received,
+                lost = report.lost,
+                sent = report.sent,
+                unmatched = report.unmatched,
+                "stream stopped"
+            ),
+            Ok(Err(error)) => {
+                failed = true;
+                tracing::error!(error = %format!("{error:#}"), "a stream failed");
+            }
+            Err(_) => {
+                failed = true;
+                tracing::error!("a stream thread panicked");
+            }
+        }
+    }
+    drop(session);
+    Ok(if failed {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+fn open_session(args: &GatewayArgs) -> anyhow::Result<Session> {
+    let mut config = match &args.zenoh_config {
+        Some(path) => zenoh::Config::from_file(path)
+            .map_err(|e| anyhow::anyhow!("{}: not a Zenoh config: {e}", path.display()))?,
+        None => zenoh::Config::default(),
+    };
+    let mut set = |key: &str, value: String| {
+        config
+            .insert_json5(key, &value)
+            .map_err(|e| anyhow::anyhow!("Zenoh config `{key}` = {value}: {e}"))
+    };
+    set(
+        "mode",
+        match args.mode {
+            Mode::Peer => "\"peer\"",
+            Mode::Client => "\"client\"",
+        }
+        .to_owned(),
+    )?;
+    if !args.connect.is_empty() {
+        set("connect/endpoints", serde_json::to_string(&args.connect)?)?;
+    }
+    if !args.listen.is_empty() {
+        set("listen/endpoints", serde_json::to_string(&args.listen)?)?;
+    }
+    zenoh::open(config)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
+}
+
+/// One key a stream goes out on, and what it did.
+struct Output {
+    publisher: Publisher<'static>,
+    sent: u64,
+    unmatched: u64,
+}
+
+impl Output {
+    fn declare(session: &Session, key: String) -> anyhow::Result<Self> {
+        let publisher = session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Drop)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot declare a Zenoh publisher on `{key}`: {e}"))?;
+        Ok(Self {
+            publisher,
+            sent: 0,
+            unmatched: 0,
+        })
+    }
+
+    /// Whether any subscriber matches the key (counted when none does: nothing is encoded).
+    fn wanted(&mut self) -> bool {
+        let matching = self
+            .publisher
+            .matching_status()
+            .wait()
+            .map_or(true, |status| status.matching());
+        if !matching {
+            self.unmatched += 1;
+        }
+        matching
+    }
+
+    fn put(&mut self, payload: Vec<u8>, attachment: Option<[u8; 33]>) {
+        let put = self.publisher.put(payload);
+        let result = match attachment {
+            Some(bytes) => put.attachment(bytes.to_vec()).wait(),
+            None => put.wait(),
+        };
+        match result {
+            Ok(()) => self.sent += 1,
+            Err(error) => {
+                tracing::debug!(key = %self.publisher.key_expr(), error = %error, "put failed")
+            }
+        }
+    }
+}
+
+/// A ROS 2 publisher: its data key, liveliness token, GID and sequence numbers.
+struct RosOutput {
+    output: Output,
+    gid: [u8; 16],
+    sequence: i64,
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+impl RosOutput {
+    fn declare(
+        session: &Session,
+        node: &RosNode,
+        entity_id: u32,
+        topic: &str,
+        ros_type: &RosType,
+    ) -> anyhow::Result<Self> {
+        let token = node.publisher_token(
+            entity_id,
+            topic,
+            ros_type,
+            &rmw_zenoh::best_effort_qos(ROS_QOS_DEPTH),
+        );
+        let output = Output::declare(session, rmw_zenoh::data_key(node.domain, topic, ros_type))?;
+        let gid = rmw_zenoh::gid_of(&token);
+        let token = session
+            .liveliness()
+            .declare_token(token.clone())
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot declare the liveliness token `{token}`: {e}"))?;
+        Ok(Self {
+            output,
+            gid,
+            sequence: 0,
+            _token: token,
+        })
+    }
+
+    fn put(&mut self, cdr: Vec<u8>, timestamp_ns: u64) {
+        self.sequence += 1;
+        let stamp = i64::try_from(timestamp_ns).unwrap_or(i64::MAX);
+        let attachment = rmw_zenoh::attachment(self.sequence, stamp, &self.gid);
+        self.output.put(cdr, Some(attachment));
+    }
+}
+
+/// A stream's outputs in each profile (`None`: that profile is off).
+struct Outputs {
+    own: Option<Output>,
+    ros2: Option<RosOutput>,
+}
+
+/// The frame stream's outputs: the image, in the ros2 profile the camera info with every frame
+/// (as ROS camera drivers publish it), and the transform and the own profile's calibration every
+/// second (Zenoh keeps no history: a peer that joins later gets them within a second).
+struct FrameOutputs {
+    image: Outputs,
+    camera_info: Option<RosOutput>,
+    transform: Option<RosOutput>,
+    calibration: Option<Output>,
+    transform_sent: Option<Instant>,
+}
+
+/// What a camera's streams share.
+struct CameraState {
+    camera: String,
+    cloud_every: u32,
+    calibration: Mutex<Option<Calibration>>,
+    /// For the clouds' intensity.
+    frames: Mutex<RecentFrames>,
+}
+
+/// What a stream's thread did.
+#[derive(Default)]
+struct StreamReport {
+    name: String,
+    received: u64,
+    lost: u64,
+    sent: u64,
+    unmatched: u64,
+}
+
+struct Pump {
+    state: Arc<CameraState>,
+    stop: Arc<AtomicBool>,
+    deadline: Option<Instant>,
+    prefix: String,
+    name: String,
+}
+
+/// The bytes of a message as the wire has them: the header, then the payload.
+fn wire_message(header: &[u8], payload: &[u8]) -> Vec<u8> {
+    let mut bytes = Vec::with_capacity(header.len() + payload.len());
+    bytes.extend_from_slice(header);
+    bytes.extend_from_slice(payload);
+    bytes
+}
+
+fn f32_bytes(values: &[f32]) -> impl Iterator<Item = u8> + '_ {
+    values.iter().flat_map(|v| v.to_le_bytes())
+}
+
+/// A stream the gateway forwards, and how.
+trait Forwarded: StreamKind + Sized {
+    type Outputs: Send;
+    fn forward(message: &Message<Self>, state: &CameraState, outputs: &mut Self::Outputs);
+    fn counts(outputs: &Self::Outputs) -> (u64, u64);
+}
+
+fn counts_of(outputs: &Outputs) -> (u64, u64) {
+    let own = outputs
+        .own
+        .as_ref()
+        .map_or((0, 0), |o| (o.sent, o.unmatched));
+    let ros = outputs
+        .ros2
+        .as_ref()
+        .map_or((0, 0), |o| (o.output.sent, o.output.unmatched));
+    (own.0 + ros.0, own.1 + ros.1)
+}
+
+impl Forwarded for FrameStream {
+    type Outputs = FrameOutputs;
+
+    fn forward(message: &Message<Self>, state: &CameraState, out: &mut FrameOutputs) {
+        let h = message.header();
+        let timestamp_ns = capture_time_ns(
+            h.capture_timestamp_realtime_ns,
+            h.capture_timestamp_monotonic_ns,
+        );
+        state.frames.lock().expect("frame lock").keep(
+            h.sequence,
+            (h.width, h.height),
+            message.data(),
+        );
+        if let Some(own) = &mut out.image.own {
+            if own.wanted() {
+                own.put(wire_message(h.wire_bytes(), message.data()), None);
+            }
+        }
+        let Some(calibration) = *state.calibration.lock().expect("calibration lock") else {
+            return;
+        };
+        let camera = state.camera.as_str();
+        if let Some(ros) = &mut out.image.ros2 {
+            if ros.output.wanted() {
+                let cdr = Profile::Ros2.image(
+                    camera,
+                    timestamp_ns,
+                    (h.width, h.height),
+                    "mono8",
+                    h.stride_bytes.max(h.width),
+                    message.data(),
+                );
+                ros.put(cdr, timestamp_ns);
+            }
+        }
+        if let Some(ros) = &mut out.camera_info {
+            if ros.output.wanted() {
+                if let Ok(cdr) = Profile::Ros2.calibration(&calibration, camera, timestamp_ns) {
+                    ros.put(cdr, timestamp_ns);
+                }
+            }
+        }
+        let due = out
+            .transform_sent
+            .is_none_or(|at| at.elapsed() >= TRANSFORM_EVERY);
+        if !due {
+            return;
+        }
+        out.transform_sent = Some(Instant::now());
+        if let Some(ros) = &mut out.transform {
+            if ros.output.wanted() {
+                if let Ok(cdr) = Profile::Ros2.transform(&calibration, camera, timestamp_ns) {
+                    ros.put(cdr, timestamp_ns);
+                }
+            }
+        }
+        if let Some(own) = &mut out.calibration {
+            if own.wanted() {
+                own.put(calibration.wire_bytes().to_vec(), None);
+            }
+        }
+    }
+
+    fn counts(out: &FrameOutputs) -> (u64, u64) {
+        let mut counts = counts_of(&out.image);
+        for ros in [&out.camera_info, &out.transform].into_iter().flatten() {
+            counts.0 += ros.output.sent;
+            counts.1 += ros.output.unmatched;
+        }
+        if let Some(own) = &out.calibration {
+            counts.0 += own.sent;
+            counts.1 += own.unmatched;
+        }
+        counts
+    }
+}
+
+impl Forwarded for DepthStream {
+    type Outputs = Outputs;
+
+    fn forward(message: &Message<Self>, state: &CameraState, out: &mut Outputs) {
+        let h = message.header();
+        if let Some(own) = &mut out.own {
+            if own.wanted() {
+                let mut bytes = Vec::with_capacity(h.wire_bytes().len() + message.data().len() * 4);
+                bytes.extend_from_slice(h.wire_bytes());
+                bytes.extend(f32_bytes(message.data()));
+                own.put(bytes, None);
+            }
+        }
+        if let Some(ros) = &mut out.ros2 {
+            if ros.output.wanted() {
+                let timestamp_ns = capture_time_ns(
+                    h.capture_timestamp_realtime_ns,
+                    h.capture_timestamp_monotonic_ns,
+                );
+                let cdr = Profile::Ros2.depth_image(
+                    &state.camera,
+                    timestamp_ns,
+                    (h.width, h.height),
+                    message.data(),
+                );
+                ros.put(cdr, timestamp_ns);
+            }
+        }
+    }
+
+    fn counts(out: &Outputs) -> (u64, u64) {
+        counts_of(out)
+    }
+}
+
+impl Forwarded for CloudStream {
+    type Outputs = Outputs;
+
+    fn forward(message: &Message<Self>, state: &CameraState, out: &mut Outputs) {
+        let h = message.header();
+        if let Some(own) = &mut out.own {
+            if own.wanted() {
+                let mut bytes = Vec::with_capacity(h.wire_bytes().len() + message.data().len() * 4);
+                bytes.extend_from_slice(h.wire_bytes());
+                bytes.extend(f32_bytes(message.data()));
+                own.put(bytes, None);
+            }
+        }
+        if let Some(ros) = &mut out.ros2 {
+            if ros.output.wanted() {
+                let timestamp_ns = capture_time_ns(
+                    h.capture_timestamp_realtime_ns,
+                    h.capture_timestamp_monotonic_ns,
+                );
+                let grid = CloudGrid {
+                    columns: h.columns,
+                    stride: h.stride,
+                    depth_width: h.width,
+                    depth_height: h.height,
+                    keep_every: state.cloud_every,
+                };
+                let frames = state.frames.lock().expect("frame lock");
+                let frame = frames.frame(h.frame_sequence);
+                let cdr = Profile::Ros2.cloud(
+                    &state.camera,
+                    timestamp_ns,
+                    message.data(),
+                    grid,
+                    frame.as_ref(),
+                );
+                drop(frames);
+                if let Ok(cdr) = cdr {
+                    ros.put(cdr, timestamp_ns);
+                }
+            }
+        }
+    }
+
+    fn counts(out: &Outputs) -> (u64, u64) {
+        counts_of(out)
+    }
+}
+
+/// The calibration is kept for the frame stream, which sends it on.
+impl Forwarded for CalibrationStream {
+    type Outputs = ();
+
+    fn forward(message: &Message<Self>, state: &CameraState, (): &mut ()) {
+        *state.calibration.lock().expect("calibration lock") = Some(*message.data());
+    }
+
+    fn counts((): &()) -> (u64, u64) {
+        (0, 0)
+    }
+}
+
+impl Pump {
+    fn spawn(
+        self,
+        body: impl FnOnce(&Pump, Client) -> anyhow::Result<StreamReport> + Send + 'static,
+    ) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<StreamReport>>> {
+        let name = format!("gateway-{}", self.name.replace('/', "-"));
+        Ok(std::thread::Builder::new().name(name).spawn(move || {
+            let client = Client::new(&self.prefix)?;
+            body(&self, client)
+        })?)
+    }
+
+    fn done(&self) -> bool {
+        self.stop.load(Ordering::Relaxed) || self.deadline.is_some_and(|d| Instant::now() >= d)
+    }
+
+    fn pump<K: Forwarded>(
+        &self,
+        mut subscriber: Subscriber<K>,
+        mut outputs: K::Outputs,
+    ) -> anyhow::Result<StreamReport> {
+        let mut report = StreamReport {
+            name: self.name.clone(),
+            ..StreamReport::default()
+        };
+        while !self.done() {
+            let Some(message) = skip_invalid(subscriber.recv(WAIT))? else {
+                continue;
+            };
+            report.received += 1;
+            K::forward(&message, &self.state, &mut outputs);
+        }
+        report.lost = subscriber.stats().lost;
+        (report.sent, report.unmatched) = K::counts(&outputs);
+        Ok(report)
+    }
+}

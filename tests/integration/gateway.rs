@@ -1,0 +1,171 @@
+//! `gateway` as a robotics engineer meets it: the daemon and the gateway in their own processes,
+//! and a Zenoh peer in a third (scripts/zenoh_check.py: the Python `eclipse-zenoh` package, the
+//! same 1.x line as the crate) that connects over loopback, subscribes to both key profiles,
+//! checks the wire format as the SDK does and reads the ROS 2 profile with an independent reader
+//! (`rosbags`' Jazzy type store: CDR, RIHS01 hashes), and lists the liveliness tokens.
+
+use std::process::{Child, Command, Stdio};
+
+use serde_json::Value;
+
+use crate::common::{binary, repo_path, signal, tiny_model, unique_prefix, venv_python};
+
+/// A loopback TCP port nothing listens on now.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|listener| listener.local_addr())
+        .expect("a free port")
+        .port()
+}
+
+fn spawn_gateway(
+    prefix: &str,
+    zenoh_prefix: &str,
+    endpoint: &str,
+    config: &std::path::Path,
+) -> Child {
+    binary()
+        .args([
+            "gateway",
+            "--prefix",
+            prefix,
+            "--zenoh-prefix",
+            zenoh_prefix,
+        ])
+        .args(["--listen", endpoint])
+        .arg("--zenoh-config")
+        .arg(config)
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("gateway starts")
+}
+
+fn check(zenoh_prefix: &str, endpoint: &str) -> (bool, Value) {
+    let output = Command::new(venv_python())
+        .arg(repo_path("scripts/zenoh_check.py"))
+        .args([
+            "--connect",
+            endpoint,
+            "--prefix",
+            zenoh_prefix,
+            "--count",
+            "3",
+        ])
+        .args(["--timeout-s", "60"])
+        .output()
+        .expect("the Zenoh peer runs");
+    let text = String::from_utf8_lossy(&output.stdout);
+    let report = serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("{e}: {text}\n{}", String::from_utf8_lossy(&output.stderr)));
+    (output.status.success(), report)
+}
+
+#[test]
+fn a_remote_zenoh_peer_reads_both_profiles() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // No multicast scouting: the peers meet on the given endpoint only (tests run side by side).
+    let config = dir.path().join("zenoh.json5");
+    std::fs::write(&config, "{ scouting: { multicast: { enabled: false } } }\n").expect("write");
+    let prefix = unique_prefix("gateway");
+    let zenoh_prefix = format!("fd-test-{}", free_port());
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut daemon = binary()
+        .args(["run", "--prefix", &prefix])
+        .arg("--model")
+        .arg(tiny_model())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("daemon starts");
+    let mut gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config);
+    let (ok, report) = check(&zenoh_prefix, &endpoint);
+    // Restarted under a running daemon, the gateway serves a new peer again.
+    signal(&gateway, "-TERM");
+    assert!(
+        gateway.wait().expect("gateway exits").success(),
+        "gateway after SIGTERM"
+    );
+    gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config);
+    let (ok_again, again) = check(&zenoh_prefix, &endpoint);
+    signal(&gateway, "-TERM");
+    let gateway_status = gateway.wait().expect("gateway exits");
+    signal(&daemon, "-TERM");
+    assert!(daemon.wait().expect("daemon exits").success());
+    assert!(ok, "{report:#}");
+    assert!(ok_again, "after a restart: {again:#}");
+    assert!(gateway_status.success());
+
+    // The own profile: the wire format, checked as the SDK checks it.
+    let own = &report["own"];
+    let depth = &own["depth"]["last"];
+    assert_eq!(
+        (&depth["width"], &depth["height"]),
+        (&Value::from(640), &Value::from(400)),
+        "{own:#}"
+    );
+    assert!(depth["valid"].as_u64() > Some(640 * 400 / 2), "{depth}");
+    assert_eq!(depth["scale"]["source"], "none");
+    assert_eq!(own["frame"]["last"]["width"], 640);
+    assert_eq!(own["calibration"]["last"]["camera"], "cam0");
+    assert!((own["calibration"]["last"]["fx_px"].as_f64().expect("fx") - 294.0).abs() < 1e-9);
+    assert!(own["cloud"]["last"]["columns"].as_u64() > Some(0));
+
+    // The ROS 2 profile: rmw_zenoh's keys with the type hashes rosbags computes.
+    let ros = &report["ros2"];
+    for (topic, ros_type) in [
+        ("/cam0/image_raw", "sensor_msgs/msg/Image"),
+        ("/cam0/depth", "sensor_msgs/msg/Image"),
+        ("/cam0/points", "sensor_msgs/msg/PointCloud2"),
+        ("/cam0/camera_info", "sensor_msgs/msg/CameraInfo"),
+        ("/tf_static", "tf2_msgs/msg/TFMessage"),
+    ] {
+        let entry = &ros[topic];
+        assert_eq!(entry["type"], ros_type, "{topic}: {ros:#}");
+        assert_eq!(entry["domain"], "0");
+        assert_eq!(entry["hash_matches"], true, "{topic}: {entry}");
+        // Sequence gaps are samples Zenoh dropped for a slow reader (congestion control drop);
+        // a Python reader of 4 MB clouds at the daemon's rate is one.
+        assert!(entry["count"].as_u64() >= Some(3), "{topic}: {entry}");
+        // The attachment's source time is the message's stamp.
+        let last = &entry["last"];
+        assert_eq!(last["source_ns"], last["stamp_ns"], "{topic}: {last}");
+    }
+    assert_eq!(ros["/cam0/depth"]["last"]["encoding"], "32FC1");
+    assert_eq!(ros["/cam0/image_raw"]["last"]["encoding"], "mono8");
+    assert_eq!(
+        ros["/cam0/points"]["last"]["fields"],
+        serde_json::json!(["x", "y", "z", "intensity"])
+    );
+    assert_eq!(
+        ros["/cam0/camera_info"]["last"]["distortion_model"],
+        "equidistant"
+    );
+    assert_eq!(
+        ros["/tf_static"]["last"]["transforms"],
+        serde_json::json!([["body", "cam0"]])
+    );
+
+    // Discovery: the node and a publisher token per topic, as `ros2 topic list` reads them.
+    let tokens: Vec<&str> = report["tokens"]
+        .as_array()
+        .expect("tokens")
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    assert!(
+        tokens
+            .iter()
+            .any(|t| t.ends_with("/NN/%/%/fisheye_depth_gateway")),
+        "{tokens:#?}"
+    );
+    let depth_token = tokens
+        .iter()
+        .find(|t| t.contains("/MP/%/%/fisheye_depth_gateway/%cam0%depth/"))
+        .unwrap_or_else(|| panic!("no publisher token for /cam0/depth: {tokens:#?}"));
+    assert!(
+        depth_token.ends_with(
+            "/sensor_msgs::msg::dds_::Image_/RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47/2::,5:,:,:,,"
+        ),
+        "{depth_token}"
+    );
+}
