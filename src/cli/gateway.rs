@@ -137,68 +137,14 @@ pub fn run(args: &GatewayArgs) -> anyhow::Result<ExitCode> {
     let mut entity_id = 0;
     let mut threads = Vec::new();
     for camera in &args.cameras {
-        let own_profile = args.profiles.contains(&KeyProfile::Own);
-        let own = |stream: &str| -> anyhow::Result<Option<Output>> {
-            own_profile
-                .then(|| {
-                    Output::declare(&session, format!("{}/{camera}/{stream}", args.zenoh_prefix))
-                })
-                .transpose()
-        };
-        let mut ros2 = |topic: &str, ros_type: &RosType| -> anyhow::Result<Option<RosOutput>> {
-            ros.as_ref()
-                .map(|node| {
-                    entity_id += 1;
-                    RosOutput::declare(&session, node, entity_id, topic, ros_type)
-                })
-                .transpose()
-        };
-        let state = Arc::new(CameraState {
-            camera: camera.clone(),
-            cloud_every: args.cloud_every,
-            calibration: Mutex::new(None),
-            frames: Mutex::new(RecentFrames::default()),
-        });
-        let frame_outputs = FrameOutputs {
-            image: Outputs {
-                own: own("frame")?,
-                ros2: ros2(&format!("/{camera}/image_raw"), &IMAGE)?,
-            },
-            camera_info: ros2(&format!("/{camera}/camera_info"), &CAMERA_INFO)?,
-            transform: ros2("/tf_static", &TF_MESSAGE)?,
-            calibration: own("calibration")?,
-            transform_sent: None,
-        };
-        let depth = Outputs {
-            own: own("depth")?,
-            ros2: ros2(&format!("/{camera}/depth"), &IMAGE)?,
-        };
-        let cloud = Outputs {
-            own: own("cloud")?,
-            ros2: ros2(&format!("/{camera}/points"), &POINT_CLOUD2)?,
-        };
-
-        let pump = |name: &str| Pump {
-            state: Arc::clone(&state),
-            stop: Arc::clone(&stop),
+        let running = Running {
+            args,
+            session: &session,
+            ros: ros.as_ref(),
+            stop: &stop,
             deadline,
-            prefix: args.prefix.clone(),
-            name: format!("{camera}/{name}"),
         };
-        threads.push(
-            pump("calibration")
-                .spawn(move |p, client| p.pump(client.calibration(&p.state.camera)?, ()))?,
-        );
-        threads.push(
-            pump("frame")
-                .spawn(move |p, client| p.pump(client.frames(&p.state.camera)?, frame_outputs))?,
-        );
-        threads.push(
-            pump("depth").spawn(move |p, client| p.pump(client.depth(&p.state.camera)?, depth))?,
-        );
-        threads.push(
-            pump("cloud").spawn(move |p, client| p.pump(client.cloud(&p.state.camera)?, cloud))?,
-        );
+        threads.extend(running.camera(camera, &mut entity_id)?);
     }
     tracing::info!(cameras = ?args.cameras, profiles = ?args.profiles, "gateway running; SIGINT or SIGTERM stops it");
     let mut failed = false;
@@ -228,6 +174,91 @@ pub fn run(args: &GatewayArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// What setting a camera's streams up needs.
+struct Running<'a> {
+    args: &'a GatewayArgs,
+    session: &'a Session,
+    ros: Option<&'a RosNode>,
+    stop: &'a Arc<AtomicBool>,
+    deadline: Option<Instant>,
+}
+
+type StreamThread = std::thread::JoinHandle<anyhow::Result<StreamReport>>;
+
+impl Running<'_> {
+    /// Declares `camera`'s outputs in every profile (ROS entity ids counted on from
+    /// `entity_id`) and starts a thread per stream.
+    fn camera(&self, camera: &str, entity_id: &mut u32) -> anyhow::Result<Vec<StreamThread>> {
+        let mut threads = Vec::new();
+        let own_profile = self.args.profiles.contains(&KeyProfile::Own);
+        let own = |stream: &str| -> anyhow::Result<Option<Output>> {
+            own_profile
+                .then(|| {
+                    Output::declare(
+                        self.session,
+                        &format!("{}/{camera}/{stream}", self.args.zenoh_prefix),
+                    )
+                })
+                .transpose()
+        };
+        let mut ros2 = |topic: &str, ros_type: &RosType| -> anyhow::Result<Option<RosOutput>> {
+            self.ros
+                .map(|node| {
+                    *entity_id += 1;
+                    RosOutput::declare(self.session, node, *entity_id, topic, ros_type)
+                })
+                .transpose()
+        };
+        let state = Arc::new(CameraState {
+            camera: camera.to_owned(),
+            cloud_every: self.args.cloud_every,
+            calibration: Mutex::new(None),
+            frames: Mutex::new(RecentFrames::default()),
+        });
+        let frame_outputs = FrameOutputs {
+            image: Outputs {
+                own: own("frame")?,
+                ros2: ros2(&format!("/{camera}/image_raw"), &IMAGE)?,
+            },
+            camera_info: ros2(&format!("/{camera}/camera_info"), &CAMERA_INFO)?,
+            transform: ros2("/tf_static", &TF_MESSAGE)?,
+            calibration: own("calibration")?,
+            transform_sent: None,
+        };
+        let depth = Outputs {
+            own: own("depth")?,
+            ros2: ros2(&format!("/{camera}/depth"), &IMAGE)?,
+        };
+        let cloud = Outputs {
+            own: own("cloud")?,
+            ros2: ros2(&format!("/{camera}/points"), &POINT_CLOUD2)?,
+        };
+
+        let pump = |name: &str| Pump {
+            state: Arc::clone(&state),
+            stop: Arc::clone(self.stop),
+            deadline: self.deadline,
+            prefix: self.args.prefix.clone(),
+            name: format!("{camera}/{name}"),
+        };
+        threads.push(
+            pump("calibration")
+                .spawn(move |p, client| p.pump(client.calibration(&p.state.camera)?, ()))?,
+        );
+        threads.push(
+            pump("frame")
+                .spawn(move |p, client| p.pump(client.frames(&p.state.camera)?, frame_outputs))?,
+        );
+        threads.push(
+            pump("depth").spawn(move |p, client| p.pump(client.depth(&p.state.camera)?, depth))?,
+        );
+        threads.push(
+            pump("cloud").spawn(move |p, client| p.pump(client.cloud(&p.state.camera)?, cloud))?,
+        );
+        Ok(threads)
+    }
 }
 
 fn open_session(args: &GatewayArgs) -> anyhow::Result<Session> {
@@ -268,9 +299,9 @@ struct Output {
 }
 
 impl Output {
-    fn declare(session: &Session, key: String) -> anyhow::Result<Self> {
+    fn declare(session: &Session, key: &str) -> anyhow::Result<Self> {
         let publisher = session
-            .declare_publisher(key.clone())
+            .declare_publisher(key.to_owned())
             .congestion_control(CongestionControl::Drop)
             .wait()
             .map_err(|e| anyhow::anyhow!("cannot declare a Zenoh publisher on `{key}`: {e}"))?;
@@ -303,7 +334,7 @@ impl Output {
         match result {
             Ok(()) => self.sent += 1,
             Err(error) => {
-                tracing::debug!(key = %self.publisher.key_expr(), error = %error, "put failed")
+                tracing::debug!(key = %self.publisher.key_expr(), error = %error, "put failed");
             }
         }
     }
@@ -331,7 +362,7 @@ impl RosOutput {
             ros_type,
             &rmw_zenoh::best_effort_qos(ROS_QOS_DEPTH),
         );
-        let output = Output::declare(session, rmw_zenoh::data_key(node.domain, topic, ros_type))?;
+        let output = Output::declare(session, &rmw_zenoh::data_key(node.domain, topic, ros_type))?;
         let gid = rmw_zenoh::gid_of(&token);
         let token = session
             .liveliness()

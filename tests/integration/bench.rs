@@ -250,16 +250,18 @@ fn bench_finds_the_runtimes_in_the_container_images_layout() {
         .find(|p| p.join("openvino/libs").is_dir())
         .expect("the venv's openvino wheel");
     let dir = tempfile::tempdir().expect("tempdir");
-    let image_site = dir
-        .path()
-        .join("cache/venv/lib/python3.11/site-packages");
+    let image_site = dir.path().join("cache/venv/lib/python3.11/site-packages");
     std::fs::create_dir_all(image_site.join("openvino")).expect("mkdir");
     std::fs::create_dir_all(image_site.join("onnxruntime/capi")).expect("mkdir");
     std::os::unix::fs::symlink(site.join("openvino/libs"), image_site.join("openvino/libs"))
         .expect("link openvino/libs");
     for entry in std::fs::read_dir(site.join("onnxruntime/capi")).expect("capi") {
         let path = entry.expect("entry").path();
-        let name = path.file_name().expect("name").to_string_lossy().into_owned();
+        let name = path
+            .file_name()
+            .expect("name")
+            .to_string_lossy()
+            .into_owned();
         if name.starts_with("libonnxruntime.so") {
             std::os::unix::fs::symlink(&path, image_site.join("onnxruntime/capi").join(&name))
                 .expect("link libonnxruntime");
@@ -268,7 +270,15 @@ fn bench_finds_the_runtimes_in_the_container_images_layout() {
     for (backend, expected) in [("auto", "openvino"), ("ort", "ort")] {
         let json = dir.path().join(format!("{backend}.json"));
         let output = Command::new(env!("CARGO_BIN_EXE_fisheye-depth"))
-            .args(["bench", "--frames", "10", "--warmup", "1", "--backend", backend])
+            .args([
+                "bench",
+                "--frames",
+                "10",
+                "--warmup",
+                "1",
+                "--backend",
+                backend,
+            ])
             .arg("--model")
             .arg(tiny_model())
             .arg("--json")
