@@ -273,6 +273,7 @@ fn depth_bytes(header: &DepthHeader, payload_len: u32) -> Vec<u8> {
     le_u64(&mut out, header.capture_to_inference_start_ns);
     le_u64(&mut out, header.inference_ns);
     le_u64(&mut out, header.postprocess_ns);
+    scale_fields(&mut out, &header.scale);
     out
 }
 
@@ -304,7 +305,19 @@ fn cloud_bytes(header: &CloudHeader, payload_len: u32) -> Vec<u8> {
     le_u64(&mut out, header.capture_to_inference_start_ns);
     le_u64(&mut out, header.inference_ns);
     le_u64(&mut out, header.postprocess_ns);
+    scale_fields(&mut out, &header.scale);
     out
+}
+
+/// `ScaleInfo`'s fields in order, as the fuzz target reads them.
+fn scale_fields(out: &mut Vec<u8>, scale: &fisheye_depth_wire::ScaleInfo) {
+    out.extend_from_slice(&scale.source.to_le_bytes());
+    out.extend_from_slice(&scale.flags.to_le_bytes());
+    out.extend_from_slice(&scale.factor.to_le_bytes());
+    out.extend_from_slice(&scale.confidence.to_le_bytes());
+    out.extend_from_slice(&scale.log_sigma.to_le_bytes());
+    out.extend_from_slice(&scale.points.to_le_bytes());
+    le_u64(out, scale.age_ns);
 }
 
 fn calibration_bytes(calibration: &Calibration) -> Vec<u8> {
@@ -417,7 +430,7 @@ fn wire_seed_layout_matches_the_header_size() {
         calibration_bytes(&Calibration::default()).len(),
         5 + std::mem::size_of::<Calibration>()
     );
-    assert_eq!(WIRE_VERSION, 3);
+    assert_eq!(WIRE_VERSION, 4);
 }
 
 #[cfg(target_os = "linux")]

@@ -467,8 +467,8 @@ mod newer {
     /// A later wire version's depth header, as a newer service would publish it.
     #[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
     #[repr(C)]
-    #[type_name("fisheye_depth_DepthHeader_v4")]
-    pub struct DepthHeaderV4 {
+    #[type_name("fisheye_depth_DepthHeader_v5")]
+    pub struct DepthHeaderV5 {
         pub wire_version: u32,
         pub more: u32,
     }
@@ -486,13 +486,13 @@ fn an_old_client_reports_the_wire_version_it_found() {
     let attributes = AttributeSpecifier::new()
         .define(
             &"fisheye-depth.wire-version".try_into().expect("key"),
-            &"4".try_into().expect("value"),
+            &"5".try_into().expect("value"),
         )
         .expect("attribute");
     let _service = node
         .service_builder(&ServiceName::new(&name).expect("name"))
         .publish_subscribe::<[f32]>()
-        .user_header::<newer::DepthHeaderV4>()
+        .user_header::<newer::DepthHeaderV5>()
         .create_with_attributes(&attributes)
         .expect("a newer service");
 
@@ -502,8 +502,8 @@ fn an_old_client_reports_the_wire_version_it_found() {
         matches!(
             error,
             ClientError::WireVersionMismatch {
-                expected: 3,
-                found: Some(4),
+                expected: 4,
+                found: Some(5),
                 ..
             }
         ),
