@@ -128,7 +128,9 @@ mod tests {
             )
         };
         let mut text = camera("cam0");
-        text += &format!("stereo-partner = \"{partner}\"\n");
+        text += "stereo-partner = \"";
+        text += partner;
+        text += "\"\n";
         text += "[camera.body-from-camera]\ntranslation-m = [0.0, 0.0, 0.0]\n\
                  rotation-wxyz = [1.0, 0.0, 0.0, 0.0]\n";
         text += &camera("cam1");

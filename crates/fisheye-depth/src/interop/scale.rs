@@ -80,6 +80,6 @@ mod tests {
         assert_eq!(message["metric"], true);
         assert_eq!(message["stale"], true);
         assert_eq!(message["timestamp"]["nsec"], 500_000_000);
-        assert!((message["age_ms"].as_f64().unwrap() - 66.0).abs() < 1e-9);
+        assert!((message["age_ms"].as_f64().expect("a number") - 66.0).abs() < 1e-9);
     }
 }
