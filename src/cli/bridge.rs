@@ -403,13 +403,7 @@ impl Bridged for CloudStream {
             &channels.camera,
             timestamp_ns,
             message.data(),
-            CloudGrid {
-                columns: h.columns,
-                stride: h.stride,
-                depth_width: h.width,
-                depth_height: h.height,
-                keep_every: 1,
-            },
+            CloudGrid::of(h, 1),
             frame.as_ref(),
         );
         drop(frames);

@@ -437,8 +437,12 @@ fn wire_message(header: &[u8], payload: &[u8]) -> Vec<u8> {
     bytes
 }
 
-fn f32_bytes(values: &[f32]) -> impl Iterator<Item = u8> + '_ {
-    values.iter().flat_map(|v| v.to_le_bytes())
+/// [`wire_message`] of an `f32` payload (depth, clouds), little-endian.
+fn wire_message_f32(header: &[u8], payload: &[f32]) -> Vec<u8> {
+    let mut bytes = Vec::with_capacity(header.len() + payload.len() * 4);
+    bytes.extend_from_slice(header);
+    bytes.extend(payload.iter().flat_map(|v| v.to_le_bytes()));
+    bytes
 }
 
 /// A stream the gateway forwards, and how.
@@ -545,10 +549,7 @@ impl Forwarded for DepthStream {
         let h = message.header();
         if let Some(own) = &mut out.own {
             if own.wanted() {
-                let mut bytes = Vec::with_capacity(h.wire_bytes().len() + message.data().len() * 4);
-                bytes.extend_from_slice(h.wire_bytes());
-                bytes.extend(f32_bytes(message.data()));
-                own.put(bytes, None);
+                own.put(wire_message_f32(h.wire_bytes(), message.data()), None);
             }
         }
         if let Some(ros) = &mut out.ros2 {
@@ -580,10 +581,7 @@ impl Forwarded for CloudStream {
         let h = message.header();
         if let Some(own) = &mut out.own {
             if own.wanted() {
-                let mut bytes = Vec::with_capacity(h.wire_bytes().len() + message.data().len() * 4);
-                bytes.extend_from_slice(h.wire_bytes());
-                bytes.extend(f32_bytes(message.data()));
-                own.put(bytes, None);
+                own.put(wire_message_f32(h.wire_bytes(), message.data()), None);
             }
         }
         if let Some(ros) = &mut out.ros2 {
@@ -592,13 +590,7 @@ impl Forwarded for CloudStream {
                     h.capture_timestamp_realtime_ns,
                     h.capture_timestamp_monotonic_ns,
                 );
-                let grid = CloudGrid {
-                    columns: h.columns,
-                    stride: h.stride,
-                    depth_width: h.width,
-                    depth_height: h.height,
-                    keep_every: state.cloud_every,
-                };
+                let grid = CloudGrid::of(h, state.cloud_every);
                 let frames = state.frames.lock().expect("frame lock");
                 let frame = frames.frame(h.frame_sequence);
                 let cdr = Profile::Ros2.cloud(

@@ -584,13 +584,7 @@ impl Recordable for CloudStream {
             h.capture_timestamp_realtime_ns,
             h.capture_timestamp_monotonic_ns,
         );
-        let grid = CloudGrid {
-            columns: h.columns,
-            stride: h.stride,
-            depth_width: h.width,
-            depth_height: h.height,
-            keep_every: state.cloud_every,
-        };
+        let grid = CloudGrid::of(h, state.cloud_every);
         let frames = state.frames.lock().expect("frame lock");
         let frame = frames.frame(h.frame_sequence);
         let payload = state.profile.cloud(

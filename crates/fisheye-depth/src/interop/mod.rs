@@ -17,7 +17,7 @@ pub mod scale;
 
 pub use profile::Profile;
 
-use fisheye_depth_wire::Calibration;
+use fisheye_depth_wire::{Calibration, CloudHeader};
 
 /// The frame every camera's transform hangs from.
 pub const BODY_FRAME: &str = "body";
@@ -97,6 +97,19 @@ pub struct CloudGrid {
     /// Take every `keep_every`-th point in both directions (1: every point); a recording's
     /// decimation on top of the service's.
     pub keep_every: u32,
+}
+
+impl CloudGrid {
+    /// The grid of a cloud with `header`, taking every `keep_every`-th point.
+    pub fn of(header: &CloudHeader, keep_every: u32) -> Self {
+        Self {
+            columns: header.columns,
+            stride: header.stride,
+            depth_width: header.width,
+            depth_height: header.height,
+            keep_every,
+        }
+    }
 }
 
 /// Appends the cloud's points with depth as x, y, z, intensity (little-endian f32,
