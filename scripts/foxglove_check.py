@@ -1,12 +1,16 @@
 """Connects to a Foxglove WebSocket server as Foxglove does and prints what it serves.
 
     python scripts/foxglove_check.py ws://127.0.0.1:8765 [--messages 2] [--timeout-s 30]
+    python scripts/foxglove_check.py ws://127.0.0.1:8765 --count-only --seconds 60
 
 Speaks the protocol itself (subprotocol `foxglove.sdk.v1`): reads the server's advertisements,
 subscribes to every channel, decodes each message with the protobuf schema the server
 advertised (nothing compiled in), and prints one JSON object with, per topic, the schema name
 and a summary of the last message: image size and encoding, the decoded pixel statistics, point
-counts, calibration and transform fields. Exits non-zero when a channel sent nothing in time.
+counts, calibration and transform fields. `--count-only` decodes nothing and reports messages
+and bytes per second per topic over `--seconds` (a viewer that costs this machine little, for
+measuring what the bridge sends). Compressed images (`foxglove.CompressedImage`: JPEG,
+16-bit PNG depth) are decoded with OpenCV. Exits non-zero when a channel sent nothing in time.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import math
 import struct
 import sys
 
+import cv2
 import numpy as np
 import websockets
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
@@ -80,6 +85,21 @@ def summarise(schema: str, m) -> dict:
             pixels = np.frombuffer(m.data, np.uint8)
             out.update(mean=float(pixels.mean()), distinct=int(np.unique(pixels).size))
         return out
+    if schema == "foxglove.CompressedImage":
+        data = bytes(m.data)
+        out = {"frame_id": m.frame_id, "format": m.format, "bytes": len(data), "stamp_ns": stamp}
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            return {**out, "decoded": False}
+        out.update(decoded=True, width=image.shape[1], height=image.shape[0],
+                   channels=1 if image.ndim == 2 else image.shape[2], dtype=str(image.dtype))
+        if image.dtype == np.uint16:  # depth in millimetres, 0: none
+            valid = image[image > 0]
+            out.update(valid=int(valid.size),
+                       median_mm=float(np.median(valid)) if valid.size else math.nan)
+        else:
+            out.update(mean=float(image.mean()), distinct=int(np.unique(image).size))
+        return out
     if schema == "foxglove.PointCloud":
         fields = {f.name: f.offset for f in m.fields}
         points = len(m.data) // m.point_stride if m.point_stride else 0
@@ -99,6 +119,45 @@ def summarise(schema: str, m) -> dict:
         return {"parent": m.parent_frame_id, "child": m.child_frame_id,
                 "translation": [t.x, t.y, t.z], "rotation": [r.x, r.y, r.z, r.w]}
     return {"bytes": m.ByteSize()}
+
+
+async def count_only(url: str, seconds: float) -> dict:
+    """Subscribes to every channel and counts messages and bytes per topic for `seconds`."""
+    async with websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None) as ws:
+        topics: dict[int, str] = {}
+        subscriptions: dict[int, int] = {}
+        counts: dict[str, list[int]] = {}
+        loop = asyncio.get_running_loop()
+        started = loop.time()
+        deadline = started + seconds
+        while (left := deadline - loop.time()) > 0:
+            try:
+                frame = await asyncio.wait_for(ws.recv(), left)
+            except asyncio.TimeoutError:
+                break
+            if isinstance(frame, str):
+                op = json.loads(frame)
+                if op.get("op") == "advertise":
+                    new = []
+                    for channel in op["channels"]:
+                        topics[channel["id"]] = channel["topic"]
+                        subscription = len(subscriptions) + 1
+                        subscriptions[subscription] = channel["id"]
+                        new.append({"id": subscription, "channelId": channel["id"]})
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                continue
+            if frame[0] != MESSAGE_DATA:
+                continue
+            (subscription,) = struct.unpack_from("<I", frame, 1)
+            entry = counts.setdefault(topics[subscriptions[subscription]], [0, 0])
+            entry[0] += 1
+            entry[1] += len(frame) - 13
+        elapsed = loop.time() - started
+        report = {topic: {"messages_per_s": n / elapsed, "megabytes_per_s": b / elapsed / 1e6,
+                          "bytes_per_message": b // max(n, 1)}
+                  for topic, (n, b) in sorted(counts.items())}
+        return {"seconds": elapsed, "topics": report,
+                "total_megabytes_per_s": sum(t["megabytes_per_s"] for t in report.values())}
 
 
 async def check(url: str, messages: int, timeout_s: float, stall_until: str | None = None) -> dict:
@@ -179,7 +238,13 @@ def main() -> int:
     parser.add_argument("--stall-until", metavar="FILE",
                         help="once subscribed, read nothing until FILE exists (a stalled "
                              "viewer), then count only what comes after")
+    parser.add_argument("--count-only", action="store_true",
+                        help="decode nothing: messages and bytes per second per topic")
+    parser.add_argument("--seconds", type=float, default=30.0, help="how long --count-only counts")
     args = parser.parse_args()
+    if args.count_only:
+        print(json.dumps(asyncio.run(count_only(args.url, args.seconds)), indent=1))
+        return 0
     report = asyncio.run(check(args.url, args.messages, args.timeout_s, args.stall_until))
     print(json.dumps(report, indent=1, default=float))
     if not report["complete"]:

@@ -2,15 +2,18 @@
 what came, as JSON.
 
     python scripts/zenoh_check.py --connect tcp/127.0.0.1:7448 [--prefix fisheye-depth]
-        [--camera cam0] [--domain 0] [--count 3] [--timeout-s 30]
+        [--camera cam0] [--domain 0] [--count 3] [--timeout-s 30] [--raw]
 
 The own profile (`<prefix>/<camera>/<stream>`) is checked as the SDK checks shared memory: the
 header's version, sizes and payload length, read with a mirror of docs/wire.md. The ros2 profile
 (rmw_zenoh's keys) is read with an independent ROS 2 reader: `rosbags`' Jazzy type store
 deserializes the CDR and computes each type's RIHS01 hash, which must equal the key's; the
 33-byte attachment (sequence, source time, GID) is checked against the message's stamp; the
-liveliness tokens under `@ros2_lv/<domain>` are listed. Exits non-zero when something does not
-decode or check.
+liveliness tokens under `@ros2_lv/<domain>` are listed. Compressed images
+(`sensor_msgs/CompressedImage`: JPEG frames, compressedDepth PNGs) are decoded with OpenCV. The
+ros2 topics waited for are the gateway's defaults (`image_raw/compressed`,
+`depth/compressedDepth`) or, with `--raw`, `image_raw` and `depth`. Exits non-zero when something
+does not decode or check.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import sys
 import threading
 import time
 
+import cv2
 import numpy as np
 import zenoh
 from rosbags.typesys import Stores, get_typestore
@@ -113,6 +117,28 @@ def ros_message(store, name: str, data: bytes, attachment: bytes | None) -> dict
             raise Invalid(f"Image: {len(m.data)} bytes for step {m.step} x {m.height}")
         out.update(width=m.width, height=m.height, encoding=m.encoding, frame_id=m.header.frame_id,
                    stamp_ns=stamp_ns(m.header.stamp))
+    elif name == "sensor_msgs/msg/CompressedImage":
+        data = bytes(m.data)
+        out.update(format=m.format, bytes=len(data), frame_id=m.header.frame_id,
+                   stamp_ns=stamp_ns(m.header.stamp))
+        if m.format == "jpeg":
+            image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+            if image is None:
+                raise Invalid("CompressedImage: not a JPEG")
+            out.update(height=image.shape[0], width=image.shape[1], channels=image.ndim,
+                       mean=float(image.mean()))
+        elif m.format == "16UC1; compressedDepth png":
+            # compressed_depth_image_transport: int32 format, two float32 parameters, the PNG.
+            if len(data) <= 12:
+                raise Invalid("compressedDepth: no PNG after the 12-byte header")
+            depth = cv2.imdecode(np.frombuffer(data[12:], np.uint8), cv2.IMREAD_UNCHANGED)
+            if depth is None or depth.dtype != np.uint16:
+                raise Invalid("compressedDepth: not a 16-bit PNG")
+            valid = depth[depth > 0]
+            out.update(height=depth.shape[0], width=depth.shape[1], valid=int(valid.size),
+                       median_mm=float(np.median(valid)) if valid.size else None)
+        else:
+            raise Invalid(f"CompressedImage: unknown format {m.format!r}")
     elif name == "sensor_msgs/msg/PointCloud2":
         if len(m.data) != m.row_step * m.height:
             raise Invalid("PointCloud2: data size")
@@ -136,6 +162,8 @@ def main() -> int:
     parser.add_argument("--domain", type=int, default=0)
     parser.add_argument("--count", type=int, default=3, help="messages per key before stopping")
     parser.add_argument("--timeout-s", type=float, default=30.0)
+    parser.add_argument("--raw", action="store_true",
+                        help="wait for the raw image topics (gateway --raw), not the compressed")
     args = parser.parse_args()
 
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -193,8 +221,10 @@ def main() -> int:
         session.declare_subscriber(f"{args.domain}/tf_static/**", on_ros),
     ]
     own_wanted = ["frame", "depth", "cloud", "calibration"]
-    ros_wanted = [f"/{args.camera}/image_raw", f"/{args.camera}/depth", f"/{args.camera}/points",
-                  f"/{args.camera}/camera_info", "/tf_static"]
+    images = (["image_raw", "depth"] if args.raw
+              else ["image_raw/compressed", "depth/compressedDepth"])
+    ros_wanted = [f"/{args.camera}/{topic}" for topic in images] + [
+        f"/{args.camera}/points", f"/{args.camera}/camera_info", "/tf_static"]
     deadline = time.monotonic() + args.timeout_s
     complete = False
     while time.monotonic() < deadline:

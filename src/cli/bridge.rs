@@ -7,8 +7,12 @@
 //! (`kannala_brandt`, OpenCV's fisheye model) and the body -> camera transform. One tokio task per
 //! stream (the SDK's `AsyncSubscriber`, woken by the daemon's events) on one runtime, which the
 //! WebSocket server runs on too, with a worker thread per core at most. Nothing is encoded for a
-//! channel no viewer
-//! subscribed to. A slow viewer never slows the daemon: the bridge's own subscribers lose the
+//! channel no viewer subscribed to.
+//!
+//! Sized for a headset's wireless link (`link`): by default the frame and the colour map are
+//! `foxglove.CompressedImage` JPEGs, the depth a 16-bit PNG of millimetres (lossless at 1 mm),
+//! the clouds every 4th point in both directions, and the frame, depth and cloud channels at
+//! most 15, 15 and 5 messages a second; `--raw` sends `foxglove.RawImage`s as before. A slow viewer never slows the daemon: the bridge's own subscribers lose the
 //! oldest samples when it falls behind (iceoryx2 overflows, counted), and the WebSocket server
 //! keeps at most `VIEWER_BACKLOG` messages per viewer, dropping the oldest.
 
@@ -19,9 +23,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
+use fisheye_depth::interop::compress::{Compressor, Pixels, JPEG_FORMAT, PNG_FORMAT};
 use fisheye_depth::interop::foxglove::{
-    body_to_camera, camera_calibration, point_cloud, raw_image,
+    body_to_camera, camera_calibration, point_cloud, raw_image, timestamp,
 };
+use fisheye_depth::interop::rate::RateLimit;
 use fisheye_depth::interop::scale::{scale_json, SCALE_JSON_SCHEMA, SCALE_SCHEMA_NAME};
 use fisheye_depth::interop::{CloudGrid, RecentFrames};
 use fisheye_depth::output::colorize_depth;
@@ -30,10 +36,11 @@ use fisheye_depth_client::{
     Message, StreamKind, Subscriber,
 };
 use fisheye_depth_wire::Calibration;
-use foxglove::schemas::{CameraCalibration, FrameTransform, PointCloud, RawImage};
+use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform, PointCloud, RawImage};
 use foxglove::{Channel, ChannelBuilder, PartialMetadata, RawChannel, Schema, WebSocketServer};
 
 use super::common::{capture_time_ns, skip_invalid};
+use super::link::LinkArgs;
 
 #[derive(Debug, Args)]
 pub struct BridgeArgs {
@@ -52,7 +59,13 @@ pub struct BridgeArgs {
     /// Stop after this many seconds (default: until SIGINT or SIGTERM).
     #[arg(long)]
     pub duration_s: Option<f64>,
+    #[command(flatten)]
+    pub link: LinkArgs,
 }
+
+/// The bridge's rate limits unless `--rate` says otherwise (frame, depth, cloud; Hz): a live
+/// view, not a recording.
+const DEFAULT_RATES_HZ: [f64; 3] = [15.0, 15.0, 5.0];
 
 /// Messages the WebSocket server queues per viewer before it drops the oldest (a frame is
 /// 256 KB, a depth map 1 MB at 640x400).
@@ -106,20 +119,24 @@ pub fn run(args: &BridgeArgs) -> anyhow::Result<ExitCode> {
     let mut tasks = Vec::new();
     let mut counters = Vec::new();
     for camera in &args.cameras {
-        let channels = Arc::new(CameraChannels::new(camera)?);
-        let mut receiving = |stream: &str| {
+        let channels = Arc::new(CameraChannels::new(camera, &args.link)?);
+        let limits = args.link.limits(DEFAULT_RATES_HZ);
+        let mut receiving = |stream: &str, limit: RateLimit| {
             let counter = Arc::new(Counter::default());
             counters.push((format!("{camera}/{stream}"), Arc::clone(&counter)));
             Receiving {
                 channels: Arc::clone(&channels),
                 counter,
+                limit,
+                work: Work::default(),
             }
         };
         let c = &client;
-        tasks.push(receiving("frame").spawn(&runtime, c.frames(camera)));
-        tasks.push(receiving("depth").spawn(&runtime, c.depth(camera)));
-        tasks.push(receiving("cloud").spawn(&runtime, c.cloud(camera)));
-        tasks.push(receiving("calibration").spawn(&runtime, c.calibration(camera)));
+        let none = RateLimit::new(0.0);
+        tasks.push(receiving("frame", limits.frame).spawn(&runtime, c.frames(camera)));
+        tasks.push(receiving("depth", limits.depth).spawn(&runtime, c.depth(camera)));
+        tasks.push(receiving("cloud", limits.cloud).spawn(&runtime, c.cloud(camera)));
+        tasks.push(receiving("calibration", none).spawn(&runtime, c.calibration(camera)));
     }
     let failed = runtime.block_on(async {
         let mut last_report = Instant::now();
@@ -175,6 +192,8 @@ fn report(counters: &[(String, Arc<Counter>)], viewers: Option<usize>, what: &st
             stream = %stream,
             received = counter.received.load(Ordering::Relaxed),
             sent = counter.sent.load(Ordering::Relaxed),
+            bytes = counter.bytes.load(Ordering::Relaxed),
+            limited = counter.limited.load(Ordering::Relaxed),
             lost = counter.lost.load(Ordering::Relaxed),
             viewers,
             "{what}"
@@ -187,16 +206,45 @@ fn report(counters: &[(String, Arc<Counter>)], viewers: Option<usize>, what: &st
 struct Counter {
     received: AtomicU64,
     sent: AtomicU64,
+    /// Bytes of the messages sent (serialized), before the protocol's framing.
+    bytes: AtomicU64,
+    /// Messages left out by the stream's rate limit.
+    limited: AtomicU64,
     /// Samples the bridge's subscriber lost because the bridge fell behind.
     lost: AtomicU64,
+}
+
+/// An image channel: raw pixels (`--raw`) or compressed.
+enum ImageChannel {
+    Raw(Channel<RawImage>),
+    Compressed(Channel<CompressedImage>),
+}
+
+impl ImageChannel {
+    fn new(topic: String, raw: bool) -> Self {
+        if raw {
+            Self::Raw(Channel::new(topic))
+        } else {
+            Self::Compressed(Channel::new(topic))
+        }
+    }
+
+    fn has_sinks(&self) -> bool {
+        match self {
+            Self::Raw(channel) => channel.has_sinks(),
+            Self::Compressed(channel) => channel.has_sinks(),
+        }
+    }
 }
 
 /// One camera's Foxglove channels, and what its streams share.
 struct CameraChannels {
     camera: String,
-    image: Channel<RawImage>,
-    depth: Channel<RawImage>,
-    depth_color: Channel<RawImage>,
+    image: ImageChannel,
+    depth: ImageChannel,
+    depth_color: ImageChannel,
+    jpeg_quality: u8,
+    cloud_every: u32,
     /// The depth's metric scale, JSON (`interop::scale`).
     depth_scale: Arc<RawChannel>,
     points: Channel<PointCloud>,
@@ -210,7 +258,7 @@ struct CameraChannels {
 }
 
 impl CameraChannels {
-    fn new(camera: &str) -> anyhow::Result<Self> {
+    fn new(camera: &str, link: &LinkArgs) -> anyhow::Result<Self> {
         let depth_scale = ChannelBuilder::new(format!("/{camera}/depth_scale"))
             .message_encoding("json")
             .schema(Schema::new(
@@ -222,9 +270,11 @@ impl CameraChannels {
             .context("cannot make the depth scale's channel")?;
         Ok(Self {
             camera: camera.to_owned(),
-            image: Channel::new(format!("/{camera}/image")),
-            depth: Channel::new(format!("/{camera}/depth")),
-            depth_color: Channel::new(format!("/{camera}/depth_color")),
+            image: ImageChannel::new(format!("/{camera}/image"), link.raw),
+            depth: ImageChannel::new(format!("/{camera}/depth"), link.raw),
+            depth_color: ImageChannel::new(format!("/{camera}/depth_color"), link.raw),
+            jpeg_quality: link.jpeg_quality,
+            cloud_every: link.cloud_every,
             points: Channel::new(format!("/{camera}/points")),
             calibration: Channel::new(format!("/{camera}/calibration")),
             transform: Channel::new(format!("/{camera}/tf")),
@@ -263,6 +313,38 @@ impl CameraChannels {
 struct Receiving {
     channels: Arc<CameraChannels>,
     counter: Arc<Counter>,
+    limit: RateLimit,
+    work: Work,
+}
+
+/// A stream task's encoder and scratch buffers, kept from one message to the next.
+#[derive(Default)]
+struct Work {
+    compressor: Compressor,
+    rgb: Vec<u8>,
+}
+
+/// What forwarding one message did.
+#[derive(Default)]
+struct Forwarded {
+    /// Messages sent (a depth map goes out on up to three channels).
+    messages: u64,
+    bytes: u64,
+    /// Left out by the stream's rate limit.
+    limited: bool,
+}
+
+impl Forwarded {
+    const LIMITED: Self = Self {
+        messages: 0,
+        bytes: 0,
+        limited: true,
+    };
+
+    fn add(&mut self, bytes: usize) {
+        self.messages += 1;
+        self.bytes += bytes as u64;
+    }
 }
 
 impl Receiving {
@@ -276,14 +358,21 @@ impl Receiving {
         runtime.spawn(async move { self.pump(subscriber?.into_async()).await })
     }
 
-    async fn pump<K: Bridged>(self, mut subscriber: AsyncSubscriber<K>) -> anyhow::Result<()> {
+    async fn pump<K: Bridged>(mut self, mut subscriber: AsyncSubscriber<K>) -> anyhow::Result<()> {
         loop {
             let Some(message) = skip_invalid(subscriber.recv_async().await.map(Some))? else {
                 continue;
             };
             self.counter.received.fetch_add(1, Ordering::Relaxed);
-            if K::forward(&message, &self.channels) {
+            let forwarded = K::forward(&message, &self.channels, &mut self.limit, &mut self.work);
+            if forwarded.limited {
+                self.counter.limited.fetch_add(1, Ordering::Relaxed);
+            }
+            if forwarded.messages > 0 {
                 self.counter.sent.fetch_add(1, Ordering::Relaxed);
+                self.counter
+                    .bytes
+                    .fetch_add(forwarded.bytes, Ordering::Relaxed);
             }
             self.counter
                 .lost
@@ -294,12 +383,74 @@ impl Receiving {
 
 /// How one stream's messages become Foxglove messages.
 trait Bridged: StreamKind + Sized {
-    /// Sends the message on its channels; whether anything was sent.
-    fn forward(message: &Message<Self>, channels: &CameraChannels) -> bool;
+    /// Sends the message on its channels, if `limit` lets it through.
+    fn forward(
+        message: &Message<Self>,
+        channels: &CameraChannels,
+        limit: &mut RateLimit,
+        work: &mut Work,
+    ) -> Forwarded;
+}
+
+/// Logs `pixels` on an image channel: as they are (`Raw`) or compressed (JPEG for `mono8` and
+/// `rgb8`); the bytes logged.
+#[allow(clippy::too_many_arguments)]
+fn log_image(
+    channel: &ImageChannel,
+    camera: &str,
+    timestamp_ns: u64,
+    size: (u32, u32),
+    layout: Pixels,
+    step: u32,
+    pixels: &[u8],
+    compressor: &mut Compressor,
+    quality: u8,
+) -> Option<usize> {
+    match channel {
+        ImageChannel::Raw(channel) => {
+            let encoding = match layout {
+                Pixels::Mono8 => "mono8",
+                Pixels::Rgb8 => "rgb8",
+            };
+            let bytes = pixels.len();
+            channel.log_with_time(
+                &raw_image(camera, timestamp_ns, size, encoding, step, pixels.to_vec()),
+                timestamp_ns,
+            );
+            Some(bytes)
+        }
+        ImageChannel::Compressed(channel) => {
+            let mut jpeg = Vec::new();
+            if let Err(error) = compressor.jpeg(&mut jpeg, size, layout, step, pixels, quality) {
+                tracing::warn!(camera, error = %error, "cannot compress an image; not sent");
+                return None;
+            }
+            let bytes = jpeg.len();
+            channel.log_with_time(
+                &compressed(camera, timestamp_ns, JPEG_FORMAT, jpeg),
+                timestamp_ns,
+            );
+            Some(bytes)
+        }
+    }
+}
+
+fn compressed(camera: &str, timestamp_ns: u64, format: &str, data: Vec<u8>) -> CompressedImage {
+    CompressedImage {
+        timestamp: Some(timestamp(timestamp_ns)),
+        frame_id: camera.to_owned(),
+        data: data.into(),
+        format: format.to_owned(),
+    }
 }
 
 impl Bridged for FrameStream {
-    fn forward(message: &Message<Self>, channels: &CameraChannels) -> bool {
+    fn forward(
+        message: &Message<Self>,
+        channels: &CameraChannels,
+        limit: &mut RateLimit,
+        work: &mut Work,
+    ) -> Forwarded {
         let h = message.header();
         let timestamp_ns = capture_time_ns(
             h.capture_timestamp_realtime_ns,
@@ -311,68 +462,45 @@ impl Bridged for FrameStream {
             message.data(),
         );
         channels.send_calibration(timestamp_ns, false);
+        let mut forwarded = Forwarded::default();
         if !channels.image.has_sinks() {
-            return false;
+            return forwarded;
         }
-        channels.image.log_with_time(
-            &raw_image(
-                &channels.camera,
-                timestamp_ns,
-                (h.width, h.height),
-                "mono8",
-                h.stride_bytes.max(h.width),
-                message.data().to_vec(),
-            ),
+        if !limit.admit(h.capture_timestamp_monotonic_ns) {
+            return Forwarded::LIMITED;
+        }
+        if let Some(bytes) = log_image(
+            &channels.image,
+            &channels.camera,
             timestamp_ns,
-        );
-        true
+            (h.width, h.height),
+            Pixels::Mono8,
+            h.stride_bytes.max(h.width),
+            message.data(),
+            &mut work.compressor,
+            channels.jpeg_quality,
+        ) {
+            forwarded.add(bytes);
+        }
+        forwarded
     }
 }
 
 impl Bridged for DepthStream {
-    fn forward(message: &Message<Self>, channels: &CameraChannels) -> bool {
+    fn forward(
+        message: &Message<Self>,
+        channels: &CameraChannels,
+        limit: &mut RateLimit,
+        work: &mut Work,
+    ) -> Forwarded {
         let h = message.header();
         let timestamp_ns = capture_time_ns(
             h.capture_timestamp_realtime_ns,
             h.capture_timestamp_monotonic_ns,
         );
         let size = (h.width, h.height);
-        let mut sent = false;
-        if channels.depth.has_sinks() {
-            let bytes = message
-                .data()
-                .iter()
-                .flat_map(|d| d.to_le_bytes())
-                .collect();
-            channels.depth.log_with_time(
-                &raw_image(
-                    &channels.camera,
-                    timestamp_ns,
-                    size,
-                    "32FC1",
-                    h.width * 4,
-                    bytes,
-                ),
-                timestamp_ns,
-            );
-            sent = true;
-        }
-        if channels.depth_color.has_sinks() {
-            let mut rgb = vec![0; message.data().len() * 3];
-            colorize_depth(message.data(), &mut rgb);
-            channels.depth_color.log_with_time(
-                &raw_image(
-                    &channels.camera,
-                    timestamp_ns,
-                    size,
-                    "rgb8",
-                    h.width * 3,
-                    rgb,
-                ),
-                timestamp_ns,
-            );
-            sent = true;
-        }
+        let mut forwarded = Forwarded::default();
+        // The scale is small: every message.
         if channels.depth_scale.has_sinks() {
             let scale = scale_json(&h.scale, &channels.camera, h.frame_sequence, timestamp_ns);
             channels.depth_scale.log_with_meta(
@@ -381,18 +509,88 @@ impl Bridged for DepthStream {
                     log_time: Some(timestamp_ns),
                 },
             );
-            sent = true;
+            forwarded.add(scale.len());
         }
-        sent
+        if !(channels.depth.has_sinks() || channels.depth_color.has_sinks()) {
+            return forwarded;
+        }
+        if !limit.admit(h.capture_timestamp_monotonic_ns) {
+            forwarded.limited = true;
+            return forwarded;
+        }
+        match &channels.depth {
+            ImageChannel::Raw(channel) if channel.has_sinks() => {
+                let bytes: Vec<u8> = message
+                    .data()
+                    .iter()
+                    .flat_map(|d| d.to_le_bytes())
+                    .collect();
+                forwarded.add(bytes.len());
+                channel.log_with_time(
+                    &raw_image(
+                        &channels.camera,
+                        timestamp_ns,
+                        size,
+                        "32FC1",
+                        h.width * 4,
+                        bytes,
+                    ),
+                    timestamp_ns,
+                );
+            }
+            ImageChannel::Compressed(channel) if channel.has_sinks() => {
+                let mut png = Vec::new();
+                match work.compressor.depth_png(&mut png, size, message.data()) {
+                    Ok(()) => {
+                        forwarded.add(png.len());
+                        channel.log_with_time(
+                            &compressed(&channels.camera, timestamp_ns, PNG_FORMAT, png),
+                            timestamp_ns,
+                        );
+                    }
+                    Err(error) => {
+                        tracing::warn!(camera = %channels.camera, error = %error, "cannot compress a depth map; not sent");
+                    }
+                }
+            }
+            _ => {}
+        }
+        if channels.depth_color.has_sinks() {
+            work.rgb.resize(message.data().len() * 3, 0);
+            colorize_depth(message.data(), &mut work.rgb);
+            if let Some(bytes) = log_image(
+                &channels.depth_color,
+                &channels.camera,
+                timestamp_ns,
+                size,
+                Pixels::Rgb8,
+                h.width * 3,
+                &work.rgb,
+                &mut work.compressor,
+                channels.jpeg_quality,
+            ) {
+                forwarded.add(bytes);
+            }
+        }
+        forwarded
     }
 }
 
 impl Bridged for CloudStream {
-    fn forward(message: &Message<Self>, channels: &CameraChannels) -> bool {
-        if !channels.points.has_sinks() {
-            return false;
-        }
+    fn forward(
+        message: &Message<Self>,
+        channels: &CameraChannels,
+        limit: &mut RateLimit,
+        _: &mut Work,
+    ) -> Forwarded {
+        let mut forwarded = Forwarded::default();
         let h = message.header();
+        if !channels.points.has_sinks() {
+            return forwarded;
+        }
+        if !limit.admit(h.capture_timestamp_monotonic_ns) {
+            return Forwarded::LIMITED;
+        }
         let timestamp_ns = capture_time_ns(
             h.capture_timestamp_realtime_ns,
             h.capture_timestamp_monotonic_ns,
@@ -403,20 +601,28 @@ impl Bridged for CloudStream {
             &channels.camera,
             timestamp_ns,
             message.data(),
-            CloudGrid::of(h, 1),
+            CloudGrid::of(h, channels.cloud_every),
             frame.as_ref(),
         );
         drop(frames);
+        forwarded.add(cloud.data.len());
         channels.points.log_with_time(&cloud, timestamp_ns);
-        true
+        forwarded
     }
 }
 
 impl Bridged for CalibrationStream {
-    fn forward(message: &Message<Self>, channels: &CameraChannels) -> bool {
+    fn forward(
+        message: &Message<Self>,
+        channels: &CameraChannels,
+        _: &mut RateLimit,
+        _: &mut Work,
+    ) -> Forwarded {
         *channels.last_calibration.lock().expect("calibration lock") = Some(*message.data());
         let now_ns = fisheye_depth::clock::realtime_ns();
         channels.send_calibration(now_ns, true);
-        true
+        let mut forwarded = Forwarded::default();
+        forwarded.add(std::mem::size_of::<Calibration>());
+        forwarded
     }
 }

@@ -10,6 +10,13 @@
 //!   keys with its attachment, and liveliness tokens for the node and each publisher, so a ROS 2
 //!   graph with rmw_zenoh lists and receives `/cam0/depth`.
 //!
+//! Sized for a headset's wireless link (`link`): in the ros2 profile the frames go out as
+//! `sensor_msgs/CompressedImage` JPEGs on `/<camera>/image_raw/compressed` and the depth in
+//! ROS's compressedDepth layout (16-bit PNG of millimetres) on `/<camera>/depth/compressedDepth`,
+//! as image_transport names them (`--raw`: `sensor_msgs/Image` on `image_raw` and `depth`), the
+//! clouds keep every 4th point in both directions; in both profiles the clouds go out at most 5
+//! times a second (`--rate`). The own profile stays the exact wire format.
+//!
 //! Nothing is encoded for a key no subscriber matches (Zenoh's matching status). A slow or
 //! absent remote never holds up the daemon: Zenoh drops what it cannot send (congestion control
 //! `drop`), and the gateway's own subscribers lose the oldest samples when it falls behind
@@ -23,10 +30,12 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
+use fisheye_depth::interop::compress::{Compressor, Pixels, COMPRESSED_DEPTH_FORMAT, JPEG_FORMAT};
+use fisheye_depth::interop::rate::RateLimit;
 use fisheye_depth::interop::rmw_zenoh::{
-    self, RosNode, RosType, CAMERA_INFO, IMAGE, POINT_CLOUD2, TF_MESSAGE,
+    self, RosNode, RosType, CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, POINT_CLOUD2, TF_MESSAGE,
 };
-use fisheye_depth::interop::{CloudGrid, Profile, RecentFrames};
+use fisheye_depth::interop::{ros2, CloudGrid, Profile, RecentFrames};
 use fisheye_depth_client::{
     CalibrationStream, Client, CloudStream, DepthStream, FrameStream, Message, StreamKind,
     Subscriber,
@@ -37,6 +46,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::{Session, Wait};
 
 use super::common::{capture_time_ns, skip_invalid};
+use super::link::LinkArgs;
 
 #[derive(Debug, Args)]
 pub struct GatewayArgs {
@@ -70,14 +80,17 @@ pub struct GatewayArgs {
     /// A Zenoh config file (JSON5) to start from; `--mode`, `--connect` and `--listen` go over it.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
-    /// Keep every N-th point of the clouds in both directions in the ros2 profile (1: all; the
-    /// default 4 keeps a 640x400 cloud at 16,000 points, 256 KB a message instead of 4 MB).
-    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=64))]
-    pub cloud_every: u32,
     /// Stop after this many seconds (default: until SIGINT or SIGTERM).
     #[arg(long)]
     pub duration_s: Option<f64>,
+    /// Compression, cloud decimation (ros2 profile) and rate limits (both profiles).
+    #[command(flatten)]
+    pub link: LinkArgs,
 }
+
+/// The gateway's rate limits unless `--rate` says otherwise (frame, depth, cloud; Hz): every
+/// frame and depth map, the clouds (derived from the depth) at 5 Hz.
+const DEFAULT_RATES_HZ: [f64; 3] = [0.0, 0.0, 5.0];
 
 /// A key-expression profile.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -154,7 +167,9 @@ pub fn run(args: &GatewayArgs) -> anyhow::Result<ExitCode> {
                 stream = %report.name,
                 received = report.received,
                 lost = report.lost,
+                limited = report.limited,
                 sent = report.sent,
+                bytes = report.bytes,
                 unmatched = report.unmatched,
                 "stream stopped"
             ),
@@ -211,16 +226,34 @@ impl Running<'_> {
                 })
                 .transpose()
         };
+        let link = &self.args.link;
         let state = Arc::new(CameraState {
             camera: camera.to_owned(),
-            cloud_every: self.args.cloud_every,
+            cloud_every: link.cloud_every,
+            jpeg_quality: link.jpeg_quality,
             calibration: Mutex::new(None),
             frames: Mutex::new(RecentFrames::default()),
         });
+        // image_transport's names: `image_raw` raw, `image_raw/compressed` JPEG, and the
+        // depth's `depth/compressedDepth`.
+        let (image_topic, depth_topic, image_type) = if link.raw {
+            (
+                format!("/{camera}/image_raw"),
+                format!("/{camera}/depth"),
+                &IMAGE,
+            )
+        } else {
+            (
+                format!("/{camera}/image_raw/compressed"),
+                format!("/{camera}/depth/compressedDepth"),
+                &COMPRESSED_IMAGE,
+            )
+        };
         let frame_outputs = FrameOutputs {
             image: Outputs {
                 own: own("frame")?,
-                ros2: ros2(&format!("/{camera}/image_raw"), &IMAGE)?,
+                ros2: ros2(&image_topic, image_type)?,
+                raw: link.raw,
             },
             camera_info: ros2(&format!("/{camera}/camera_info"), &CAMERA_INFO)?,
             transform: ros2("/tf_static", &TF_MESSAGE)?,
@@ -229,33 +262,39 @@ impl Running<'_> {
         };
         let depth = Outputs {
             own: own("depth")?,
-            ros2: ros2(&format!("/{camera}/depth"), &IMAGE)?,
+            ros2: ros2(&depth_topic, image_type)?,
+            raw: link.raw,
         };
         let cloud = Outputs {
             own: own("cloud")?,
             ros2: ros2(&format!("/{camera}/points"), &POINT_CLOUD2)?,
+            raw: link.raw,
         };
 
-        let pump = |name: &str| Pump {
+        let limits = link.limits(DEFAULT_RATES_HZ);
+        let pump = |name: &str, limit: RateLimit| Pump {
             state: Arc::clone(&state),
             stop: Arc::clone(self.stop),
             deadline: self.deadline,
             prefix: self.args.prefix.clone(),
             name: format!("{camera}/{name}"),
+            limit,
         };
         threads.push(
-            pump("calibration")
+            pump("calibration", RateLimit::new(0.0))
                 .spawn(move |p, client| p.pump(client.calibration(&p.state.camera)?, ()))?,
         );
         threads.push(
-            pump("frame")
+            pump("frame", limits.frame)
                 .spawn(move |p, client| p.pump(client.frames(&p.state.camera)?, frame_outputs))?,
         );
         threads.push(
-            pump("depth").spawn(move |p, client| p.pump(client.depth(&p.state.camera)?, depth))?,
+            pump("depth", limits.depth)
+                .spawn(move |p, client| p.pump(client.depth(&p.state.camera)?, depth))?,
         );
         threads.push(
-            pump("cloud").spawn(move |p, client| p.pump(client.cloud(&p.state.camera)?, cloud))?,
+            pump("cloud", limits.cloud)
+                .spawn(move |p, client| p.pump(client.cloud(&p.state.camera)?, cloud))?,
         );
         Ok(threads)
     }
@@ -295,6 +334,8 @@ fn open_session(args: &GatewayArgs) -> anyhow::Result<Session> {
 struct Output {
     publisher: Publisher<'static>,
     sent: u64,
+    /// Payload bytes of the samples sent (attachments left out).
+    bytes: u64,
     unmatched: u64,
 }
 
@@ -308,6 +349,7 @@ impl Output {
         Ok(Self {
             publisher,
             sent: 0,
+            bytes: 0,
             unmatched: 0,
         })
     }
@@ -326,13 +368,17 @@ impl Output {
     }
 
     fn put(&mut self, payload: Vec<u8>, attachment: Option<[u8; 33]>) {
+        let bytes = payload.len() as u64;
         let put = self.publisher.put(payload);
         let result = match attachment {
             Some(bytes) => put.attachment(bytes.to_vec()).wait(),
             None => put.wait(),
         };
         match result {
-            Ok(()) => self.sent += 1,
+            Ok(()) => {
+                self.sent += 1;
+                self.bytes += bytes;
+            }
             Err(error) => {
                 tracing::debug!(key = %self.publisher.key_expr(), error = %error, "put failed");
             }
@@ -385,10 +431,12 @@ impl RosOutput {
     }
 }
 
-/// A stream's outputs in each profile (`None`: that profile is off).
+/// A stream's outputs in each profile (`None`: that profile is off), and whether the ros2
+/// profile's images are raw (`--raw`) or compressed.
 struct Outputs {
     own: Option<Output>,
     ros2: Option<RosOutput>,
+    raw: bool,
 }
 
 /// The frame stream's outputs: the image, in the ros2 profile the camera info with every frame
@@ -406,6 +454,7 @@ struct FrameOutputs {
 struct CameraState {
     camera: String,
     cloud_every: u32,
+    jpeg_quality: u8,
     calibration: Mutex<Option<Calibration>>,
     /// For the clouds' intensity.
     frames: Mutex<RecentFrames>,
@@ -417,7 +466,10 @@ struct StreamReport {
     name: String,
     received: u64,
     lost: u64,
+    /// Left out by the stream's rate limit.
+    limited: u64,
     sent: u64,
+    bytes: u64,
     unmatched: u64,
 }
 
@@ -427,6 +479,7 @@ struct Pump {
     deadline: Option<Instant>,
     prefix: String,
     name: String,
+    limit: RateLimit,
 }
 
 /// The bytes of a message as the wire has them: the header, then the payload.
@@ -445,29 +498,76 @@ fn wire_message_f32(header: &[u8], payload: &[f32]) -> Vec<u8> {
     bytes
 }
 
+/// What the outputs of a stream did: samples sent, their bytes, and samples not encoded because
+/// no subscriber matched.
+#[derive(Clone, Copy, Default)]
+struct Counts {
+    sent: u64,
+    bytes: u64,
+    unmatched: u64,
+}
+
+impl Counts {
+    fn add(&mut self, output: &Output) {
+        self.sent += output.sent;
+        self.bytes += output.bytes;
+        self.unmatched += output.unmatched;
+    }
+}
+
 /// A stream the gateway forwards, and how.
 trait Forwarded: StreamKind + Sized {
     type Outputs: Send;
-    fn forward(message: &Message<Self>, state: &CameraState, outputs: &mut Self::Outputs);
-    fn counts(outputs: &Self::Outputs) -> (u64, u64);
+    /// Sends the message on `outputs`; `compressor` encodes the ros2 profile's images.
+    fn forward(
+        message: &Message<Self>,
+        state: &CameraState,
+        outputs: &mut Self::Outputs,
+        compressor: &mut Compressor,
+    );
+    fn counts(outputs: &Self::Outputs) -> Counts;
+    /// The capture time the stream's rate limit goes by (`None`: never limited).
+    fn captured_ns(message: &Message<Self>) -> Option<u64>;
 }
 
-fn counts_of(outputs: &Outputs) -> (u64, u64) {
-    let own = outputs
-        .own
-        .as_ref()
-        .map_or((0, 0), |o| (o.sent, o.unmatched));
-    let ros = outputs
-        .ros2
-        .as_ref()
-        .map_or((0, 0), |o| (o.output.sent, o.output.unmatched));
-    (own.0 + ros.0, own.1 + ros.1)
+fn counts_of(outputs: &Outputs) -> Counts {
+    let mut counts = Counts::default();
+    if let Some(own) = &outputs.own {
+        counts.add(own);
+    }
+    if let Some(ros) = &outputs.ros2 {
+        counts.add(&ros.output);
+    }
+    counts
+}
+
+/// A ros2-profile image in CDR: `sensor_msgs/Image` (`raw`) or, from `compress`, a
+/// `sensor_msgs/CompressedImage` of `format`; `None` (logged) when compression fails.
+fn compressed_cdr(
+    camera: &str,
+    timestamp_ns: u64,
+    format: &str,
+    compress: impl FnOnce(&mut Vec<u8>) -> Result<(), fisheye_depth::interop::foxglove::EncodeError>,
+) -> Option<Vec<u8>> {
+    let mut cdr = Vec::new();
+    match ros2::compressed_image_into(&mut cdr, timestamp_ns, camera, format, compress) {
+        Ok(()) => Some(cdr),
+        Err(error) => {
+            tracing::warn!(camera, error = %error, "cannot compress an image; not sent");
+            None
+        }
+    }
 }
 
 impl Forwarded for FrameStream {
     type Outputs = FrameOutputs;
 
-    fn forward(message: &Message<Self>, state: &CameraState, out: &mut FrameOutputs) {
+    fn forward(
+        message: &Message<Self>,
+        state: &CameraState,
+        out: &mut FrameOutputs,
+        compressor: &mut Compressor,
+    ) {
         let h = message.header();
         let timestamp_ns = capture_time_ns(
             h.capture_timestamp_realtime_ns,
@@ -489,15 +589,32 @@ impl Forwarded for FrameStream {
         let camera = state.camera.as_str();
         if let Some(ros) = &mut out.image.ros2 {
             if ros.output.wanted() {
-                let cdr = Profile::Ros2.image(
-                    camera,
-                    timestamp_ns,
-                    (h.width, h.height),
-                    "mono8",
-                    h.stride_bytes.max(h.width),
-                    message.data(),
-                );
-                ros.put(cdr, timestamp_ns);
+                let size = (h.width, h.height);
+                let step = h.stride_bytes.max(h.width);
+                let cdr = if out.image.raw {
+                    Some(Profile::Ros2.image(
+                        camera,
+                        timestamp_ns,
+                        size,
+                        "mono8",
+                        step,
+                        message.data(),
+                    ))
+                } else {
+                    compressed_cdr(camera, timestamp_ns, JPEG_FORMAT, |data| {
+                        compressor.jpeg_into(
+                            data,
+                            size,
+                            Pixels::Mono8,
+                            step,
+                            message.data(),
+                            state.jpeg_quality,
+                        )
+                    })
+                };
+                if let Some(cdr) = cdr {
+                    ros.put(cdr, timestamp_ns);
+                }
             }
         }
         if let Some(ros) = &mut out.camera_info {
@@ -528,24 +645,31 @@ impl Forwarded for FrameStream {
         }
     }
 
-    fn counts(out: &FrameOutputs) -> (u64, u64) {
+    fn counts(out: &FrameOutputs) -> Counts {
         let mut counts = counts_of(&out.image);
         for ros in [&out.camera_info, &out.transform].into_iter().flatten() {
-            counts.0 += ros.output.sent;
-            counts.1 += ros.output.unmatched;
+            counts.add(&ros.output);
         }
         if let Some(own) = &out.calibration {
-            counts.0 += own.sent;
-            counts.1 += own.unmatched;
+            counts.add(own);
         }
         counts
+    }
+
+    fn captured_ns(message: &Message<Self>) -> Option<u64> {
+        Some(message.header().capture_timestamp_monotonic_ns)
     }
 }
 
 impl Forwarded for DepthStream {
     type Outputs = Outputs;
 
-    fn forward(message: &Message<Self>, state: &CameraState, out: &mut Outputs) {
+    fn forward(
+        message: &Message<Self>,
+        state: &CameraState,
+        out: &mut Outputs,
+        compressor: &mut Compressor,
+    ) {
         let h = message.header();
         if let Some(own) = &mut out.own {
             if own.wanted() {
@@ -558,26 +682,47 @@ impl Forwarded for DepthStream {
                     h.capture_timestamp_realtime_ns,
                     h.capture_timestamp_monotonic_ns,
                 );
-                let cdr = Profile::Ros2.depth_image(
-                    &state.camera,
-                    timestamp_ns,
-                    (h.width, h.height),
-                    message.data(),
-                );
-                ros.put(cdr, timestamp_ns);
+                let size = (h.width, h.height);
+                let cdr = if out.raw {
+                    Some(Profile::Ros2.depth_image(
+                        &state.camera,
+                        timestamp_ns,
+                        size,
+                        message.data(),
+                    ))
+                } else {
+                    compressed_cdr(
+                        &state.camera,
+                        timestamp_ns,
+                        COMPRESSED_DEPTH_FORMAT,
+                        |data| compressor.compressed_depth_into(data, size, message.data()),
+                    )
+                };
+                if let Some(cdr) = cdr {
+                    ros.put(cdr, timestamp_ns);
+                }
             }
         }
     }
 
-    fn counts(out: &Outputs) -> (u64, u64) {
+    fn counts(out: &Outputs) -> Counts {
         counts_of(out)
+    }
+
+    fn captured_ns(message: &Message<Self>) -> Option<u64> {
+        Some(message.header().capture_timestamp_monotonic_ns)
     }
 }
 
 impl Forwarded for CloudStream {
     type Outputs = Outputs;
 
-    fn forward(message: &Message<Self>, state: &CameraState, out: &mut Outputs) {
+    fn forward(
+        message: &Message<Self>,
+        state: &CameraState,
+        out: &mut Outputs,
+        _: &mut Compressor,
+    ) {
         let h = message.header();
         if let Some(own) = &mut out.own {
             if own.wanted() {
@@ -608,8 +753,12 @@ impl Forwarded for CloudStream {
         }
     }
 
-    fn counts(out: &Outputs) -> (u64, u64) {
+    fn counts(out: &Outputs) -> Counts {
         counts_of(out)
+    }
+
+    fn captured_ns(message: &Message<Self>) -> Option<u64> {
+        Some(message.header().capture_timestamp_monotonic_ns)
     }
 }
 
@@ -617,12 +766,16 @@ impl Forwarded for CloudStream {
 impl Forwarded for CalibrationStream {
     type Outputs = ();
 
-    fn forward(message: &Message<Self>, state: &CameraState, (): &mut ()) {
+    fn forward(message: &Message<Self>, state: &CameraState, (): &mut (), _: &mut Compressor) {
         *state.calibration.lock().expect("calibration lock") = Some(*message.data());
     }
 
-    fn counts((): &()) -> (u64, u64) {
-        (0, 0)
+    fn counts((): &()) -> Counts {
+        Counts::default()
+    }
+
+    fn captured_ns(_: &Message<Self>) -> Option<u64> {
+        None
     }
 }
 
@@ -651,15 +804,23 @@ impl Pump {
             name: self.name.clone(),
             ..StreamReport::default()
         };
+        let mut limit = self.limit;
+        let mut compressor = Compressor::default();
         while !self.done() {
             let Some(message) = skip_invalid(subscriber.recv(WAIT))? else {
                 continue;
             };
             report.received += 1;
-            K::forward(&message, &self.state, &mut outputs);
+            if K::captured_ns(&message).is_some_and(|at| !limit.admit(at)) {
+                report.limited += 1;
+                continue;
+            }
+            K::forward(&message, &self.state, &mut outputs, &mut compressor);
         }
         report.lost = subscriber.stats().lost;
-        (report.sent, report.unmatched) = K::counts(&outputs);
+        let counts = K::counts(&outputs);
+        (report.sent, report.bytes, report.unmatched) =
+            (counts.sent, counts.bytes, counts.unmatched);
         Ok(report)
     }
 }

@@ -17,6 +17,7 @@ mod eval;
 mod gateway;
 mod infer;
 mod infer_stereo;
+mod link;
 mod record;
 mod run;
 mod source;

@@ -23,8 +23,9 @@ fn count(value: &Value, field: &str) -> u64 {
         .unwrap_or_else(|| panic!("{field} missing in {value}"))
 }
 
-/// A synthetic daemon and a bridge on a free port; the bridge's address.
-fn start(test: &str) -> (Child, Child, String) {
+/// A synthetic daemon and a bridge (with `extra` arguments) on a free port; the bridge's
+/// address.
+fn start(test: &str, extra: &[&str]) -> (Child, Child, String) {
     let prefix = unique_prefix(test);
     let daemon = binary()
         .args(["run", "--prefix", &prefix, "--frames", "100000", "--model"])
@@ -37,6 +38,7 @@ fn start(test: &str) -> (Child, Child, String) {
         .args([
             "bridge", "--port", "0", "--prefix", &prefix, "--camera", "cam0",
         ])
+        .args(extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
@@ -74,7 +76,11 @@ fn client(url: &str, extra: &[&str]) -> Command {
 
 #[test]
 fn a_stalled_viewer_is_dropped_for_and_holds_up_no_one() {
-    let (mut daemon, mut bridge, url) = start("bridge-stall");
+    // Raw images, every message: the largest messages the bridge sends.
+    let (mut daemon, mut bridge, url) = start(
+        "bridge-stall",
+        &["--raw", "--rate", "frame=0", "--rate", "depth=0"],
+    );
     let dir = tempfile::tempdir().expect("tempdir");
     let resume = dir.path().join("resume");
     let resume_arg = resume.to_str().expect("a UTF-8 path");
@@ -101,6 +107,7 @@ fn a_stalled_viewer_is_dropped_for_and_holds_up_no_one() {
     );
     let other: Value = serde_json::from_slice(&other.stdout).expect("JSON");
     assert_eq!(other["topics"].as_array().map(Vec::len), Some(7), "{other}");
+    check_raw_images(&other["messages"]);
     // The stalled viewer was dropped for, not disconnected: after its stall it gets fresh
     // messages on every channel again.
     let text = String::from_utf8_lossy(&stalled.stdout);
@@ -116,7 +123,7 @@ fn a_stalled_viewer_is_dropped_for_and_holds_up_no_one() {
 
 #[test]
 fn a_foxglove_client_decodes_every_channel_of_a_camera() {
-    let (mut daemon, mut bridge, url) = start("bridge");
+    let (mut daemon, mut bridge, url) = start("bridge", &[]);
     let output = Command::new(venv_python())
         .arg(repo_path("scripts/foxglove_check.py"))
         .arg(&url)
@@ -154,11 +161,53 @@ fn a_foxglove_client_decodes_every_channel_of_a_camera() {
     let messages = &report["messages"];
     check_images(messages);
     check_cloud(&messages["/cam0/points"]);
+    // Every 4th point in both directions by default: 160 x 100 of a 640x400 camera at most.
+    assert!(
+        count(&messages["/cam0/points"], "points") <= 160 * 100,
+        "decimated: {}",
+        messages["/cam0/points"]
+    );
     check_calibration(messages);
 }
 
-/// The frame, the depth and its colour map.
+/// The frame as a JPEG, the depth as a 16-bit PNG of millimetres and its colour map as a JPEG,
+/// as OpenCV decodes them.
 fn check_images(messages: &Value) {
+    let image = &messages["/cam0/image"];
+    assert_eq!(image["schema"], "foxglove.CompressedImage");
+    assert_eq!(image["format"], "jpeg");
+    assert_eq!(image["frame_id"], "cam0");
+    assert_eq!(image["decoded"], true, "{image}");
+    assert_eq!((count(image, "width"), count(image, "height")), (640, 400));
+    assert_eq!(count(image, "channels"), 1);
+    assert!(count(image, "bytes") < 640 * 400 / 4, "compressed: {image}");
+    assert!(count(image, "distinct") > 32, "a rendered room: {image}");
+    assert!(
+        count(image, "stamp_ns") > 1_600_000_000_000_000_000,
+        "{image}"
+    );
+    assert_eq!(image["stamp_ns"], image["log_time_ns"]);
+
+    let depth = &messages["/cam0/depth"];
+    assert_eq!(depth["format"], "png");
+    assert_eq!(depth["dtype"], "uint16", "millimetres: {depth}");
+    let pixels = count(depth, "width") * count(depth, "height");
+    assert!(count(depth, "valid") > pixels / 2, "{depth}");
+    assert!(number(depth, "median_mm") > 0.0, "{depth}");
+
+    let scale = &messages["/cam0/depth_scale"];
+    assert_eq!(scale["schema"], "fisheye_depth.DepthScale");
+    assert_eq!(scale["source"], "none", "one camera, no partner: {scale}");
+
+    let color = &messages["/cam0/depth_color"];
+    assert_eq!(color["format"], "jpeg");
+    assert_eq!(count(color, "channels"), 3);
+    assert_eq!(count(color, "width") * count(color, "height"), pixels);
+    assert!(count(color, "distinct") > 8, "a colour map: {color}");
+}
+
+/// With `--raw`: the frame, the depth and its colour map as `foxglove.RawImage`s.
+fn check_raw_images(messages: &Value) {
     let image = &messages["/cam0/image"];
     assert_eq!(image["schema"], "foxglove.RawImage");
     assert_eq!(image["encoding"], "mono8");

@@ -2,7 +2,8 @@
 //! and a Zenoh peer in a third (scripts/zenoh_check.py: the Python `eclipse-zenoh` package, the
 //! same 1.x line as the crate) that connects over loopback, subscribes to both key profiles,
 //! checks the wire format as the SDK does and reads the ROS 2 profile with an independent reader
-//! (`rosbags`' Jazzy type store: CDR, RIHS01 hashes), and lists the liveliness tokens.
+//! (`rosbags`' Jazzy type store: CDR, RIHS01 hashes; OpenCV for the JPEG and compressedDepth
+//! images), and lists the liveliness tokens.
 
 use std::process::{Child, Command, Stdio};
 
@@ -23,6 +24,7 @@ fn spawn_gateway(
     zenoh_prefix: &str,
     endpoint: &str,
     config: &std::path::Path,
+    extra: &[&str],
 ) -> Child {
     binary()
         .args([
@@ -35,12 +37,13 @@ fn spawn_gateway(
         .args(["--listen", endpoint])
         .arg("--zenoh-config")
         .arg(config)
+        .args(extra)
         .stderr(Stdio::inherit())
         .spawn()
         .expect("gateway starts")
 }
 
-fn check(zenoh_prefix: &str, endpoint: &str) -> (bool, Value) {
+fn check(zenoh_prefix: &str, endpoint: &str, extra: &[&str]) -> (bool, Value) {
     let output = Command::new(venv_python())
         .arg(repo_path("scripts/zenoh_check.py"))
         .args([
@@ -52,6 +55,7 @@ fn check(zenoh_prefix: &str, endpoint: &str) -> (bool, Value) {
             "3",
         ])
         .args(["--timeout-s", "60"])
+        .args(extra)
         .output()
         .expect("the Zenoh peer runs");
     let text = String::from_utf8_lossy(&output.stdout);
@@ -77,16 +81,17 @@ fn a_remote_zenoh_peer_reads_both_profiles() {
         .stderr(Stdio::inherit())
         .spawn()
         .expect("daemon starts");
-    let mut gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config);
-    let (ok, report) = check(&zenoh_prefix, &endpoint);
-    // Restarted under a running daemon, the gateway serves a new peer again.
+    let mut gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config, &[]);
+    let (ok, report) = check(&zenoh_prefix, &endpoint, &[]);
+    // Restarted under a running daemon, the gateway serves a new peer again (this time with
+    // the raw images).
     signal(&gateway, "-TERM");
     assert!(
         gateway.wait().expect("gateway exits").success(),
         "gateway after SIGTERM"
     );
-    gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config);
-    let (ok_again, again) = check(&zenoh_prefix, &endpoint);
+    gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config, &["--raw"]);
+    let (ok_again, again) = check(&zenoh_prefix, &endpoint, &["--raw"]);
     signal(&gateway, "-TERM");
     let gateway_status = gateway.wait().expect("gateway exits");
     signal(&daemon, "-TERM");
@@ -112,26 +117,59 @@ fn a_remote_zenoh_peer_reads_both_profiles() {
 
     // The ROS 2 profile: rmw_zenoh's keys with the type hashes rosbags computes.
     let ros = &report["ros2"];
-    for (topic, ros_type) in [
-        ("/cam0/image_raw", "sensor_msgs/msg/Image"),
-        ("/cam0/depth", "sensor_msgs/msg/Image"),
-        ("/cam0/points", "sensor_msgs/msg/PointCloud2"),
-        ("/cam0/camera_info", "sensor_msgs/msg/CameraInfo"),
-        ("/tf_static", "tf2_msgs/msg/TFMessage"),
-    ] {
-        let entry = &ros[topic];
-        assert_eq!(entry["type"], ros_type, "{topic}: {ros:#}");
-        assert_eq!(entry["domain"], "0");
-        assert_eq!(entry["hash_matches"], true, "{topic}: {entry}");
-        // Sequence gaps are samples Zenoh dropped for a slow reader (congestion control drop);
-        // a Python reader of 4 MB clouds at the daemon's rate is one.
-        assert!(entry["count"].as_u64() >= Some(3), "{topic}: {entry}");
-        // The attachment's source time is the message's stamp.
-        let last = &entry["last"];
-        assert_eq!(last["source_ns"], last["stamp_ns"], "{topic}: {last}");
-    }
-    assert_eq!(ros["/cam0/depth"]["last"]["encoding"], "32FC1");
-    assert_eq!(ros["/cam0/image_raw"]["last"]["encoding"], "mono8");
+    check_ros_topics(
+        ros,
+        &[
+            (
+                "/cam0/image_raw/compressed",
+                "sensor_msgs/msg/CompressedImage",
+            ),
+            (
+                "/cam0/depth/compressedDepth",
+                "sensor_msgs/msg/CompressedImage",
+            ),
+        ],
+    );
+    // The JPEG frame and the depth in millimetres, as OpenCV decodes them.
+    let image = &ros["/cam0/image_raw/compressed"]["last"];
+    assert_eq!(image["format"], "jpeg", "{image}");
+    assert_eq!(
+        (&image["width"], &image["height"]),
+        (&Value::from(640), &Value::from(400))
+    );
+    assert_eq!(image["channels"], 2, "gray: {image}");
+    assert!(
+        image["bytes"].as_u64() < Some(640 * 400 / 4),
+        "a JPEG, not raw pixels: {image}"
+    );
+    let depth = &ros["/cam0/depth/compressedDepth"]["last"];
+    assert_eq!(depth["format"], "16UC1; compressedDepth png", "{depth}");
+    assert_eq!(
+        (&depth["width"], &depth["height"]),
+        (&Value::from(640), &Value::from(400))
+    );
+    assert!(depth["valid"].as_u64() > Some(640 * 400 / 2), "{depth}");
+    // The same depth map's median, in millimetres (both peers saw the daemon's depth of the
+    // same rendered room: within a factor of 2).
+    let own_median_mm = own["depth"]["last"]["median"].as_f64().expect("median") * 1000.0;
+    let ros_median_mm = depth["median_mm"].as_f64().expect("median_mm");
+    assert!(
+        (0.5..2.0).contains(&(ros_median_mm / own_median_mm)),
+        "{ros_median_mm} mm against {own_median_mm} mm"
+    );
+    assert!(ros["/cam0/points"]["last"]["points"].as_u64() <= Some(160 * 100));
+
+    // After the restart with --raw: sensor_msgs/Image, mono8 and 32FC1.
+    let raw = &again["ros2"];
+    check_ros_topics(
+        raw,
+        &[
+            ("/cam0/image_raw", "sensor_msgs/msg/Image"),
+            ("/cam0/depth", "sensor_msgs/msg/Image"),
+        ],
+    );
+    assert_eq!(raw["/cam0/depth"]["last"]["encoding"], "32FC1");
+    assert_eq!(raw["/cam0/image_raw"]["last"]["encoding"], "mono8");
     assert_eq!(
         ros["/cam0/points"]["last"]["fields"],
         serde_json::json!(["x", "y", "z", "intensity"])
@@ -160,12 +198,43 @@ fn a_remote_zenoh_peer_reads_both_profiles() {
     );
     let depth_token = tokens
         .iter()
-        .find(|t| t.contains("/MP/%/%/fisheye_depth_gateway/%cam0%depth/"))
-        .unwrap_or_else(|| panic!("no publisher token for /cam0/depth: {tokens:#?}"));
+        .find(|t| t.contains("/MP/%/%/fisheye_depth_gateway/%cam0%depth%compressedDepth/"))
+        .unwrap_or_else(|| {
+            panic!("no publisher token for /cam0/depth/compressedDepth: {tokens:#?}")
+        });
     assert!(
         depth_token.ends_with(
-            "/sensor_msgs::msg::dds_::Image_/RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47/2::,5:,:,:,,"
+            "/sensor_msgs::msg::dds_::CompressedImage_/RIHS01_15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a/2::,5:,:,:,,"
         ),
         "{depth_token}"
     );
+    let raw_tokens = again["tokens"].as_array().expect("tokens");
+    assert!(
+        raw_tokens.iter().filter_map(Value::as_str).any(|t| t.ends_with(
+            "%cam0%depth/sensor_msgs::msg::dds_::Image_/RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47/2::,5:,:,:,,"
+        )),
+        "{raw_tokens:#?}"
+    );
+}
+
+/// Each of `images` and the topics every run has: the key's type and hash, enough samples, and
+/// the attachment's source time equal to the message's stamp.
+fn check_ros_topics(ros: &Value, images: &[(&str, &str)]) {
+    let always = [
+        ("/cam0/points", "sensor_msgs/msg/PointCloud2"),
+        ("/cam0/camera_info", "sensor_msgs/msg/CameraInfo"),
+        ("/tf_static", "tf2_msgs/msg/TFMessage"),
+    ];
+    for (topic, ros_type) in images.iter().chain(&always) {
+        let entry = &ros[topic];
+        assert_eq!(entry["type"], *ros_type, "{topic}: {ros:#}");
+        assert_eq!(entry["domain"], "0");
+        assert_eq!(entry["hash_matches"], true, "{topic}: {entry}");
+        // Sequence gaps are samples Zenoh dropped for a slow reader (congestion control drop);
+        // a Python reader of 4 MB clouds at the daemon's rate is one.
+        assert!(entry["count"].as_u64() >= Some(3), "{topic}: {entry}");
+        // The attachment's source time is the message's stamp.
+        let last = &entry["last"];
+        assert_eq!(last["source_ns"], last["stamp_ns"], "{topic}: {last}");
+    }
 }

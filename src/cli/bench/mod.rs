@@ -36,6 +36,20 @@ use super::source;
 use report::{percentiles, Report, Setup, Totals};
 use threads::{CameraRun, WorkerShared, MAX_SAMPLES};
 
+/// How long the subscriber threads may take to connect before the cameras start anyway.
+const SUBSCRIBERS_CONNECT_WITHIN: Duration = Duration::from_secs(10);
+/// How long the subscribers may take to receive the last depth maps after the workers end;
+/// what has not arrived by then counts as not delivered.
+const LAST_DELIVERIES_WITHIN: Duration = Duration::from_secs(5);
+
+/// Polls `done` every 5 ms until it holds or `within` has passed.
+fn wait_until(within: Duration, mut done: impl FnMut() -> bool) {
+    let deadline = Instant::now() + within;
+    while !done() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 #[derive(Debug, Args)]
 pub struct BenchArgs {
     /// Config file (default: the built-in synthetic camera and the default student).
@@ -185,6 +199,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     let mut capture_threads = Vec::new();
     let mut worker_threads = Vec::new();
     let mut subscriber_threads = Vec::new();
+    let tally = Arc::new(threads::SubscriberTally::default());
     // Every camera's streams exist before a stereo stage subscribes to its partner's frames.
     let mut pipelines = (0..cameras)
         .map(|index| setup::camera_pipeline(args, &config, &model_settings, &node, index))
@@ -212,13 +227,20 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                 .saturating_add(16)
                 .min(MAX_SAMPLES);
             let warmup = args.warmup;
+            let tally = Arc::clone(&tally);
             subscriber_threads.push((
                 index,
                 std::thread::Builder::new()
                     .name(format!("bench-sub{subscriber}-{name}"))
-                    .spawn(move || threads::subscribe(&prefix, &name, &stop, capacity, warmup))?,
+                    .spawn(move || {
+                        threads::subscribe(&prefix, &name, &stop, &tally, capacity, warmup)
+                    })?,
             ));
         }
+        wait_until(SUBSCRIBERS_CONNECT_WITHIN, || {
+            tally.connected.load(Ordering::Relaxed) >= subscriber_threads.len()
+                || subscriber_threads.iter().any(|(_, t)| t.is_finished())
+        });
         let (stop_capture, measuring_capture, capture) =
             (Arc::clone(&stop), Arc::clone(&measuring), pipeline.capture);
         capture_threads.push(
@@ -291,7 +313,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     let allocations_spent = allocations::process_counts().since(allocations_start);
     progress.finish_and_clear();
     // Let the subscribers take the last messages, then stop everything.
-    std::thread::sleep(Duration::from_millis(200));
+    let expected = total * args.subscribers as u64;
+    wait_until(LAST_DELIVERIES_WITHIN, || {
+        tally.delivered.load(Ordering::Relaxed) >= expected
+            || subscriber_threads.iter().all(|(_, t)| t.is_finished())
+    });
     stop.store(true, Ordering::Relaxed);
     let mut frames_captured = 0;
     for (run, thread) in runs.iter_mut().zip(capture_threads) {

@@ -1,7 +1,7 @@
 //! `bench`'s threads: each camera's capture loop, inference worker and subscribers, and the
 //! bare runtime of `--reference`, each counting its own allocations from the end of warm-up.
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::Barrier;
 use std::time::{Duration, Instant};
 
@@ -216,17 +216,28 @@ pub struct Received {
     pub allocations: AllocationCounts,
 }
 
+/// What the subscriber threads tell the main thread while they run: how many are connected
+/// (the cameras start once all are, so none misses the first measured depth map) and how many
+/// measured depth maps they received in all (the run ends once all arrived, or a deadline).
+#[derive(Default)]
+pub struct SubscriberTally {
+    pub connected: AtomicUsize,
+    pub delivered: AtomicU64,
+}
+
 /// A subscriber of `camera`'s depth and cloud streams until `stop`.
 pub fn subscribe(
     prefix: &str,
     camera: &str,
     stop: &AtomicBool,
+    tally: &SubscriberTally,
     capacity: usize,
     warmup: u64,
 ) -> anyhow::Result<Received> {
     let client = Client::new(prefix)?;
     let mut depth = client.depth(camera)?;
     let mut cloud = client.cloud(camera)?;
+    tally.connected.fetch_add(1, Ordering::Relaxed);
     let mut samples = Vec::with_capacity(capacity);
     // Counted from the last warm-up depth map to the last depth map received, so the end of the
     // run (services going away, reconnection attempts) is not counted as per-frame work.
@@ -241,6 +252,9 @@ pub fn subscribe(
         drop(message);
         if header.sequence + 1 >= warmup {
             measured_from.get_or_insert_with(thread_counts);
+        }
+        if header.sequence >= warmup {
+            tally.delivered.fetch_add(1, Ordering::Relaxed);
         }
         if samples.len() < samples.capacity() {
             samples.push((

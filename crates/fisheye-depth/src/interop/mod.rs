@@ -7,10 +7,12 @@
 //! camera transform.
 
 pub mod cdr;
+pub mod compress;
 pub mod decode;
 pub mod foxglove;
 pub mod profile;
 pub mod protobuf;
+pub mod rate;
 pub mod rmw_zenoh;
 pub mod ros2;
 pub mod scale;

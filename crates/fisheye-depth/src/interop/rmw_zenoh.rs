@@ -18,6 +18,10 @@ pub const IMAGE: RosType = RosType {
     name: "sensor_msgs/msg/Image",
     hash: "RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47",
 };
+pub const COMPRESSED_IMAGE: RosType = RosType {
+    name: "sensor_msgs/msg/CompressedImage",
+    hash: "RIHS01_15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a",
+};
 pub const POINT_CLOUD2: RosType = RosType {
     name: "sensor_msgs/msg/PointCloud2",
     hash: "RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5",

@@ -33,6 +33,15 @@ uint8 is_bigendian\nuint32 step\nuint8[] data\n{SEPARATOR}{HEADER_DEPENDENCIES}"
     }
 }
 
+pub fn compressed_image_schema() -> Ros2Schema {
+    Ros2Schema {
+        name: "sensor_msgs/msg/CompressedImage",
+        text: format!(
+            "std_msgs/Header header\nstring format\nuint8[] data\n{SEPARATOR}{HEADER_DEPENDENCIES}"
+        ),
+    }
+}
+
 pub fn camera_info_schema() -> Ros2Schema {
     Ros2Schema {
         name: "sensor_msgs/msg/CameraInfo",
@@ -130,6 +139,26 @@ pub fn image_head_into(
     cdr.u32(data_len as u32);
 }
 
+/// A `sensor_msgs/msg/CompressedImage` in CDR into a cleared buffer, its data appended by
+/// `fill` (`interop::compress` writes straight into it); `fill`'s error, if any.
+pub fn compressed_image_into<E>(
+    out: &mut Vec<u8>,
+    timestamp_ns: u64,
+    frame_id: &str,
+    format: &str,
+    fill: impl FnOnce(&mut Vec<u8>) -> Result<(), E>,
+) -> Result<(), E> {
+    let mut cdr = CdrWriter::start(out);
+    cdr.header(timestamp_ns, frame_id);
+    cdr.string(format);
+    let data_len_at = cdr.u32_placeholder();
+    let start = cdr.raw().len();
+    fill(cdr.raw())?;
+    let data_len = cdr.raw().len() - start;
+    cdr.patch_u32(data_len_at, data_len as u32);
+    Ok(())
+}
+
 /// The calibration as a `sensor_msgs/msg/CameraInfo` with the `equidistant` model (ROS's name
 /// for OpenCV's fisheye model: D = k1..k4).
 pub fn camera_info(c: &Calibration, camera: &str, timestamp_ns: u64) -> Vec<u8> {
@@ -215,6 +244,24 @@ mod tests {
 
     fn f64_at(bytes: &[u8], at: usize) -> f64 {
         f64::from_le_bytes(bytes[at..at + 8].try_into().expect("8 bytes"))
+    }
+
+    #[test]
+    fn a_compressed_image_counts_the_bytes_its_filler_wrote() {
+        let mut out = Vec::new();
+        compressed_image_into(&mut out, 3_000_000_004, "cam0", "jpeg", |data| {
+            data.extend_from_slice(&[0xFF, 0xD8, 0xFF]);
+            Ok::<(), ()>(())
+        })
+        .expect("filled");
+        // Stamp, "cam0\0" padded to 24, "jpeg\0" (length 5 at 24) padded to 36, then the data.
+        assert_eq!((u32_at(&out, 4), u32_at(&out, 8)), (3, 4));
+        assert_eq!(u32_at(&out, 24), 5);
+        assert_eq!(&out[28..33], b"jpeg\0");
+        assert_eq!(u32_at(&out, 36), 3);
+        assert_eq!(&out[40..], &[0xFF, 0xD8, 0xFF]);
+        let failed = compressed_image_into(&mut out, 0, "cam0", "jpeg", |_| Err("no"));
+        assert_eq!(failed, Err("no"));
     }
 
     #[test]
