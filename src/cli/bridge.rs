@@ -30,7 +30,7 @@ use fisheye_depth::interop::foxglove::{
 use fisheye_depth::interop::rate::RateLimit;
 use fisheye_depth::interop::scale::{scale_json, SCALE_JSON_SCHEMA, SCALE_SCHEMA_NAME};
 use fisheye_depth::interop::{CloudGrid, RecentFrames};
-use fisheye_depth::output::colorize_depth;
+use fisheye_depth::output::DepthColourizer;
 use fisheye_depth_client::{
     AsyncSubscriber, CalibrationStream, Client, ClientError, CloudStream, DepthStream, FrameStream,
     Message, StreamKind, Subscriber,
@@ -321,6 +321,7 @@ struct Receiving {
 #[derive(Default)]
 struct Work {
     compressor: Compressor,
+    colourizer: DepthColourizer,
     rgb: Vec<u8>,
 }
 
@@ -557,7 +558,7 @@ impl Bridged for DepthStream {
         }
         if channels.depth_color.has_sinks() {
             work.rgb.resize(message.data().len() * 3, 0);
-            colorize_depth(message.data(), &mut work.rgb);
+            work.colourizer.colorize(message.data(), &mut work.rgb);
             if let Some(bytes) = log_image(
                 &channels.depth_color,
                 &channels.camera,

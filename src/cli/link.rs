@@ -100,13 +100,17 @@ mod tests {
             })
         );
         assert_eq!(parse_rate(" Depth = 0 ").map(|r| r.hz), Ok(0.0));
-        assert!(parse_rate("cloud").unwrap_err().contains("STREAM=HZ"));
+        assert!(parse_rate("cloud")
+            .expect_err("refused")
+            .contains("STREAM=HZ"));
         assert!(parse_rate("points=5")
-            .unwrap_err()
+            .expect_err("refused")
             .contains("frame, depth or cloud"));
-        assert!(parse_rate("cloud=fast").unwrap_err().contains("not a rate"));
+        assert!(parse_rate("cloud=fast")
+            .expect_err("refused")
+            .contains("not a rate"));
         assert!(parse_rate("cloud=-1")
-            .unwrap_err()
+            .expect_err("refused")
             .contains("0 (every message) or more"));
         assert!(parse_rate("cloud=inf").is_err());
     }

@@ -130,6 +130,59 @@ fn a_remote_zenoh_peer_reads_both_profiles() {
             ),
         ],
     );
+    check_compressed(ros, own);
+
+    // After the restart with --raw: sensor_msgs/Image, mono8 and 32FC1.
+    let raw = &again["ros2"];
+    check_ros_topics(
+        raw,
+        &[
+            ("/cam0/image_raw", "sensor_msgs/msg/Image"),
+            ("/cam0/depth", "sensor_msgs/msg/Image"),
+        ],
+    );
+    assert_eq!(raw["/cam0/depth"]["last"]["encoding"], "32FC1");
+    assert_eq!(raw["/cam0/image_raw"]["last"]["encoding"], "mono8");
+    assert_eq!(
+        ros["/cam0/points"]["last"]["fields"],
+        serde_json::json!(["x", "y", "z", "intensity"])
+    );
+    assert_eq!(
+        ros["/cam0/camera_info"]["last"]["distortion_model"],
+        "equidistant"
+    );
+    assert_eq!(
+        ros["/tf_static"]["last"]["transforms"],
+        serde_json::json!([["body", "cam0"]])
+    );
+
+    check_tokens(&report, &again);
+}
+
+/// Each of `images` and the topics every run has: the key's type and hash, enough samples, and
+/// the attachment's source time equal to the message's stamp.
+fn check_ros_topics(ros: &Value, images: &[(&str, &str)]) {
+    let always = [
+        ("/cam0/points", "sensor_msgs/msg/PointCloud2"),
+        ("/cam0/camera_info", "sensor_msgs/msg/CameraInfo"),
+        ("/tf_static", "tf2_msgs/msg/TFMessage"),
+    ];
+    for (topic, ros_type) in images.iter().chain(&always) {
+        let entry = &ros[topic];
+        assert_eq!(entry["type"], *ros_type, "{topic}: {ros:#}");
+        assert_eq!(entry["domain"], "0");
+        assert_eq!(entry["hash_matches"], true, "{topic}: {entry}");
+        // Sequence gaps are samples Zenoh dropped for a slow reader (congestion control drop);
+        // a Python reader of 4 MB clouds at the daemon's rate is one.
+        assert!(entry["count"].as_u64() >= Some(3), "{topic}: {entry}");
+        // The attachment's source time is the message's stamp.
+        let last = &entry["last"];
+        assert_eq!(last["source_ns"], last["stamp_ns"], "{topic}: {last}");
+    }
+}
+
+/// The JPEG frame and the depth in millimetres (ros2 profile), as OpenCV decodes them.
+fn check_compressed(ros: &Value, own: &Value) {
     // The JPEG frame and the depth in millimetres, as OpenCV decodes them.
     let image = &ros["/cam0/image_raw/compressed"]["last"];
     assert_eq!(image["format"], "jpeg", "{image}");
@@ -158,32 +211,11 @@ fn a_remote_zenoh_peer_reads_both_profiles() {
         "{ros_median_mm} mm against {own_median_mm} mm"
     );
     assert!(ros["/cam0/points"]["last"]["points"].as_u64() <= Some(160 * 100));
+}
 
-    // After the restart with --raw: sensor_msgs/Image, mono8 and 32FC1.
-    let raw = &again["ros2"];
-    check_ros_topics(
-        raw,
-        &[
-            ("/cam0/image_raw", "sensor_msgs/msg/Image"),
-            ("/cam0/depth", "sensor_msgs/msg/Image"),
-        ],
-    );
-    assert_eq!(raw["/cam0/depth"]["last"]["encoding"], "32FC1");
-    assert_eq!(raw["/cam0/image_raw"]["last"]["encoding"], "mono8");
-    assert_eq!(
-        ros["/cam0/points"]["last"]["fields"],
-        serde_json::json!(["x", "y", "z", "intensity"])
-    );
-    assert_eq!(
-        ros["/cam0/camera_info"]["last"]["distortion_model"],
-        "equidistant"
-    );
-    assert_eq!(
-        ros["/tf_static"]["last"]["transforms"],
-        serde_json::json!([["body", "cam0"]])
-    );
-
-    // Discovery: the node and a publisher token per topic, as `ros2 topic list` reads them.
+/// Discovery: the node and a publisher token per topic, as `ros2 topic list` reads them; the
+/// run with `--raw` declares the raw depth's.
+fn check_tokens(report: &Value, again: &Value) {
     let tokens: Vec<&str> = report["tokens"]
         .as_array()
         .expect("tokens")
@@ -215,26 +247,4 @@ fn a_remote_zenoh_peer_reads_both_profiles() {
         )),
         "{raw_tokens:#?}"
     );
-}
-
-/// Each of `images` and the topics every run has: the key's type and hash, enough samples, and
-/// the attachment's source time equal to the message's stamp.
-fn check_ros_topics(ros: &Value, images: &[(&str, &str)]) {
-    let always = [
-        ("/cam0/points", "sensor_msgs/msg/PointCloud2"),
-        ("/cam0/camera_info", "sensor_msgs/msg/CameraInfo"),
-        ("/tf_static", "tf2_msgs/msg/TFMessage"),
-    ];
-    for (topic, ros_type) in images.iter().chain(&always) {
-        let entry = &ros[topic];
-        assert_eq!(entry["type"], *ros_type, "{topic}: {ros:#}");
-        assert_eq!(entry["domain"], "0");
-        assert_eq!(entry["hash_matches"], true, "{topic}: {entry}");
-        // Sequence gaps are samples Zenoh dropped for a slow reader (congestion control drop);
-        // a Python reader of 4 MB clouds at the daemon's rate is one.
-        assert!(entry["count"].as_u64() >= Some(3), "{topic}: {entry}");
-        // The attachment's source time is the message's stamp.
-        let last = &entry["last"];
-        assert_eq!(last["source_ns"], last["stamp_ns"], "{topic}: {last}");
-    }
 }

@@ -37,32 +37,71 @@ pub fn turbo(t: f32) -> [u8; 3] {
 }
 
 /// Colours depth with turbo, near = warm (red), far = cool (blue), on a log scale between the
-/// 2nd and 98th percentiles of the valid depths; invalid pixels are black. Writes RGB.
+/// 2nd and 98th percentiles of the valid depths; invalid pixels are black. Writes RGB. For a
+/// stream of maps, [`DepthColourizer`] keeps its buffers.
 pub fn colorize_depth(depth_m: &[f32], rgb: &mut [u8]) {
-    let mut valid: Vec<f32> = depth_m
-        .iter()
-        .copied()
-        .filter(|d| d.is_finite() && *d > 0.0)
-        .collect();
-    let (near, far) = if valid.is_empty() {
-        (1.0, 1.0)
-    } else {
-        let pick = |q: f64, values: &mut Vec<f32>| {
-            let index = crate::pipeline::quantile_index(values.len(), q);
-            *values.select_nth_unstable_by(index, f32::total_cmp).1
-        };
-        (pick(0.02, &mut valid), pick(0.98, &mut valid))
-    };
-    let (log_near, log_far) = (near.ln(), far.ln());
-    let span = (log_far - log_near).max(1e-6);
-    for (pixel, &d) in rgb.chunks_exact_mut(3).zip(depth_m) {
-        let colour = if d.is_finite() && d > 0.0 {
-            // Far maps to 0.05, not 0: the low end of the polynomial fit is not yet blue.
-            turbo(1.0 - 0.95 * ((d.ln() - log_near) / span).clamp(0.0, 1.0))
+    DepthColourizer::default().colorize(depth_m, rgb);
+}
+
+/// Entries of the turbo table: finer than 8 bits a channel can show.
+const TURBO_STEPS: usize = 1024;
+
+/// The percentiles are taken over every `PERCENTILE_STRIDE`-th valid depth: the same scale to a
+/// fraction of a percent on a map of thousands of pixels, at a quarter of the work.
+const PERCENTILE_STRIDE: usize = 4;
+
+/// [`colorize_depth`] with its table and its sample buffer kept from one map to the next (the
+/// bridge colours every depth map it sends).
+pub struct DepthColourizer {
+    table: Vec<[u8; 3]>,
+    sample: Vec<f32>,
+}
+
+impl Default for DepthColourizer {
+    fn default() -> Self {
+        Self {
+            table: (0..TURBO_STEPS)
+                .map(|i| turbo(i as f32 / (TURBO_STEPS - 1) as f32))
+                .collect(),
+            sample: Vec::new(),
+        }
+    }
+}
+
+impl DepthColourizer {
+    /// See [`colorize_depth`].
+    pub fn colorize(&mut self, depth_m: &[f32], rgb: &mut [u8]) {
+        let valid = |d: f32| d.is_finite() && d > 0.0;
+        self.sample.clear();
+        self.sample.extend(
+            depth_m
+                .iter()
+                .copied()
+                .filter(|&d| valid(d))
+                .step_by(PERCENTILE_STRIDE),
+        );
+        let (near, far) = if self.sample.is_empty() {
+            (1.0, 1.0)
         } else {
-            [0, 0, 0]
+            let pick = |q: f64, values: &mut Vec<f32>| {
+                let index = crate::pipeline::quantile_index(values.len(), q);
+                *values.select_nth_unstable_by(index, f32::total_cmp).1
+            };
+            (pick(0.02, &mut self.sample), pick(0.98, &mut self.sample))
         };
-        pixel.copy_from_slice(&colour);
+        let (log_near, log_far) = (near.ln(), far.ln());
+        let scale = (TURBO_STEPS - 1) as f32 / (log_far - log_near).max(1e-6);
+        let top = (TURBO_STEPS - 1) as f32;
+        for (pixel, &d) in rgb.chunks_exact_mut(3).zip(depth_m) {
+            let colour = if valid(d) {
+                // Far maps to 0.05, not 0: the low end of the polynomial fit is not yet blue.
+                let t = ((d.ln() - log_near) * scale).clamp(0.0, top);
+                self.table[(top - 0.95 * t).round() as usize]
+            } else {
+                [0, 0, 0]
+            };
+            pixel.copy_from_slice(&colour);
+        }
     }
 }
 
@@ -101,5 +140,28 @@ mod tests {
         assert!(rgb[0] > rgb[2], "near pixel is red");
         assert!(rgb[5] > rgb[3], "far pixel is blue");
         assert_eq!(&rgb[6..], &[0, 0, 0]);
+    }
+
+    #[test]
+    fn the_table_gives_the_polynomials_colours() {
+        let depth: Vec<f32> = (1..=400).map(|i| i as f32 * 0.02).collect();
+        let mut rgb = vec![0u8; depth.len() * 3];
+        DepthColourizer::default().colorize(&depth, &mut rgb);
+        // The nearest depth (below the 2nd percentile) is the warm end.
+        assert_eq!(&rgb[..3], &turbo(1.0));
+        // Everywhere within a step of the table of the exact colour (percentiles of every 4th
+        // depth: the 3rd and the 98th of the 100 taken).
+        let (near, far) = (depth[8].ln(), depth[388].ln());
+        for (i, &d) in depth.iter().enumerate().step_by(7) {
+            let t = 1.0 - 0.95 * ((d.ln() - near) / (far - near)).clamp(0.0, 1.0);
+            let exact = turbo(t);
+            for c in 0..3 {
+                let got = rgb[i * 3 + c];
+                assert!(
+                    got.abs_diff(exact[c]) <= 3,
+                    "depth {d}: {got} against {exact:?}"
+                );
+            }
+        }
     }
 }

@@ -5,7 +5,7 @@
 mod colormap;
 mod ply;
 
-pub use colormap::{colorize_depth, side_by_side, turbo};
+pub use colormap::{colorize_depth, side_by_side, turbo, DepthColourizer};
 pub use ply::{read_ply_points, write_ply, PlyError};
 
 use std::path::{Path, PathBuf};

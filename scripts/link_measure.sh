@@ -1,0 +1,95 @@
+#!/usr/bin/env bash
+# What the bridge and the gateway send and what they cost, on the synthetic camera at 30 Hz
+# (docs/PERFORMANCE.md, "Off the glasses"). Runs on a quiet machine, one phase after another:
+#   1. the daemon alone (its depth rate, the reference);
+#   2. the daemon, the bridge (defaults) and a viewer that counts without decoding;
+#   3. the same with the bridge at `nice -n 10` (the daemon first when the cores are short);
+#   4. the same with `bridge --raw --rate frame=0 --rate depth=0 --rate cloud=0 --cloud-every 1`
+#      (everything raw, every message: what the bridge sent before);
+#   5. the daemon, the gateway (defaults) and a Zenoh peer counting both profiles for GATEWAY_S
+#      seconds: depth maps missing, the latency the gateway adds, bytes per second per key.
+# Each phase prints JSON lines; the daemon's rate is the mean of its `stats` lines' fps_out after
+# the first 10 s, the helpers' CPU from /proc/<pid>/stat over the measured window.
+#   scripts/link_measure.sh [PHASE_S=60] [GATEWAY_S=300] > link.jsonl
+set -euo pipefail
+cd "$(dirname "$0")/.."
+phase_s=${1:-60}
+gateway_s=${2:-300}
+bin=${FISHEYE_DEPTH_BIN:-${CARGO_TARGET_DIR:-$HOME/.cache/fisheye-depth/target}/release/fisheye-depth}
+python=${FISHEYE_DEPTH_CACHE:-$HOME/.cache/fisheye-depth}/venv/bin/python
+work=$(mktemp -d)
+trap 'kill $(jobs -p) 2>/dev/null || true; rm -rf "$work"' EXIT
+ticks=$(getconf CLK_TCK)
+
+cpu_s() {  # utime + stime of a process, in seconds
+    awk -v t="$ticks" '{print ($14 + $15) / t}' "/proc/$1/stat"
+}
+
+daemon_rate() {  # mean fps_out of the daemon's stats lines after the first 10 s
+    "$python" - "$1" <<'EOF'
+import re, sys
+rates = [float(m.group(1)) for m in re.finditer(r'fps_out="?([0-9.]+)', open(sys.argv[1]).read())]
+rates = rates[2:] or rates
+print(f"{sum(rates) / len(rates):.2f}" if rates else "nan")
+EOF
+}
+
+start_daemon() {  # $1: log file; the synthetic camera at 30 Hz
+    RUST_LOG=info "$bin" run --prefix "fd-link-$$" >/dev/null 2>"$1" &
+    daemon=$!
+    sleep 5
+}
+
+stop() { kill -TERM "$@" 2>/dev/null || true; wait "$@" 2>/dev/null || true; }
+
+# 1. The daemon alone.
+start_daemon "$work/alone.log"
+sleep "$phase_s"
+stop "$daemon"
+echo "{\"phase\": \"daemon alone\", \"depth_per_s\": $(daemon_rate "$work/alone.log")}"
+
+# 2, 3 and 4. The bridge with a viewer.
+for mode in default nice raw; do
+    extra=()
+    niceness=0
+    [ "$mode" = raw ] && extra=(--raw --rate frame=0 --rate depth=0 --rate cloud=0 --cloud-every 1)
+    [ "$mode" = nice ] && niceness=10
+    start_daemon "$work/bridge-$mode.log"
+    nice -n "$niceness" "$bin" bridge --port 0 --prefix "fd-link-$$" "${extra[@]}" >"$work/bridge.out" 2>/dev/null &
+    bridge=$!
+    sleep 2
+    url=$(head -1 "$work/bridge.out" | awk '{print $NF}')
+    before=$(cpu_s "$bridge")
+    "$python" scripts/foxglove_check.py "$url" --count-only --seconds "$phase_s" >"$work/viewer.json"
+    after=$(cpu_s "$bridge")
+    stop "$bridge" "$daemon"
+    "$python" - "$work/viewer.json" "$mode" "$(daemon_rate "$work/bridge-$mode.log")" \
+        "$(echo "($after - $before) / $phase_s * 100" | bc -l)" <<'EOF'
+import json, sys
+viewer = json.load(open(sys.argv[1]))
+print(json.dumps({"phase": f"bridge {sys.argv[2]}", "depth_per_s": float(sys.argv[3]),
+                  "bridge_cpu_pct": round(float(sys.argv[4]), 1), "viewer": viewer}))
+EOF
+done
+
+# 5. The gateway with a Zenoh peer on loopback.
+port=$((20000 + $$ % 20000))
+start_daemon "$work/gateway.log"
+RUST_LOG=info "$bin" gateway --prefix "fd-link-$$" --zenoh-prefix "fd-link-$$" \
+    --listen "tcp/127.0.0.1:$port" 2>"$work/gateway.err" &
+gateway=$!
+sleep 2
+before=$(cpu_s "$gateway")
+"$python" scripts/zenoh_rate.py --connect "tcp/127.0.0.1:$port" --keys "fd-link-$$/cam0/*" \
+    --keys '0/cam0/**' --seconds "$gateway_s" >"$work/zenoh.json"
+after=$(cpu_s "$gateway")
+stop "$gateway" "$daemon"
+"$python" - "$work/zenoh.json" "$(daemon_rate "$work/gateway.log")" \
+    "$(echo "($after - $before) / $gateway_s * 100" | bc -l)" "$work/gateway.err" <<'EOF'
+import json, re, sys
+peer = json.load(open(sys.argv[1]))
+lost = [int(m.group(1)) for m in re.finditer(r'lost=(\d+)', open(sys.argv[4]).read())]
+print(json.dumps({"phase": "gateway", "depth_per_s": float(sys.argv[2]),
+                  "gateway_cpu_pct": round(float(sys.argv[3]), 1),
+                  "gateway_subscribers_lost": sum(lost), "peer": peer}))
+EOF
