@@ -231,6 +231,7 @@ impl Running<'_> {
             camera: camera.to_owned(),
             cloud_every: link.cloud_every,
             jpeg_quality: link.jpeg_quality,
+            raw: link.raw,
             calibration: Mutex::new(None),
             frames: Mutex::new(RecentFrames::default()),
         });
@@ -253,7 +254,6 @@ impl Running<'_> {
             image: Outputs {
                 own: own("frame")?,
                 ros2: ros2(&image_topic, image_type)?,
-                raw: link.raw,
             },
             camera_info: ros2(&format!("/{camera}/camera_info"), &CAMERA_INFO)?,
             transform: ros2("/tf_static", &TF_MESSAGE)?,
@@ -263,12 +263,10 @@ impl Running<'_> {
         let depth = Outputs {
             own: own("depth")?,
             ros2: ros2(&depth_topic, image_type)?,
-            raw: link.raw,
         };
         let cloud = Outputs {
             own: own("cloud")?,
             ros2: ros2(&format!("/{camera}/points"), &POINT_CLOUD2)?,
-            raw: link.raw,
         };
 
         let limits = link.limits(DEFAULT_RATES_HZ);
@@ -431,12 +429,10 @@ impl RosOutput {
     }
 }
 
-/// A stream's outputs in each profile (`None`: that profile is off), and whether the ros2
-/// profile's images are raw (`--raw`) or compressed.
+/// A stream's outputs in each profile (`None`: that profile is off).
 struct Outputs {
     own: Option<Output>,
     ros2: Option<RosOutput>,
-    raw: bool,
 }
 
 /// The frame stream's outputs: the image, in the ros2 profile the camera info with every frame
@@ -455,6 +451,8 @@ struct CameraState {
     camera: String,
     cloud_every: u32,
     jpeg_quality: u8,
+    /// The ros2 profile's images raw (`--raw`) rather than compressed.
+    raw: bool,
     calibration: Mutex<Option<Calibration>>,
     /// For the clouds' intensity.
     frames: Mutex<RecentFrames>,
@@ -591,7 +589,7 @@ impl Forwarded for FrameStream {
             if ros.output.wanted() {
                 let size = (h.width, h.height);
                 let step = h.stride_bytes.max(h.width);
-                let cdr = if out.image.raw {
+                let cdr = if state.raw {
                     Some(Profile::Ros2.image(
                         camera,
                         timestamp_ns,
@@ -683,7 +681,7 @@ impl Forwarded for DepthStream {
                     h.capture_timestamp_monotonic_ns,
                 );
                 let size = (h.width, h.height);
-                let cdr = if out.raw {
+                let cdr = if state.raw {
                     Some(Profile::Ros2.depth_image(
                         &state.camera,
                         timestamp_ns,
