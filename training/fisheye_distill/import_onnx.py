@@ -6,7 +6,10 @@ weight is `w * g / sqrt(v + eps)` and its bias `beta - m * g / sqrt(v + eps)`. H
 weight goes back into the conv and the folded bias into the BatchNorm after it, whose statistics
 are set to the identity (mean 0, variance 1 - eps, gain 1), so the network in eval mode computes
 exactly what the file computes. Its BatchNorm layers must then stay frozen (their statistics are
-not the activations' statistics any more): the trainer freezes them for an ONNX init.
+not the activations' statistics any more), or be given back their statistics first:
+`restore_batchnorm` measures each BatchNorm's input on a few frames and sets gain, bias and
+running statistics so that the same function comes out, now normalising live in train mode
+(`train --init FILE.onnx --restore-bn`).
 
 Only scale 0's disparity head is in the file; the heads of scales 1-3 keep their fresh
 initialisation (`train --loss-scales 0` leaves them out of the loss).
@@ -115,6 +118,42 @@ def student_from_onnx(path: pathlib.Path) -> DepthStudent:
             new_state[key] = take(key, tensor.shape)
     student.load_state_dict(new_state)
     return student
+
+
+def restore_batchnorm(student: DepthStudent, images: torch.Tensor) -> int:
+    """Gives an imported student (identity BatchNorm after folded convs) BatchNorm layers that
+    normalise by their input's statistics and compute the same function: per channel, mean mu
+    and variance var of the BatchNorm's input over `images` ([N,1|3,H,W] network inputs); then
+    gain sqrt(var + eps), bias b + mu, running mean mu and running variance var, so that
+    (x - mu) / sqrt(var + eps) * sqrt(var + eps) + b + mu = x + b. Returns the layers set."""
+    layers = {name: m for name, m in student.named_modules()
+              if isinstance(m, torch.nn.BatchNorm2d)}
+    stats: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+
+    def hook(name: str):
+        def record(_module, inputs, _output) -> None:
+            x = inputs[0].detach().double()
+            stats[name] = (x.mean(dim=(0, 2, 3)), x.var(dim=(0, 2, 3), unbiased=False))
+        return record
+
+    handles = [m.register_forward_hook(hook(name)) for name, m in layers.items()]
+    was_training = student.training
+    student.eval()
+    try:
+        with torch.no_grad():
+            student(images)
+    finally:
+        for handle in handles:
+            handle.remove()
+        student.train(was_training)
+    with torch.no_grad():
+        for name, m in layers.items():
+            mean, var = stats[name]
+            m.weight.copy_(torch.sqrt(var + m.eps).float())
+            m.bias.add_(mean.float())
+            m.running_mean.copy_(mean.float())
+            m.running_var.copy_(var.float())
+    return len(layers)
 
 
 def _conv_of_bn(bn: str) -> str:

@@ -157,12 +157,21 @@ def median_mad_normalise(x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def scale_invariant_loss(student_disparity: torch.Tensor, teacher: torch.Tensor) -> torch.Tensor:
-    """L_sd = mean |norm(d_student) - norm(teacher)| over pixels where the teacher is finite."""
+def scale_invariant_loss(student_disparity: torch.Tensor, teacher: torch.Tensor,
+                         near_emphasis: float = 0.0) -> torch.Tensor:
+    """L_sd = mean |norm(d_student) - norm(teacher)| over pixels where the teacher is finite.
+    With `near_emphasis` k > 0 it is a weighted mean, each pixel weighing 1 + k max(0, t) with
+    t = norm(teacher): the pixels the teacher sees nearer than the image's median (furniture,
+    arms, the near floor and walls) count up to several times more than the far room, which
+    otherwise holds most pixels and most of the loss."""
     valid = torch.isfinite(teacher)
     s = median_mad_normalise(student_disparity, valid)
     t = median_mad_normalise(torch.nan_to_num(teacher), valid)
-    return (s - t).abs()[valid].mean()
+    error = (s - t).abs()[valid]
+    if near_emphasis <= 0.0:
+        return error.mean()
+    weight = 1.0 + near_emphasis * t[valid].clamp_min(0.0)
+    return (weight * error).sum() / weight.sum()
 
 
 def distillation_weight(step: int, initial: float = 1.0, base: float = DECAY_BASE,

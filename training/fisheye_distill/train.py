@@ -59,6 +59,9 @@ class Settings:
     decay_period_steps: int = losses.DECAY_PERIOD_STEPS
     smoothness_weight: float = losses.SMOOTHNESS_WEIGHT
     freeze_bn: bool = False
+    # An ONNX init's BatchNorm given back live statistics (import_onnx.restore_batchnorm) and
+    # trained in train mode, instead of frozen at the identity.
+    restore_bn: bool = False
     lr: float = 1e-4
     batch: int = 4
     seed: int = 0
@@ -71,6 +74,9 @@ class Settings:
     # MiDaS's multi-scale gradient matching on the normalised disparities (0: off): the term
     # that carries the teacher's edges (losses.gradient_matching_loss).
     gradient_weight: float = 0.0
+    # L_sd weighted up where the teacher sees nearer than the median (losses.scale_invariant_loss;
+    # 0: the plain mean).
+    near_emphasis: float = 0.0
     # Output scales the losses are computed at (Monodepth2: all four).
     loss_scales: tuple[int, ...] = SCALES
     # Vary the network's input (augment.py): exposure, gamma, noise, blur, vignetting, flips.
@@ -134,10 +140,13 @@ class Trainer:
             from .import_onnx import student_from_onnx
 
             self.depth.load_state_dict(student_from_onnx(init).state_dict())
-            if not settings.freeze_bn:
+            if settings.freeze_bn == settings.restore_bn:
                 raise FrozenBatchNormError(
                     f"--init {init}: an ONNX student has its BatchNorm folded into the "
-                    "convolutions; train it with --freeze-bn")
+                    "convolutions; train it with --freeze-bn, or with --restore-bn (live "
+                    "statistics measured on the training frames), not both")
+        elif settings.restore_bn:
+            raise FrozenBatchNormError("--restore-bn needs an ONNX student as --init")
         elif init is not None:
             state = torch.load(init, map_location="cpu", weights_only=True)
             self.depth.load_state_dict(state["depth"])
@@ -161,6 +170,12 @@ class Trainer:
         self.optimizer = torch.optim.Adam(params, lr=settings.lr)
         self.step = 0
         self.augment_rng = torch.Generator().manual_seed(settings.seed + 7919)
+
+    def restore_batchnorm(self, images: torch.Tensor) -> int:
+        """The ONNX init's BatchNorm statistics measured on `images` (import_onnx)."""
+        from .import_onnx import restore_batchnorm
+
+        return restore_batchnorm(self.depth, images)
 
     def train_mode(self) -> None:
         self.depth.train()
@@ -210,7 +225,7 @@ class Trainer:
                     losses.median_normalised(depth_full), teacher_depth)
             if s.scale_invariant:
                 parts["sd"] = parts["sd"] + losses.scale_invariant_loss(
-                    DISP_A * sigmoid_full + DISP_B, batch.teacher)
+                    DISP_A * sigmoid_full + DISP_B, batch.teacher, s.near_emphasis)
             if s.gradient_weight > 0:
                 parts["gm"] = parts["gm"] + losses.gradient_matching_loss(
                     DISP_A * sigmoid_full + DISP_B, batch.teacher)
@@ -325,9 +340,15 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
     p.add_argument("--initial-depth", type=float, default=d.initial_depth_m)
     p.add_argument("--freeze-bn", action="store_true",
                    help="freeze BatchNorm (the paper's setting); needs --init")
+    p.add_argument("--restore-bn", action="store_true",
+                   help="with an ONNX --init: measure its BatchNorm statistics on 32 training "
+                   "frames and train BatchNorm live instead of frozen")
     p.add_argument("--gradient-weight", type=float, default=d.gradient_weight,
                    help="weight of the multi-scale gradient matching against the teacher "
                    "(decays with the other distillation terms; 0: off)")
+    p.add_argument("--near-emphasis", type=float, default=d.near_emphasis,
+                   help="weigh the scale-invariant distillation up to 1 + K x the teacher's "
+                   "normalised nearness where it sees nearer than the median (0: off)")
     p.add_argument("--loss-scales", default=",".join(str(x) for x in d.loss_scales),
                    help="output scales the losses use, e.g. 0 or 0,1,2,3")
     p.add_argument("--augment", action="store_true",
@@ -345,9 +366,10 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
         width_px=a.width, height_px=a.height, frame_offset=a.frame_offset,
         static_threshold=a.static_threshold, route=a.route, scale_invariant=not a.no_sid,
         ordinal=not a.no_ord, decay=not a.no_decay, distill_weight=a.distill_weight,
-        decay_period_steps=period, freeze_bn=a.freeze_bn, lr=a.lr, batch=a.batch,
+        decay_period_steps=period, freeze_bn=a.freeze_bn, restore_bn=a.restore_bn,
+        lr=a.lr, batch=a.batch,
         seed=a.seed, poses=a.poses, initial_depth_m=a.initial_depth,
-        gradient_weight=a.gradient_weight, augment=a.augment,
+        gradient_weight=a.gradient_weight, augment=a.augment, near_emphasis=a.near_emphasis,
         loss_scales=_parse_scales(a.loss_scales, p))
     return a, settings
 
@@ -426,8 +448,15 @@ def main(argv: list[str]) -> int:
             rng.setstate(sampler[rank])
         if rank == 0:
             print(f"resumed {checkpoint} at step {trainer.step}", flush=True)
-    elif args.resume and rank == 0:
-        print(f"--resume: no {checkpoint} yet, starting at step 0", flush=True)
+    else:
+        if args.resume and rank == 0:
+            print(f"--resume: no {checkpoint} yet, starting at step 0", flush=True)
+        if settings.restore_bn:
+            calibration = random.Random(settings.seed + 31).sample(items, min(32, len(items)))
+            layers = trainer.restore_batchnorm(make_batch(calibration).target)
+            if rank == 0:
+                print(f"--restore-bn: {layers} BatchNorm layers measured on "
+                      f"{len(calibration)} frames", flush=True)
 
     def sampler_states():
         if world == 1:

@@ -4,9 +4,12 @@
 # --partner cam1`, then `eval` median-scaled and with `--scaling none`, and per sequence the
 # median of truth / prediction.
 #   training/scripts/eval_stereo.sh BINARY OUT [infer options, e.g. --model M.onnx]
+# CONFIG=other.toml runs infer with that config (the same rig, e.g. other [stereo] settings); the
+# sequences are always rendered with configs/glasses.toml.
 set -euo pipefail
 bin=${1:?fisheye-depth binary}; out=${2:?output}; shift 2
 repo=$(cd "$(dirname "$0")/../.." && pwd)
+config=${CONFIG:-$repo/configs/glasses.toml}
 conds=(normal low-light over-exposed textureless)
 pairs=()
 for i in 101 102 103 104; do
@@ -15,7 +18,7 @@ for i in 101 102 103 104; do
   [ -f "$seq/dataset.toml" ] || "$bin" synth --config "$repo/configs/glasses.toml" --stereo \
     --out "$seq" --frames 60 --seed "$i" --room "$i" --condition "$c" > /dev/null 2>&1
   rm -rf "$out/pred/s$i-$c"
-  "$bin" infer --config "$repo/configs/glasses.toml" --source "$seq" --partner cam1 \
+  "$bin" infer --config "$config" --source "$seq" --partner cam1 \
     --out "$out/pred/s$i-$c" --save depth "$@" > /dev/null 2>&1
   pairs+=(--pred "$out/pred/s$i-$c" --gt "$seq")
 done

@@ -9,7 +9,7 @@ import torch
 from fisheye_distill import losses
 from fisheye_distill.augment import augment, unflip
 from fisheye_distill.export import build_onnx, store_weights_fp16
-from fisheye_distill.import_onnx import StudentImportError, student_from_onnx
+from fisheye_distill.import_onnx import StudentImportError, restore_batchnorm, student_from_onnx
 from fisheye_distill.train import FrozenBatchNormError, Settings, Trainer
 from test_export import run_onnx, trained_looking_student
 from test_train import tiny_batch
@@ -29,6 +29,46 @@ def test_an_onnx_student_comes_back_as_the_same_function(tmp_path, fp16):
     with torch.no_grad():
         found = back(torch.from_numpy(x))[0].numpy()
     assert np.abs(found - expected).max() < 1e-5
+
+
+def test_restored_batchnorm_keeps_the_function_and_normalises_live(tmp_path):
+    path = tmp_path / "student.onnx"
+    path.write_bytes(build_onnx(trained_looking_student(), "t", 64, 96).SerializeToString())
+    student = student_from_onnx(path)
+    frames = torch.from_numpy(np.random.default_rng(1).random((6, 3, 64, 96), dtype=np.float32))
+    with torch.no_grad():
+        before = student.eval()(frames)[0]
+    assert restore_batchnorm(student, frames) == 20  # ResNet18: 17 + 3 downsample BatchNorms
+    with torch.no_grad():
+        after_eval = student.eval()(frames)[0]
+        after_train = student.train()(frames)[0]  # batch statistics = the measured ones
+    assert torch.abs(after_eval - before).max() < 1e-4
+    assert torch.abs(after_train - before).max() < 1e-4
+    bn = student.encoder.encoder.layer1[0].bn1
+    assert bn.running_var.min() > 0 and not torch.allclose(bn.weight, torch.ones_like(bn.weight))
+
+
+def test_an_onnx_init_trains_live_batchnorm_with_restore_bn(tmp_path):
+    camera, batch = tiny_batch()
+    path = tmp_path / "student.onnx"
+    path.write_bytes(build_onnx(trained_looking_student(), "t", 64, 96).SerializeToString())
+    with pytest.raises(FrozenBatchNormError, match="not both"):
+        Trainer(Settings(width_px=96, height_px=64, poses="posenet", freeze_bn=True,
+                         restore_bn=True), camera, init=path)
+    trainer = Trainer(Settings(width_px=96, height_px=64, poses="posenet", restore_bn=True,
+                               loss_scales=(0,)), camera, init=path)
+    trainer.restore_batchnorm(batch.target)
+    bn = trainer.depth.encoder.encoder.bn1
+    before = bn.running_mean.clone()
+    parts = trainer.train_step(batch)
+    assert np.isfinite(parts["total"]) and bn.weight.requires_grad
+    assert not torch.equal(before, bn.running_mean)  # live statistics move
+
+
+def test_restore_bn_without_an_onnx_init_is_refused():
+    camera, _ = tiny_batch()
+    with pytest.raises(FrozenBatchNormError, match="restore-bn"):
+        Trainer(Settings(width_px=96, height_px=64, poses="posenet", restore_bn=True), camera)
 
 
 def test_a_file_that_is_not_a_student_is_refused_by_name(tmp_path):

@@ -97,3 +97,20 @@ def test_decay_is_stepwise():
     assert w(10_000) == pytest.approx(0.9**2)
     assert w(25_000) == pytest.approx(0.9**4)
     assert w(25_000, decay=False, initial=0.3) == 0.3
+
+
+def test_near_emphasis_weighs_the_teachers_near_pixels_up():
+    # The teacher's disparity: a far wall (0.2) and a near box (1.0) in the right quarter.
+    teacher = torch.full((1, 1, 8, 16), 0.2)
+    teacher[..., 12:] = 1.0
+    near_error, far_error = teacher.clone(), teacher.clone()
+    near_error[0, 0, 0:4, 12:14] += 0.3
+    far_error[0, 0, 0:4, 2:4] += 0.3
+    plain_near, plain_far = (losses.scale_invariant_loss(x, teacher).item()
+                             for x in (near_error, far_error))
+    near, far = (losses.scale_invariant_loss(x, teacher, near_emphasis=1.0).item()
+                 for x in (near_error, far_error))
+    assert losses.scale_invariant_loss(teacher, teacher, near_emphasis=1.0).item() == 0.0
+    assert plain_near > 0 and plain_far > 0
+    # The same error counts more on the near box than without the emphasis.
+    assert near / far > 1.5 * (plain_near / plain_far)

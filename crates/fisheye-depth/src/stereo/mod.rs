@@ -36,6 +36,11 @@ pub struct SweepSettings {
     pub grid_px: u32,
     /// A sample pixel needs at least this intensity gradient (grey levels per pixel).
     pub min_gradient: f32,
+    /// A sample pixel needs the student's depth to be smooth around it: |ln d| changes by at
+    /// most this between the pixels `DEPTH_STEP_PX` either side, across and along. At the
+    /// student's depth edges (smeared over several pixels) the depth is a blend of the near and
+    /// the far surface, and its scale is wrong either way. 0 turns the test off.
+    pub max_depth_step: f32,
     /// A patch difference is truncated at this (grey levels, mean over the patch).
     pub truncation: f32,
     /// At most this many sample pixels per frame (evenly thinned out over the view).
@@ -55,6 +60,7 @@ impl Default for SweepSettings {
             fine_steps: 12,
             grid_px: 6,
             min_gradient: 10.0,
+            max_depth_step: 0.1,
             truncation: 20.0,
             max_points: 600,
             min_points: 40,
@@ -99,6 +105,9 @@ pub enum StereoError {
 
 /// Coarse candidates within this many steps of the best are its own minimum, not rivals.
 const RIVAL_STEPS: usize = 3;
+
+/// How far either side of a sample pixel its depth must be smooth (`max_depth_step`).
+const DEPTH_STEP_PX: usize = 3;
 
 /// The least share of the view that must reach the partner for a scale to be estimated.
 const MIN_OVERLAP_PERCENT: f64 = 5.0;
@@ -239,7 +248,7 @@ impl StereoScale {
         if partner_frame.len() != partner_len {
             return None;
         }
-        self.select_samples(depth, frame, width);
+        self.select_samples(depth, frame, width, height);
         if self.samples.len() < self.settings.min_points {
             return None;
         }
@@ -283,12 +292,16 @@ impl StereoScale {
         })
     }
 
-    /// Grid pixels with a finite depth and enough texture, with their patches.
-    fn select_samples(&mut self, depth: &[f32], frame: &[u8], width: usize) {
+    /// Grid pixels with a finite, locally smooth depth and enough texture, with their patches.
+    fn select_samples(&mut self, depth: &[f32], frame: &[u8], width: usize, height: usize) {
         self.samples.clear();
+        let max_step = self.settings.max_depth_step;
         for &(index, ray) in &self.grid {
             let d = depth[index];
             if !(d.is_finite() && d > 0.0) {
+                continue;
+            }
+            if max_step > 0.0 && !smooth_depth(depth, index, width, height, max_step) {
                 continue;
             }
             let at = |i: usize| f32::from(frame[i]);
@@ -363,6 +376,22 @@ impl StereoScale {
     }
 }
 
+/// Whether |ln d| changes by at most `max_step` between the pixels `DEPTH_STEP_PX` left and
+/// right of `index`, and above and below it; false where a neighbour is outside the image or
+/// has no depth.
+fn smooth_depth(depth: &[f32], index: usize, width: usize, height: usize, max_step: f32) -> bool {
+    let (u, v) = (index % width, index / width);
+    let k = DEPTH_STEP_PX;
+    if u < k || v < k || u + k >= width || v + k >= height {
+        return false;
+    }
+    let step = |a: usize, b: usize| {
+        let (a, b) = (depth[a], depth[b]);
+        a > 0.0 && b > 0.0 && (a / b).ln().abs() <= max_step
+    };
+    step(index - k, index + k) && step(index - k * width, index + k * width)
+}
+
 /// Whether a 3x3 patch around `pixel` lies inside the image and its valid range.
 fn inside_patch(camera: &KannalaBrandt, pixel: Option<DVec2>) -> bool {
     let Some(p) = pixel else { return false };
@@ -411,4 +440,32 @@ fn parabola(costs: &[f64], best: usize) -> (f64, f64) {
         return (0.0, 0.0);
     }
     ((0.5 * (a - c) / curvature).clamp(-0.5, 0.5), curvature)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{smooth_depth, DEPTH_STEP_PX};
+
+    #[test]
+    fn a_depth_edge_is_not_smooth_and_a_slope_is() {
+        let (width, height) = (20usize, 12usize);
+        // A wall receding slowly from left to right, a box in front of it from column 10 on.
+        let mut depth: Vec<f32> = (0..width * height)
+            .map(|i| 2.0 * (1.0 + 0.01 * (i % width) as f32))
+            .collect();
+        for (i, d) in depth.iter_mut().enumerate() {
+            if i % width >= 10 {
+                *d = 1.2;
+            }
+        }
+        let at = |u: usize, v: usize| v * width + u;
+        assert!(smooth_depth(&depth, at(5, 6), width, height, 0.1));
+        assert!(!smooth_depth(&depth, at(9, 6), width, height, 0.1));
+        assert!(smooth_depth(&depth, at(14, 6), width, height, 0.1));
+        // Too close to the border to look either side, or a neighbour without depth.
+        assert!(!smooth_depth(&depth, at(DEPTH_STEP_PX - 1, 6), width, height, 0.1));
+        assert!(!smooth_depth(&depth, at(5, height - DEPTH_STEP_PX), width, height, 0.1));
+        depth[at(5, 6 + DEPTH_STEP_PX)] = f32::NAN;
+        assert!(!smooth_depth(&depth, at(5, 6), width, height, 0.1));
+    }
 }
