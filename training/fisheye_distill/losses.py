@@ -157,6 +157,43 @@ def median_mad_normalise(x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     return out
 
 
+# The exponents `gamma_matched_teacher` tries: 0.55..1.8, log-spaced (the stand-in teacher's
+# per-image gamma is 0.6..1.6, docs/dataset.md; a real relative-depth teacher bends its range too).
+TEACHER_GAMMAS = tuple(math.exp(math.log(0.55) + i * (math.log(1.8) - math.log(0.55)) / 12)
+                       for i in range(13))
+
+
+def gamma_matched_teacher(student_disparity: torch.Tensor, teacher: torch.Tensor,
+                          gammas: tuple[float, ...] = TEACHER_GAMMAS) -> torch.Tensor:
+    """The teacher bent, per image, to the student's shape: u = the teacher's valid values
+    min-max normalised to [0, 1], and of u^g over `gammas` the one whose median/MAD-normalised
+    values are closest (mean absolute difference) to the student's (detached). The distillation
+    terms normalise scale and shift away but not a bend of the range, so a teacher whose range is
+    bent differently in every image pulls every smooth surface back and forth; matched, what is
+    left of the difference is structure (objects, edges) rather than the bend. NaN stays NaN."""
+    out = torch.full_like(teacher, math.nan)
+    valid = torch.isfinite(teacher)
+    student = student_disparity.detach()
+    for i in range(teacher.shape[0]):
+        m = valid[i]
+        if not m.any():
+            continue
+        t = teacher[i][m]
+        span = (t.max() - t.min()).clamp_min(1e-12)
+        u = (t - t.min()) / span
+        d = student[i][m]
+        d = (d - d.median()) / (d - d.median()).abs().mean().clamp_min(1e-8)
+        best, best_cost = u, math.inf
+        for g in gammas:
+            v = u ** g
+            v_norm = (v - v.median()) / (v - v.median()).abs().mean().clamp_min(1e-8)
+            cost = float((v_norm - d).abs().mean())
+            if cost < best_cost:
+                best, best_cost = v, cost
+        out[i][m] = best
+    return out
+
+
 def scale_invariant_loss(student_disparity: torch.Tensor, teacher: torch.Tensor,
                          near_emphasis: float = 0.0) -> torch.Tensor:
     """L_sd = mean |norm(d_student) - norm(teacher)| over pixels where the teacher is finite.

@@ -77,6 +77,9 @@ class Settings:
     # L_sd weighted up where the teacher sees nearer than the median (losses.scale_invariant_loss;
     # 0: the plain mean).
     near_emphasis: float = 0.0
+    # The teacher bent per image to the student's shape before L_sd and gradient matching
+    # (losses.gamma_matched_teacher).
+    match_teacher_gamma: bool = False
     # Output scales the losses are computed at (Monodepth2: all four).
     loss_scales: tuple[int, ...] = SCALES
     # Vary the network's input (augment.py): exposure, gamma, noise, blur, vignetting, flips.
@@ -223,12 +226,16 @@ class Trainer:
             if s.ordinal:
                 parts["od"] = parts["od"] + losses.ordinal_loss(
                     losses.median_normalised(depth_full), teacher_depth)
+            student_disparity = DISP_A * sigmoid_full + DISP_B
+            teacher = (losses.gamma_matched_teacher(student_disparity, batch.teacher)
+                       if s.match_teacher_gamma and (s.scale_invariant or s.gradient_weight > 0)
+                       else batch.teacher)
             if s.scale_invariant:
                 parts["sd"] = parts["sd"] + losses.scale_invariant_loss(
-                    DISP_A * sigmoid_full + DISP_B, batch.teacher, s.near_emphasis)
+                    student_disparity, teacher, s.near_emphasis)
             if s.gradient_weight > 0:
                 parts["gm"] = parts["gm"] + losses.gradient_matching_loss(
-                    DISP_A * sigmoid_full + DISP_B, batch.teacher)
+                    student_disparity, teacher)
         parts = {k: v / len(s.loss_scales) for k, v in parts.items()}
         parts["total"] = (parts["ph"] + s.smoothness_weight * parts["sm"]
                           + w_distill * (parts["od"] + parts["sd"]
@@ -349,6 +356,9 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
     p.add_argument("--near-emphasis", type=float, default=d.near_emphasis,
                    help="weigh the scale-invariant distillation up to 1 + K x the teacher's "
                    "normalised nearness where it sees nearer than the median (0: off)")
+    p.add_argument("--match-teacher-gamma", action="store_true",
+                   help="bend the teacher per image (u^g, g in 0.55..1.8) to the student's shape "
+                   "before the scale-invariant and gradient terms")
     p.add_argument("--loss-scales", default=",".join(str(x) for x in d.loss_scales),
                    help="output scales the losses use, e.g. 0 or 0,1,2,3")
     p.add_argument("--augment", action="store_true",
@@ -370,6 +380,7 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
         lr=a.lr, batch=a.batch,
         seed=a.seed, poses=a.poses, initial_depth_m=a.initial_depth,
         gradient_weight=a.gradient_weight, augment=a.augment, near_emphasis=a.near_emphasis,
+        match_teacher_gamma=a.match_teacher_gamma,
         loss_scales=_parse_scales(a.loss_scales, p))
     return a, settings
 

@@ -65,6 +65,17 @@ def test_an_onnx_init_trains_live_batchnorm_with_restore_bn(tmp_path):
     assert not torch.equal(before, bn.running_mean)  # live statistics move
 
 
+def test_near_emphasis_and_a_matched_teacher_gamma_train(tmp_path):
+    camera, batch = tiny_batch()
+    path = tmp_path / "student.onnx"
+    path.write_bytes(build_onnx(trained_looking_student(), "t", 64, 96).SerializeToString())
+    trainer = Trainer(Settings(width_px=96, height_px=64, poses="posenet", freeze_bn=True,
+                               loss_scales=(0,), gradient_weight=1.0, near_emphasis=1.0,
+                               match_teacher_gamma=True), camera, init=path)
+    parts = trainer.train_step(batch)
+    assert all(np.isfinite(parts[k]) for k in ("sd", "gm", "total")) and parts["sd"] > 0
+
+
 def test_restore_bn_without_an_onnx_init_is_refused():
     camera, _ = tiny_batch()
     with pytest.raises(FrozenBatchNormError, match="restore-bn"):

@@ -114,3 +114,17 @@ def test_near_emphasis_weighs_the_teachers_near_pixels_up():
     assert plain_near > 0 and plain_far > 0
     # The same error counts more on the near box than without the emphasis.
     assert near / far > 1.5 * (plain_near / plain_far)
+
+
+def test_gamma_matched_teacher_undoes_a_bent_range():
+    g = torch.Generator().manual_seed(3)
+    student = torch.rand(2, 1, 12, 16, generator=g) * 2 + 0.2  # disparity
+    unit = (student - student.amin(dim=(2, 3), keepdim=True)) / (
+        student.amax(dim=(2, 3), keepdim=True) - student.amin(dim=(2, 3), keepdim=True))
+    teacher = 2.5 * unit ** 1.5 + 0.3  # bent, scaled and shifted
+    teacher[0, 0, 0, :4] = float("nan")
+    matched = losses.gamma_matched_teacher(student, teacher)
+    assert torch.isnan(matched[0, 0, 0, :4]).all() and torch.isfinite(matched[1]).all()
+    bent = losses.scale_invariant_loss(student, teacher).item()
+    fixed = losses.scale_invariant_loss(student, matched).item()
+    assert bent > 0.1 and fixed < 0.25 * bent

@@ -18,9 +18,8 @@ pub struct RawStereo {
     pub max_pair_gap_ms: f64,
     /// Measurements less sure than this (0..1) are not used.
     pub min_confidence: f64,
-    /// Sample pixels where the student's |ln depth| changes by more than this across 6 pixels
-    /// (its depth edges) are left out of the sweep; 0 keeps them.
-    pub max_depth_step: f64,
+    /// Weigh the sweep's sample pixels so their depths are distributed like the whole view's.
+    pub balance_depths: bool,
 }
 
 impl Default for RawStereo {
@@ -29,7 +28,7 @@ impl Default for RawStereo {
         Self {
             max_pair_gap_ms: settings.max_pair_gap_ns as f64 / 1e6,
             min_confidence: settings.filter.min_confidence,
-            max_depth_step: f64::from(settings.sweep.max_depth_step),
+            balance_depths: settings.sweep.balance_depths,
         }
     }
 }
@@ -59,18 +58,11 @@ pub(super) fn validate_stereo(
             raw.min_confidence.to_string(),
         ));
     }
-    if !(raw.max_depth_step.is_finite() && (0.0..=10.0).contains(&raw.max_depth_step)) {
-        return Err(bad(
-            "max-depth-step",
-            "a change of ln(depth) from 0 (off) to 10",
-            raw.max_depth_step.to_string(),
-        ));
-    }
     let settings = PairSettings {
         max_pair_gap_ns: (raw.max_pair_gap_ms * 1e6).round() as u64,
         sweep: SweepSettings {
             depth_kind,
-            max_depth_step: raw.max_depth_step as f32,
+            balance_depths: raw.balance_depths,
             ..SweepSettings::default()
         },
         filter: FilterSettings {
@@ -201,10 +193,8 @@ mod tests {
         assert!(message.contains("baseline"), "{message}");
         let bad_gap = pair("cam1", RIGHT) + "[stereo]\nmax-pair-gap-ms = -1.0\n";
         assert!(error(&bad_gap).contains("stereo.max-pair-gap-ms"));
-        let bad_step = pair("cam1", RIGHT) + "[stereo]\nmax-depth-step = -0.1\n";
-        assert!(error(&bad_step).contains("stereo.max-depth-step"));
-        let off = pair("cam1", RIGHT) + "[stereo]\nmax-depth-step = 0.0\n";
-        let config = Config::parse(&off, Path::new("rig.toml")).expect("valid");
-        assert!(config.stereo.sweep.max_depth_step == 0.0);
+        let plain = pair("cam1", RIGHT) + "[stereo]\nbalance-depths = false\n";
+        let config = Config::parse(&plain, Path::new("rig.toml")).expect("valid");
+        assert!(!config.stereo.sweep.balance_depths);
     }
 }

@@ -36,11 +36,11 @@ pub struct SweepSettings {
     pub grid_px: u32,
     /// A sample pixel needs at least this intensity gradient (grey levels per pixel).
     pub min_gradient: f32,
-    /// A sample pixel needs the student's depth to be smooth around it: |ln d| changes by at
-    /// most this between the pixels `DEPTH_STEP_PX` either side, across and along. At the
-    /// student's depth edges (smeared over several pixels) the depth is a blend of the near and
-    /// the far surface, and its scale is wrong either way. 0 turns the test off.
-    pub max_depth_step: f32,
+    /// Weigh the samples so that their depths are distributed like the whole view's: textured
+    /// pixels crowd at some depths (posters on the far wall, the edges of near furniture), and
+    /// where the student's depth is off by a depth-dependent factor, their scale is not the one
+    /// that fits the view's median pixel.
+    pub balance_depths: bool,
     /// A patch difference is truncated at this (grey levels, mean over the patch).
     pub truncation: f32,
     /// At most this many sample pixels per frame (evenly thinned out over the view).
@@ -60,7 +60,7 @@ impl Default for SweepSettings {
             fine_steps: 12,
             grid_px: 6,
             min_gradient: 10.0,
-            max_depth_step: 0.1,
+            balance_depths: true,
             truncation: 20.0,
             max_points: 600,
             min_points: 40,
@@ -106,8 +106,14 @@ pub enum StereoError {
 /// Coarse candidates within this many steps of the best are its own minimum, not rivals.
 const RIVAL_STEPS: usize = 3;
 
-/// How far either side of a sample pixel its depth must be smooth (`max_depth_step`).
-const DEPTH_STEP_PX: usize = 3;
+/// The depth bins of `balance_depths`: ln(depth) over 0.1..100 m in steps of ln(1000) / 24 (a
+/// third more depth per bin).
+const DEPTH_BINS: usize = 24;
+const BIN_MIN_DEPTH_M: f32 = 0.1;
+const BIN_RANGE_LN: f32 = 6.907_755; // ln(1000)
+/// A sample's balancing weight is kept within this factor of 1 either way, so that a bin with a
+/// single sample does not decide the frame.
+const MAX_WEIGHT: f64 = 4.0;
 
 /// The least share of the view that must reach the partner for a scale to be estimated.
 const MIN_OVERLAP_PERCENT: f64 = 5.0;
@@ -119,6 +125,9 @@ struct Sample {
     ray: DVec3,
     /// The mean-removed 3x3 patch around the pixel.
     patch: [f32; 9],
+    /// Its depth bin and its weight in the cost (`balance_depths`; 1 without).
+    bin: usize,
+    weight: f64,
 }
 
 /// The plane sweep of one camera pair.
@@ -130,6 +139,8 @@ pub struct StereoScale {
     /// Grid pixels inside the image margin with a valid ray: (index, ray).
     grid: Vec<(usize, DVec3)>,
     samples: Vec<Sample>,
+    /// The sum of the samples' weights.
+    weight_sum: f64,
     costs: Vec<f64>,
 }
 
@@ -225,6 +236,7 @@ impl StereoScale {
             partner_from_camera,
             settings,
             samples: Vec::with_capacity(grid.len()),
+            weight_sum: 0.0,
             grid,
             costs: vec![0.0; settings.coarse_steps.max(settings.fine_steps)],
         })
@@ -248,7 +260,7 @@ impl StereoScale {
         if partner_frame.len() != partner_len {
             return None;
         }
-        self.select_samples(depth, frame, width, height);
+        self.select_samples(depth, frame, width);
         if self.samples.len() < self.settings.min_points {
             return None;
         }
@@ -292,18 +304,17 @@ impl StereoScale {
         })
     }
 
-    /// Grid pixels with a finite, locally smooth depth and enough texture, with their patches.
-    fn select_samples(&mut self, depth: &[f32], frame: &[u8], width: usize, height: usize) {
+    /// Grid pixels with a finite depth and enough texture, with their patches and weights.
+    fn select_samples(&mut self, depth: &[f32], frame: &[u8], width: usize) {
         self.samples.clear();
-        let max_step = self.settings.max_depth_step;
+        let mut view = [0u32; DEPTH_BINS];
         for &(index, ray) in &self.grid {
             let d = depth[index];
             if !(d.is_finite() && d > 0.0) {
                 continue;
             }
-            if max_step > 0.0 && !smooth_depth(depth, index, width, height, max_step) {
-                continue;
-            }
+            let bin = depth_bin(d);
+            view[bin] += 1;
             let at = |i: usize| f32::from(frame[i]);
             let gx = at(index + 1) - at(index - 1);
             let gy = at(index + width) - at(index - width);
@@ -316,7 +327,13 @@ impl StereoScale {
                 *value = at(index + dv * width + du - width - 1);
             }
             remove_mean(&mut patch);
-            self.samples.push(Sample { index, ray, patch });
+            self.samples.push(Sample {
+                index,
+                ray,
+                patch,
+                bin,
+                weight: 1.0,
+            });
         }
         // Too many: every k-th, so the kept ones still cover the whole view.
         let keep_every = self.samples.len().div_ceil(self.settings.max_points.max(1));
@@ -326,6 +343,23 @@ impl StereoScale {
                 k += 1;
                 (k - 1) % keep_every == 0
             });
+        }
+        self.weight_sum = self.samples.len() as f64;
+        if self.settings.balance_depths && !self.samples.is_empty() {
+            let mut sampled = [0u32; DEPTH_BINS];
+            for sample in &self.samples {
+                sampled[sample.bin] += 1;
+            }
+            // A bin's share of the view over its share of the samples.
+            let view_total = f64::from(view.iter().sum::<u32>());
+            let sample_total = self.samples.len() as f64;
+            self.weight_sum = 0.0;
+            for sample in &mut self.samples {
+                let share = f64::from(view[sample.bin]) / view_total;
+                let sampled_share = f64::from(sampled[sample.bin]) / sample_total;
+                sample.weight = (share / sampled_share).clamp(1.0 / MAX_WEIGHT, MAX_WEIGHT);
+                self.weight_sum += sample.weight;
+            }
         }
     }
 
@@ -355,18 +389,19 @@ impl StereoScale {
                 let pixel = self
                     .partner
                     .project(self.partner_from_camera.transform_point3(point));
-                total += match pixel.filter(|p| inside_patch(&self.partner, Some(*p))) {
-                    Some(p) => f64::from(patch_difference(
-                        partner_frame,
-                        partner_width,
-                        p,
-                        &sample.patch,
-                    ))
-                    .min(truncation),
-                    None => truncation,
-                };
+                total += sample.weight
+                    * match pixel.filter(|p| inside_patch(&self.partner, Some(*p))) {
+                        Some(p) => f64::from(patch_difference(
+                            partner_frame,
+                            partner_width,
+                            p,
+                            &sample.patch,
+                        ))
+                        .min(truncation),
+                        None => truncation,
+                    };
             }
-            let cost = total / self.samples.len() as f64;
+            let cost = total / self.weight_sum;
             self.costs[i] = cost;
             if cost < best.1 {
                 best = (i, cost);
@@ -376,20 +411,10 @@ impl StereoScale {
     }
 }
 
-/// Whether |ln d| changes by at most `max_step` between the pixels `DEPTH_STEP_PX` left and
-/// right of `index`, and above and below it; false where a neighbour is outside the image or
-/// has no depth.
-fn smooth_depth(depth: &[f32], index: usize, width: usize, height: usize, max_step: f32) -> bool {
-    let (u, v) = (index % width, index / width);
-    let k = DEPTH_STEP_PX;
-    if u < k || v < k || u + k >= width || v + k >= height {
-        return false;
-    }
-    let step = |a: usize, b: usize| {
-        let (a, b) = (depth[a], depth[b]);
-        a > 0.0 && b > 0.0 && (a / b).ln().abs() <= max_step
-    };
-    step(index - k, index + k) && step(index - k * width, index + k * width)
+/// The `balance_depths` bin of a positive depth.
+fn depth_bin(depth_m: f32) -> usize {
+    let t = (depth_m / BIN_MIN_DEPTH_M).ln() / BIN_RANGE_LN * DEPTH_BINS as f32;
+    (t.max(0.0) as usize).min(DEPTH_BINS - 1)
 }
 
 /// Whether a 3x3 patch around `pixel` lies inside the image and its valid range.
@@ -440,32 +465,4 @@ fn parabola(costs: &[f64], best: usize) -> (f64, f64) {
         return (0.0, 0.0);
     }
     ((0.5 * (a - c) / curvature).clamp(-0.5, 0.5), curvature)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::{smooth_depth, DEPTH_STEP_PX};
-
-    #[test]
-    fn a_depth_edge_is_not_smooth_and_a_slope_is() {
-        let (width, height) = (20usize, 12usize);
-        // A wall receding slowly from left to right, a box in front of it from column 10 on.
-        let mut depth: Vec<f32> = (0..width * height)
-            .map(|i| 2.0 * (1.0 + 0.01 * (i % width) as f32))
-            .collect();
-        for (i, d) in depth.iter_mut().enumerate() {
-            if i % width >= 10 {
-                *d = 1.2;
-            }
-        }
-        let at = |u: usize, v: usize| v * width + u;
-        assert!(smooth_depth(&depth, at(5, 6), width, height, 0.1));
-        assert!(!smooth_depth(&depth, at(9, 6), width, height, 0.1));
-        assert!(smooth_depth(&depth, at(14, 6), width, height, 0.1));
-        // Too close to the border to look either side, or a neighbour without depth.
-        assert!(!smooth_depth(&depth, at(DEPTH_STEP_PX - 1, 6), width, height, 0.1));
-        assert!(!smooth_depth(&depth, at(5, height - DEPTH_STEP_PX), width, height, 0.1));
-        depth[at(5, 6 + DEPTH_STEP_PX)] = f32::NAN;
-        assert!(!smooth_depth(&depth, at(5, 6), width, height, 0.1));
-    }
 }
