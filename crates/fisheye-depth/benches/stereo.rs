@@ -39,17 +39,24 @@ fn scale(c: &mut Criterion) {
             labels: None,
         };
         rig.render(1, 5, out1).expect("cam1");
-        let mut stereo = StereoScale::new(
-            &cameras[0].0,
-            &cameras[1].0,
-            cameras[1].1.inverse() * cameras[0].1,
-            SweepSettings::default(),
-        )
-        .expect("overlapping rig");
-        let mut filter = ScaleFilter::new(FilterSettings::default());
-        group.bench_function(condition.name(), |b| {
-            b.iter(|| filter.update(stereo.measure(&depth0, &image0, &image1)));
-        });
+        // The default sweep, and without the depth balance (the cost it adds).
+        for (name, balance_depths) in [("", true), (" unbalanced", false)] {
+            let sweep = SweepSettings {
+                balance_depths,
+                ..SweepSettings::default()
+            };
+            let mut stereo = StereoScale::new(
+                &cameras[0].0,
+                &cameras[1].0,
+                cameras[1].1.inverse() * cameras[0].1,
+                sweep,
+            )
+            .expect("overlapping rig");
+            let mut filter = ScaleFilter::new(FilterSettings::default());
+            group.bench_function(format!("{}{name}", condition.name()), |b| {
+                b.iter(|| filter.update(stereo.measure(&depth0, &image0, &image1)));
+            });
+        }
     }
     group.finish();
 }
