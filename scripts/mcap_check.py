@@ -138,6 +138,10 @@ def summarize(schema_name: str, decoded) -> tuple[dict, list[int]]:
         return {"transforms": transforms}, [stamp_ns(t.header.stamp) for t in decoded.transforms]
     if schema_name == "foxglove.FrameTransform":
         return {"transforms": [transform_summary(decoded, False)]}, [stamp_ns(decoded.timestamp)]
+    if schema_name == "std_msgs/msg/String":
+        # The ROS 2 profile's depth scale: the same JSON as the Foxglove profile's, in `data`.
+        decoded = json.loads(decoded.data)
+        schema_name = "fisheye_depth.DepthScale"
     if schema_name == "fisheye_depth.DepthScale":
         stamp = decoded["timestamp"]
         return decoded, [stamp["sec"] * 1_000_000_000 + stamp["nsec"]]

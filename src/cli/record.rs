@@ -1,7 +1,9 @@
 //! `record`: running cameras into an MCAP file that Foxglove and ROS 2 tools open as it is, and
 //! that the replay source reads back (`--source FILE.mcap`).
 //!
-//! Per camera: the frames, the depth maps (32FC1, up to scale), the point clouds (x, y, z and
+//! Per camera: the frames, the depth maps (32FC1, metric or up to scale) and beside them their
+//! scale (`<depth topic>_scale`: JSON, in a `std_msgs/msg/String` in the ROS 2 profile), the
+//! point clouds (x, y, z and
 //! the frame's gray value as intensity, points without depth left out), the calibration (with
 //! every frame, as ROS camera drivers publish it) and the body -> camera transform, in one of
 //! two encodings (`--profile`): Foxglove's schemas in protobuf, or ROS 2 messages in CDR.
@@ -24,7 +26,7 @@ use clap::{Args, ValueEnum};
 use fisheye_depth::capture::replay::STREAM_METADATA_KEY;
 use fisheye_depth::interop::profile::Schema;
 use fisheye_depth::interop::scale::{scale_json, SCALE_JSON_SCHEMA, SCALE_SCHEMA_NAME};
-use fisheye_depth::interop::{CloudGrid, Profile, RecentFrames};
+use fisheye_depth::interop::{ros2, CloudGrid, Profile, RecentFrames};
 use fisheye_depth_client::{
     CalibrationStream, Client, CloudStream, DepthStream, FrameStream, Message, StreamKind,
     Subscriber,
@@ -259,8 +261,9 @@ struct SchemaIds {
     points: u16,
     calibration: u16,
     transform: u16,
-    /// The depth scale's JSON schema (Foxglove profile only).
-    depth_scale: Option<u16>,
+    /// The depth scale's schema: JSON (Foxglove profile) or `std_msgs/msg/String` holding the
+    /// same JSON (ROS 2 profile).
+    depth_scale: u16,
 }
 
 impl SchemaIds {
@@ -278,17 +281,17 @@ impl SchemaIds {
             calibration: add(schemas.calibration)?,
             transform: add(schemas.transform)?,
             depth_scale: match profile {
-                Profile::Foxglove => Some(
-                    writer
-                        .add_schema(
-                            SCALE_SCHEMA_NAME,
-                            "jsonschema",
-                            SCALE_JSON_SCHEMA.as_bytes(),
-                        )
-                        .context("cannot write an MCAP schema")?,
+                Profile::Foxglove => writer.add_schema(
+                    SCALE_SCHEMA_NAME,
+                    "jsonschema",
+                    SCALE_JSON_SCHEMA.as_bytes(),
                 ),
-                Profile::Ros2 => None,
-            },
+                Profile::Ros2 => {
+                    let schema = ros2::string_schema();
+                    writer.add_schema(schema.name, "ros2msg", schema.text.as_bytes())
+                }
+            }
+            .context("cannot write an MCAP schema")?,
         })
     }
 }
@@ -304,8 +307,9 @@ fn add_camera_channels(
     let [image, depth, points, calibration, transform] = topics(args.profile, camera);
     let mut channel = |topic: &str, schema: u16, stream: &str| {
         let metadata = BTreeMap::from([(STREAM_METADATA_KEY.to_owned(), stream.to_owned())]);
-        // The depth scale is JSON in either profile's file; everything else the profile's.
-        let encoding = if stream == "depth_scale" {
+        // The depth scale is JSON in the Foxglove profile's file (a String in the ROS 2
+        // profile's, CDR like the rest); everything else the profile's.
+        let encoding = if stream == "depth_scale" && matches!(args.profile, Profile::Foxglove) {
             "json"
         } else {
             schemas.message_encoding
@@ -322,12 +326,16 @@ fn add_camera_channels(
         } else {
             None
         },
-        // The depth's metric scale, JSON (Foxglove profile; ROS 2 has no message for it).
-        depth_scale: match (recorded(Recorded::Depth), schemas.depth_scale) {
-            (true, Some(schema)) => {
-                Some(channel(&format!("{depth}_scale"), schema, "depth_scale")?)
-            }
-            _ => None,
+        // The depth's metric scale: JSON, in a std_msgs/String in the ROS 2 profile (ROS 2
+        // has no message for it).
+        depth_scale: if recorded(Recorded::Depth) {
+            Some(channel(
+                &format!("{depth}_scale"),
+                schemas.depth_scale,
+                "depth_scale",
+            )?)
+        } else {
+            None
         },
         points: if recorded(Recorded::Cloud) {
             Some(channel(&points, schemas.points, "cloud")?)
@@ -563,8 +571,12 @@ impl Recordable for DepthStream {
         );
         out.push(encoded(channel, timestamp_ns, payload));
         if let Some(scale_channel) = state.channels.depth_scale {
-            let scale = scale_json(&h.scale, &state.camera, h.frame_sequence, timestamp_ns);
-            out.push(encoded(scale_channel, timestamp_ns, scale));
+            let json = scale_json(&h.scale, &state.camera, h.frame_sequence, timestamp_ns);
+            let payload = match state.profile {
+                Profile::Foxglove => json,
+                Profile::Ros2 => ros2::string_message(&String::from_utf8_lossy(&json)),
+            };
+            out.push(encoded(scale_channel, timestamp_ns, payload));
         }
         Ok(true)
     }

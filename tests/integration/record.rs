@@ -260,6 +260,18 @@ fn a_ros2_recording_opens_in_the_mcap_reader_and_replays_through_the_daemon() {
         read["topics"]["/cam0/camera_info"]["last"]["distortion_model"],
         "equidistant"
     );
+    // The depth's scale beside it, a std_msgs/String holding the JSON of the Foxglove profile.
+    let scale = topic(&read, "/cam0/depth_scale");
+    assert_eq!(scale["count"].as_u64(), Some(FRAMES), "{scale:#}");
+    assert_eq!(
+        (&scale["schema"], &scale["message_encoding"]),
+        (&Value::from("std_msgs/msg/String"), &Value::from("cdr"))
+    );
+    assert_eq!(
+        (&scale["last"]["source"], &scale["last"]["metric"]),
+        (&Value::from("none"), &Value::from(false)),
+        "{scale:#}"
+    );
     let tf = topic(&read, "/tf_static");
     assert_eq!(tf["schema"], "tf2_msgs/msg/TFMessage");
     assert_eq!(tf["count"], 1, "a static transform, written once");

@@ -33,6 +33,22 @@ uint8 is_bigendian\nuint32 step\nuint8[] data\n{SEPARATOR}{HEADER_DEPENDENCIES}"
     }
 }
 
+/// `std_msgs/msg/String`: the depth scale's JSON in the ROS 2 profile (ROS 2 has no message for
+/// a depth map's scale).
+pub fn string_schema() -> Ros2Schema {
+    Ros2Schema {
+        name: "std_msgs/msg/String",
+        text: "string data\n".to_owned(),
+    }
+}
+
+/// A `std_msgs/msg/String` holding `text`.
+pub fn string_message(text: &str) -> Vec<u8> {
+    let mut out = Vec::with_capacity(text.len() + 9);
+    CdrWriter::start(&mut out).string(text);
+    out
+}
+
 pub fn compressed_image_schema() -> Ros2Schema {
     Ros2Schema {
         name: "sensor_msgs/msg/CompressedImage",
