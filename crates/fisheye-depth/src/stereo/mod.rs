@@ -113,7 +113,7 @@ const BIN_MIN_DEPTH_M: f32 = 0.1;
 const BIN_RANGE_LN: f32 = 6.907_755; // ln(1000)
 /// A sample's balancing weight is kept within this factor of 1 either way, so that a bin with a
 /// single sample does not decide the frame.
-const MAX_WEIGHT: f64 = 4.0;
+const MAX_WEIGHT: f64 = 10.0;
 
 /// The least share of the view that must reach the partner for a scale to be estimated.
 const MIN_OVERLAP_PERCENT: f64 = 5.0;
