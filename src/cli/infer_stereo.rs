@@ -18,11 +18,21 @@ pub struct Partner {
     source: Box<dyn FrameSource>,
     frame: Vec<u8>,
     meta: Option<FrameMeta>,
+    /// The partner frame read before `frame`, and its timestamp.
+    previous: Vec<u8>,
+    previous_meta: Option<FrameMeta>,
     ended: bool,
     tracker: ScaleTracker,
     /// Partner frames further than this from the camera's frame in time are not used.
     max_gap_ns: u64,
     csv: String,
+}
+
+/// Which of the two partner frames held is nearest a camera frame.
+#[derive(Clone, Copy)]
+enum Nearest {
+    Previous,
+    Latest,
 }
 
 impl Partner {
@@ -83,6 +93,8 @@ impl Partner {
             source,
             frame: vec![0; pixels],
             meta: None,
+            previous: vec![0; pixels],
+            previous_meta: None,
             ended: false,
             tracker,
             max_gap_ns: config.stereo.max_pair_gap_ns,
@@ -90,19 +102,33 @@ impl Partner {
         })
     }
 
-    /// The partner frame nearest in time at or after `timestamp_ns`, within the gap.
-    fn frame_at(&mut self, timestamp_ns: u64) -> anyhow::Result<bool> {
+    /// The partner frame nearest in time to `timestamp_ns`, within the gap: the last one before
+    /// it or the first one at or after it (each camera's own clock stamps its frames, so the
+    /// partner's may come a little before or after).
+    fn frame_at(&mut self, timestamp_ns: u64) -> anyhow::Result<Option<Nearest>> {
         while !self.ended && self.meta.is_none_or(|m| m.timestamp_ns < timestamp_ns) {
-            match self.source.next_frame(&mut self.frame) {
-                Ok(Next::Frame(meta)) => self.meta = Some(meta),
+            // Read into the older buffer, then make it the newest.
+            match self.source.next_frame(&mut self.previous) {
+                Ok(Next::Frame(meta)) => {
+                    std::mem::swap(&mut self.frame, &mut self.previous);
+                    self.previous_meta = self.meta.replace(meta);
+                }
                 Ok(Next::EndOfStream) => self.ended = true,
                 Err(error) if error.is_reconnecting() => {}
                 Err(error) => return Err(error.into()),
             }
         }
-        Ok(self
-            .meta
-            .is_some_and(|m| m.timestamp_ns.abs_diff(timestamp_ns) <= self.max_gap_ns))
+        let gap = |meta: Option<FrameMeta>| {
+            meta.map(|m| m.timestamp_ns.abs_diff(timestamp_ns))
+                .filter(|&gap| gap <= self.max_gap_ns)
+        };
+        Ok(match (gap(self.previous_meta), gap(self.meta)) {
+            (Some(before), after) if after.is_none_or(|after| before < after) => {
+                Some(Nearest::Previous)
+            }
+            (_, Some(_)) => Some(Nearest::Latest),
+            _ => None,
+        })
     }
 
     /// Multiplies `depth` by the frame's filtered scale (once one is known) and logs it.
@@ -112,10 +138,10 @@ impl Partner {
         frame: &[u8],
         depth: &mut [f32],
     ) -> anyhow::Result<()> {
-        let partner = if self.frame_at(meta.timestamp_ns)? {
-            Some(self.frame.as_slice())
-        } else {
-            None
+        let partner = match self.frame_at(meta.timestamp_ns)? {
+            Some(Nearest::Previous) => Some(self.previous.as_slice()),
+            Some(Nearest::Latest) => Some(self.frame.as_slice()),
+            None => None,
         };
         let (state, _) = self.tracker.apply(meta.timestamp_ns, frame, partner, depth);
         let source = state.source.name();

@@ -253,6 +253,110 @@ fn infer_with_a_partner_writes_metric_depth_and_its_scales() {
     assert!(text.contains("no camera `cam7`"), "{text}");
 }
 
+/// An MCAP recording of both cameras of a stereo daemon (`record --camera cam0 --camera cam1`),
+/// then `infer --partner cam1` over it: the partner's frames come from the file's other image
+/// topic (`/cam1/image`, `--topic` with the camera's name replaced) and pair by timestamp. The
+/// recording stamps each frame with its own camera's capture time, so the partner's frame may
+/// come a few milliseconds before or after; the config allows 20 ms.
+#[test]
+fn infer_over_an_mcap_recording_of_both_cameras_finds_the_scale() {
+    use std::process::Stdio;
+
+    use crate::common::{binary, signal, tiny_model, unique_prefix};
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let recording = dir.path().join("pair.mcap");
+    let config = repo_path("configs/synthetic-stereo.toml");
+    let prefix = unique_prefix("stereo-mcap");
+    let recorder = binary()
+        .args([
+            "record", "--prefix", &prefix, "--camera", "cam0", "--camera", "cam1",
+        ])
+        .args([
+            "--stream",
+            "frame",
+            "--frames",
+            "4",
+            "--idle-timeout-s",
+            "60",
+        ])
+        .arg("--out")
+        .arg(&recording)
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("record starts");
+    let mut daemon = binary()
+        .args(["run", "--prefix", &prefix, "--frames", "100000"])
+        .arg("--config")
+        .arg(&config)
+        .arg("--model")
+        .arg(tiny_model())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("daemon starts");
+    let recorded = recorder.wait_with_output().expect("record exits");
+    signal(&daemon, "-TERM");
+    assert!(daemon.wait().expect("daemon exits").success());
+    assert!(recorded.status.success(), "record failed");
+
+    let text = std::fs::read_to_string(&config).expect("config");
+    let model = repo_path("models/student-r18-320x192.onnx");
+    let text = text
+        .replace("max-pair-gap-ms = 5.0", "max-pair-gap-ms = 20.0")
+        .replace(
+            "\"../models/student-r18-320x192.onnx\"",
+            &format!("{model:?}"),
+        );
+    assert!(text.contains("max-pair-gap-ms = 20.0"), "{text}");
+    let loose = dir.path().join("loose.toml");
+    std::fs::write(&loose, text).expect("config written");
+    let out = dir.path().join("out");
+    let run = crate::common::binary()
+        .args([
+            "infer",
+            "--backend",
+            "tract",
+            "--save",
+            "depth",
+            "--partner",
+            "cam1",
+        ])
+        .args(["--topic", "/cam0/image"])
+        .arg("--config")
+        .arg(&loose)
+        .arg("--model")
+        .arg(repo_path("models/student-r18w50-320x192.onnx"))
+        .arg("--source")
+        .arg(&recording)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("infer");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let csv = std::fs::read_to_string(out.join("scale.csv")).expect("scale.csv");
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert!(rows.len() >= 4, "every recorded frame: {csv}");
+    // The synthetic cameras are metric up to the student's own scale, so the partner finds a
+    // scale near 1 for every paired frame.
+    let scales: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.contains(",stereo,"))
+        .map(|r| {
+            r.split(',')
+                .nth(2)
+                .and_then(|v| v.parse().ok())
+                .expect("scale")
+        })
+        .collect();
+    assert!(scales.len() >= 3, "frames paired and scaled: {csv}");
+    assert!(scales.iter().all(|s| (0.7..1.4).contains(s)), "{csv}");
+}
+
 #[test]
 fn a_missing_partner_frame_keeps_the_last_scale_flagged_stale() {
     let dir = tempfile::tempdir().expect("tempdir");
