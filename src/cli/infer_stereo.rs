@@ -114,7 +114,8 @@ impl Partner {
                     self.previous_meta = self.meta.replace(meta);
                 }
                 Ok(Next::EndOfStream) => self.ended = true,
-                Err(error) if error.is_reconnecting() => {}
+                // The older buffer may hold part of a frame now.
+                Err(error) if error.is_reconnecting() => self.previous_meta = None,
                 Err(error) => return Err(error.into()),
             }
         }
