@@ -505,7 +505,7 @@ impl Bridged for DepthStream {
         if channels.depth_scale.has_sinks() {
             let scale = scale_json(&h.scale, &channels.camera, h.frame_sequence, timestamp_ns);
             channels.depth_scale.log_with_meta(
-                &scale,
+                scale.as_bytes(),
                 PartialMetadata {
                     log_time: Some(timestamp_ns),
                 },

@@ -573,8 +573,8 @@ impl Recordable for DepthStream {
         if let Some(scale_channel) = state.channels.depth_scale {
             let json = scale_json(&h.scale, &state.camera, h.frame_sequence, timestamp_ns);
             let payload = match state.profile {
-                Profile::Foxglove => json,
-                Profile::Ros2 => ros2::string_message(&String::from_utf8_lossy(&json)),
+                Profile::Foxglove => json.into_bytes(),
+                Profile::Ros2 => ros2::string_message(&json),
             };
             out.push(encoded(scale_channel, timestamp_ns, payload));
         }

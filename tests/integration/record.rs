@@ -9,21 +9,9 @@ use std::process::{Command, Stdio};
 
 use serde_json::Value;
 
-use crate::common::{binary, repo_path, signal, tiny_model, unique_prefix, venv_python};
+use crate::common::{binary, repo_path, signal, spawn_tiny_daemon, unique_prefix, venv_python};
 
 const FRAMES: u64 = 6;
-
-fn spawn_daemon(prefix: &str, extra: &[&std::ffi::OsStr]) -> std::process::Child {
-    binary()
-        .args(["run", "--prefix", prefix, "--frames", "100000"])
-        .args(extra)
-        .arg("--model")
-        .arg(tiny_model())
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("daemon starts")
-}
 
 /// Records `FRAMES` messages per stream of a synthetic daemon and returns what the Python
 /// reader saw.
@@ -37,7 +25,7 @@ fn record_and_read(profile: &str, out: &Path) -> Value {
         .stderr(Stdio::inherit())
         .spawn()
         .expect("record starts");
-    let mut daemon = spawn_daemon(&prefix, &[]);
+    let mut daemon = spawn_tiny_daemon(&prefix, &[]);
     let output = recorder.wait_with_output().expect("record exits");
     signal(&daemon, "-TERM");
     assert!(daemon.wait().expect("daemon exits").success());
@@ -281,7 +269,7 @@ fn a_ros2_recording_opens_in_the_mcap_reader_and_replays_through_the_daemon() {
     // Through a second daemon: its frames carry the recording's time as their source time and
     // their own capture time on the realtime clock.
     let prefix = unique_prefix("record-replay");
-    let mut daemon = spawn_daemon(
+    let mut daemon = spawn_tiny_daemon(
         &prefix,
         &[
             "--source".as_ref(),

@@ -180,6 +180,17 @@ fn infer_with_partner(
     out: &Path,
     partner: &str,
 ) -> std::process::Output {
+    infer_with_partner_args(config, data, out, partner, &[])
+}
+
+/// `infer_with_partner` with more arguments for `infer`.
+fn infer_with_partner_args(
+    config: &Path,
+    data: &Path,
+    out: &Path,
+    partner: &str,
+    extra: &[&str],
+) -> std::process::Output {
     crate::common::binary()
         .args([
             "infer",
@@ -190,6 +201,7 @@ fn infer_with_partner(
             "--partner",
             partner,
         ])
+        .args(extra)
         .arg("--config")
         .arg(config)
         .arg("--model")
@@ -262,7 +274,7 @@ fn infer_with_a_partner_writes_metric_depth_and_its_scales() {
 fn infer_over_an_mcap_recording_of_both_cameras_finds_the_scale() {
     use std::process::Stdio;
 
-    use crate::common::{binary, signal, tiny_model, unique_prefix};
+    use crate::common::{binary, signal, spawn_tiny_daemon, unique_prefix};
 
     let dir = tempfile::tempdir().expect("tempdir");
     let recording = dir.path().join("pair.mcap");
@@ -285,16 +297,7 @@ fn infer_over_an_mcap_recording_of_both_cameras_finds_the_scale() {
         .stderr(Stdio::inherit())
         .spawn()
         .expect("record starts");
-    let mut daemon = binary()
-        .args(["run", "--prefix", &prefix, "--frames", "100000"])
-        .arg("--config")
-        .arg(&config)
-        .arg("--model")
-        .arg(tiny_model())
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("daemon starts");
+    let mut daemon = spawn_tiny_daemon(&prefix, &["--config".as_ref(), config.as_os_str()]);
     let recorded = recorder.wait_with_output().expect("record exits");
     signal(&daemon, "-TERM");
     assert!(daemon.wait().expect("daemon exits").success());
@@ -312,27 +315,13 @@ fn infer_over_an_mcap_recording_of_both_cameras_finds_the_scale() {
     let loose = dir.path().join("loose.toml");
     std::fs::write(&loose, text).expect("config written");
     let out = dir.path().join("out");
-    let run = crate::common::binary()
-        .args([
-            "infer",
-            "--backend",
-            "tract",
-            "--save",
-            "depth",
-            "--partner",
-            "cam1",
-        ])
-        .args(["--topic", "/cam0/image"])
-        .arg("--config")
-        .arg(&loose)
-        .arg("--model")
-        .arg(repo_path("models/student-r18w50-320x192.onnx"))
-        .arg("--source")
-        .arg(&recording)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("infer");
+    let run = infer_with_partner_args(
+        &loose,
+        &recording,
+        &out,
+        "cam1",
+        &["--topic", "/cam0/image"],
+    );
     assert!(
         run.status.success(),
         "{}",

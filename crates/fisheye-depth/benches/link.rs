@@ -30,16 +30,12 @@ fn link(c: &mut Criterion) {
     let mut out = Vec::new();
     let quality = DEFAULT_JPEG_QUALITY;
 
-    compressor
-        .jpeg(
-            &mut out,
-            (width, height),
-            Pixels::Mono8,
-            width,
-            &pixels,
-            quality,
-        )
-        .expect("jpeg");
+    let frame_jpeg = |compressor: &mut Compressor, out: &mut Vec<u8>| {
+        compressor
+            .jpeg(out, (width, height), Pixels::Mono8, width, &pixels, quality)
+            .expect("jpeg");
+    };
+    frame_jpeg(&mut compressor, &mut out);
     eprintln!("frame jpeg q{quality}: {} bytes (raw {count})", out.len());
     compressor
         .compressed_depth(&mut out, (width, height), &depth)
@@ -48,18 +44,7 @@ fn link(c: &mut Criterion) {
 
     let mut group = c.benchmark_group("link");
     group.bench_function("frame_jpeg", |b| {
-        b.iter(|| {
-            compressor
-                .jpeg(
-                    &mut out,
-                    (width, height),
-                    Pixels::Mono8,
-                    width,
-                    &pixels,
-                    quality,
-                )
-                .expect("jpeg");
-        });
+        b.iter(|| frame_jpeg(&mut compressor, &mut out));
     });
     group.bench_function("depth_png16", |b| {
         b.iter(|| {

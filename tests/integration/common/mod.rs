@@ -98,6 +98,20 @@ pub fn tiny_model() -> PathBuf {
     repo_path("tests/fixtures/models/tiny-student.onnx")
 }
 
+/// `run` with the tiny student under `prefix`, for ever (100,000 frames), plus
+/// `extra` arguments; stdout discarded.
+pub fn spawn_tiny_daemon(prefix: &str, extra: &[&std::ffi::OsStr]) -> Child {
+    binary()
+        .args(["run", "--prefix", prefix, "--frames", "100000"])
+        .args(extra)
+        .arg("--model")
+        .arg(tiny_model())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::inherit())
+        .spawn()
+        .expect("daemon starts")
+}
+
 /// Sends `signal` (`-TERM`, `-KILL`) to a child.
 pub fn signal(child: &Child, signal: &str) {
     let sent = Command::new("kill")

@@ -34,7 +34,7 @@ pub fn scale_json(
     camera: &str,
     frame_sequence: u64,
     timestamp_ns: u64,
-) -> Vec<u8> {
+) -> String {
     let source = scale.source();
     let finite = |v: f32| if v.is_finite() { f64::from(v) } else { 0.0 };
     serde_json::json!({
@@ -51,7 +51,6 @@ pub fn scale_json(
         "age_ms": scale.age_ns as f64 / 1e6,
     })
     .to_string()
-    .into_bytes()
 }
 
 #[cfg(test)]
@@ -71,7 +70,7 @@ mod tests {
             age_ns: 66_000_000,
         };
         let message: serde_json::Value =
-            serde_json::from_slice(&scale_json(&scale, "cam0", 7, 1_500_000_000)).expect("json");
+            serde_json::from_str(&scale_json(&scale, "cam0", 7, 1_500_000_000)).expect("json");
         let properties = schema["properties"].as_object().expect("properties");
         for key in message.as_object().expect("object").keys() {
             assert!(properties.contains_key(key), "{key} not in the schema");
