@@ -431,6 +431,10 @@ fn the_daemon_publishes_metric_depth_and_clouds_from_the_partner() {
                 assert!(s.log_sigma.is_finite() && s.log_sigma > 0.0, "{s:?}");
             }
             Some(ScaleSource::None) => {
+                // Only the first frames may lack a scale: once measured, a scale is kept (stale
+                // at worst) for every later frame. How many come first depends on how soon the
+                // partner's frames pair, which a loaded machine delays.
+                assert_eq!(metric, 0, "a relative depth map after a metric one");
                 relative += 1;
                 assert_eq!(
                     header.scale_units_per_m.to_bits(),
@@ -444,10 +448,6 @@ fn the_daemon_publishes_metric_depth_and_clouds_from_the_partner() {
     assert!(
         metric >= 4,
         "{metric} metric, {relative} relative depth maps"
-    );
-    assert!(
-        relative <= 2,
-        "only the first frames may lack a scale: {relative}"
     );
     // The partner gets its scale from cam0 in turn; its cloud carries it.
     let mut cloud_scale = None;
