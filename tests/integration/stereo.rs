@@ -288,7 +288,7 @@ fn infer_over_an_mcap_recording_of_both_cameras_finds_the_scale() {
             "--stream",
             "frame",
             "--frames",
-            "4",
+            "8",
             "--idle-timeout-s",
             "60",
         ])
@@ -329,7 +329,7 @@ fn infer_over_an_mcap_recording_of_both_cameras_finds_the_scale() {
     );
     let csv = std::fs::read_to_string(out.join("scale.csv")).expect("scale.csv");
     let rows: Vec<&str> = csv.lines().skip(1).collect();
-    assert!(rows.len() >= 4, "every recorded frame: {csv}");
+    assert!(rows.len() >= 8, "every recorded frame: {csv}");
     // The synthetic cameras are metric up to the student's own scale, so the partner finds a
     // scale near 1 for every paired frame.
     let scales: Vec<f64> = rows
