@@ -184,12 +184,8 @@ fn serve(
     settings.node_name = format!("fisheye-depth-{role}-{}", std::process::id());
     let node = Arc::new(StreamNode::new(settings).context("cannot start the iceoryx2 node")?);
     // The cameras' workers run side by side; `threads_per_worker` says how many runtime threads
-    // each gets (a share of the budget, or all of it on OpenVINO).
-    let worker_threads = threads_per_worker(
-        config.model.threads,
-        config.cameras.len(),
-        config.model.backend,
-    );
+    // each gets (a share of the budget).
+    let worker_threads = threads_per_worker(config.model.threads, config.cameras.len());
     if model.is_some() && config.cameras.len() > 1 {
         tracing::info!(
             cameras = config.cameras.len(),

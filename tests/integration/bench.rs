@@ -174,10 +174,9 @@ fn bench_on_a_stereo_config_reports_every_camera() {
     assert_eq!(report["cameras"], 2);
     assert_eq!(report["frames"], 6);
     assert_eq!(report["frames_skipped"], 0);
-    // backend = "auto" (OpenVINO first) gives each worker the whole budget; ort and tract would
-    // share it (pipeline::threads_per_worker).
+    // Two workers share the budget of two threads (pipeline::threads_per_worker).
     assert_eq!(report["threads"], 2);
-    assert_eq!(report["threads_per_worker"], 2, "{report}");
+    assert_eq!(report["threads_per_worker"], 1, "{report}");
     let cameras = report["per_camera"].as_array().expect("per_camera");
     let names: Vec<&str> = cameras
         .iter()

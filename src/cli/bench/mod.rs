@@ -172,8 +172,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     let cameras = config.cameras.len();
     // The cameras' workers get their runtime threads as in the daemon.
     let mut model_settings = config.model.clone();
-    model_settings.threads =
-        threads_per_worker(config.model.threads, cameras, model_settings.backend);
+    model_settings.threads = threads_per_worker(config.model.threads, cameras);
     let mut setup = Setup {
         cameras,
         subscribers: args.subscribers,

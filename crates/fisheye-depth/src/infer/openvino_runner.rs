@@ -2,8 +2,8 @@
 //! the PyPI wheel) is loaded at run time from a path this module resolves and checks first: the
 //! bindings' own finder looks only for the unversioned name, which the wheel does not ship, and
 //! their calls panic without a library. One library per process. The CPU plugin is set to the
-//! LATENCY hint, f32 inference precision and the configured thread count before the model is
-//! compiled. The input and
+//! LATENCY hint, f32 inference precision, the configured thread count and no pinning of its own
+//! before the model is compiled. The input and
 //! output tensors are allocated once and set on the infer request: a frame is written into the
 //! input in place and the disparity is read from the output in place, so nothing is allocated
 //! per frame on our side.
@@ -144,6 +144,12 @@ impl OpenvinoRunner {
             &threads.to_string(),
         )
         .map_err(configure)?;
+        // The service places its workers itself (`pipeline::placement`). Pinned by the plugin,
+        // two one-thread workers of two cameras ran on the same core (23.4 depth maps per
+        // second per camera on 2 cores, against 40-44 each on its own); one camera is the same
+        // either way.
+        core.set_property(&cpu, &RwPropertyKey::HintEnableCpuPinning, "NO")
+            .map_err(configure)?;
         let path_text = path.to_str().ok_or_else(|| ModelError::Runtime {
             path: path.to_owned(),
             backend: "openvino",

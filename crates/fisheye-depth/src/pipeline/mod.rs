@@ -21,7 +21,7 @@ use crate::capture::pacing::{sleep_unless_stopped, Paced};
 use crate::capture::retry::{Backoff, RetrySettings};
 use crate::capture::{FrameSource, Next};
 use crate::cloud::unproject_depth;
-use crate::infer::{Backend, DepthEstimator};
+use crate::infer::DepthEstimator;
 use crate::publish::{
     CalibrationPublisher, CloudPublisher, DepthPublisher, FramePublisher, StreamNode,
 };
@@ -55,17 +55,14 @@ pub const STATS_INTERVAL: Duration = Duration::from_secs(5);
 const WORKER_WAIT: Duration = Duration::from_millis(100);
 
 /// Runtime threads for each of `workers` inference workers running side by side with a budget
-/// of `threads` (`model.threads`) on `backend`. ONNX Runtime and tract get a share each (at
-/// least one), so together they do not oversubscribe the cores. OpenVINO (and `auto`, which
-/// takes it first) gets the whole budget per worker: its CPU plugin shares the cores between
-/// two sessions far better than one thread each runs (measured on 2 cores, two cameras, the
-/// 320x192 student: 7.0 against 4.1 depth maps per second per camera in fp32, 11.2 against 8.4
-/// in int8; ONNX Runtime 11.7 against 13.2 in all, so it keeps the split; docs/PERFORMANCE.md).
-pub fn threads_per_worker(threads: usize, workers: usize, backend: Backend) -> usize {
-    match backend {
-        Backend::Openvino | Backend::Auto => threads.max(1),
-        Backend::Ort | Backend::Tract => (threads / workers.max(1)).max(1),
-    }
+/// of `threads` (`model.threads`): a share each (at least one), so together they do not
+/// oversubscribe the cores. The same on every runtime since OpenVINO's own thread pinning is off
+/// (`OpenvinoRunner`): pinned by its CPU plugin, two one-thread workers ran on the same core, so
+/// it had been given the whole budget per worker (two cameras on 2 cores, the light int8
+/// student: 27.7 depth maps per second per camera with two threads each, 40-47 with one each
+/// unpinned; docs/PERFORMANCE.md).
+pub fn threads_per_worker(threads: usize, workers: usize) -> usize {
+    (threads / workers.max(1)).max(1)
 }
 
 /// The calibration message of a camera.
