@@ -205,7 +205,8 @@ impl Postprocessor {
 }
 
 /// The lens-resampled depth: each sensor pixel's bilinear tap into the disparity (`lens`).
-/// Returns the valid pixels written.
+/// Returns the valid pixels written. Two passes: the taps (scalar gathers) write the disparity
+/// into `depth`, then `disparity_to_depth` turns it into depth in vector lanes.
 fn gather(
     taps: &[PointTap],
     disparity: &[f32],
@@ -214,20 +215,41 @@ fn gather(
     offset: f32,
     depth: &mut [f32],
 ) -> usize {
-    let mut valid_pixels = 0;
     for (out, &tap) in depth.iter_mut().zip(taps) {
-        let d = if tap.index == OUTSIDE {
+        *out = if tap.index == OUTSIDE {
             f32::NAN
         } else {
-            // Extrapolated at the border (`lens::PointTap`): kept a sigmoid.
-            let s = lens::sample(disparity, network_width, tap).clamp(0.0, 1.0);
-            1.0 / (scale * s + offset)
+            // Extrapolated at the border (`lens::PointTap`): clamped back to a sigmoid below.
+            lens::sample(disparity, network_width, tap)
         };
-        let keep = d.is_finite();
-        valid_pixels += usize::from(keep);
-        *out = if keep { d } else { f32::NAN };
     }
-    valid_pixels
+    disparity_to_depth(depth, scale, offset)
+}
+
+/// `D = 1 / (a clamp(s, 0, 1) + b)` in place, NaN where `s` is NaN or the depth is not finite.
+/// Returns the valid pixels written. Branch-free over fixed chunks, so it vectorizes.
+fn disparity_to_depth(values: &mut [f32], scale: f32, offset: f32) -> usize {
+    let pixel = |s: f32| {
+        let d = 1.0 / (scale * s.clamp(0.0, 1.0) + offset);
+        let keep = d.is_finite();
+        (if keep { d } else { f32::NAN }, u32::from(keep))
+    };
+    let mut counts = [0u32; LANES];
+    let mut chunks = values.chunks_exact_mut(LANES);
+    for chunk in &mut chunks {
+        for k in 0..LANES {
+            let (d, keep) = pixel(chunk[k]);
+            chunk[k] = d;
+            counts[k] += keep;
+        }
+    }
+    let mut valid: usize = counts.iter().map(|&c| c as usize).sum();
+    for value in chunks.into_remainder() {
+        let (d, keep) = pixel(*value);
+        *value = d;
+        valid += keep as usize;
+    }
+    valid
 }
 
 fn nan_if_invalid(valid: &[bool]) -> Vec<f32> {
