@@ -10,7 +10,9 @@
 #      seconds: depth maps missing, the latency the gateway adds, bytes per second per key.
 # Each phase prints JSON lines; the daemon's rate is the mean of its `stats` lines' fps_out after
 # the first 10 s, the helpers' CPU from /proc/<pid>/stat over the measured window.
-#   scripts/link_measure.sh [PHASE_S=60] [GATEWAY_S=300] > link.jsonl
+# CONFIG=configs/synthetic-realtime.toml runs the daemon with that config (default: its own
+# default config).
+#   [CONFIG=C] scripts/link_measure.sh [PHASE_S=60] [GATEWAY_S=300] > link.jsonl
 set -euo pipefail
 cd "$(dirname "$0")/.."
 phase_s=${1:-60}
@@ -35,7 +37,7 @@ EOF
 }
 
 start_daemon() {  # $1: log file; the synthetic camera at 30 Hz
-    RUST_LOG=info "$bin" run --prefix "fd-link-$$" >/dev/null 2>"$1" &
+    RUST_LOG=info "$bin" run ${CONFIG:+--config "$CONFIG"} --prefix "fd-link-$$" >/dev/null 2>"$1" &
     daemon=$!
     sleep 5
 }

@@ -20,7 +20,8 @@
 //! Nothing is encoded for a key no subscriber matches (Zenoh's matching status). A slow or
 //! absent remote never holds up the daemon: Zenoh drops what it cannot send (congestion control
 //! `drop`), and the gateway's own subscribers lose the oldest samples when it falls behind
-//! (counted).
+//! (counted). Depth goes out at a higher Zenoh priority than frames and calibration, clouds at a
+//! lower one (`priority_of`): a link short of bandwidth drops clouds first.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -42,7 +43,7 @@ use fisheye_depth_client::{
 };
 use fisheye_depth_wire::{Calibration, WireBytes};
 use zenoh::pubsub::Publisher;
-use zenoh::qos::CongestionControl;
+use zenoh::qos::{CongestionControl, Priority};
 use zenoh::{Session, Wait};
 
 use super::common::{capture_time_ns, skip_invalid};
@@ -214,18 +215,27 @@ impl Running<'_> {
                     Output::declare(
                         self.session,
                         &format!("{}/{camera}/{stream}", self.args.zenoh_prefix),
+                        priority_of(stream),
                     )
                 })
                 .transpose()
         };
-        let mut ros2 = |topic: &str, ros_type: &RosType| -> anyhow::Result<Option<RosOutput>> {
-            self.ros
-                .map(|node| {
-                    *entity_id += 1;
-                    RosOutput::declare(self.session, node, *entity_id, topic, ros_type)
-                })
-                .transpose()
-        };
+        let mut ros2 =
+            |topic: &str, ros_type: &RosType, stream: &str| -> anyhow::Result<Option<RosOutput>> {
+                self.ros
+                    .map(|node| {
+                        *entity_id += 1;
+                        RosOutput::declare(
+                            self.session,
+                            node,
+                            *entity_id,
+                            topic,
+                            ros_type,
+                            priority_of(stream),
+                        )
+                    })
+                    .transpose()
+            };
         let link = &self.args.link;
         let state = Arc::new(CameraState {
             camera: camera.to_owned(),
@@ -253,20 +263,24 @@ impl Running<'_> {
         let frame_outputs = FrameOutputs {
             image: Outputs {
                 own: own("frame")?,
-                ros2: ros2(&image_topic, image_type)?,
+                ros2: ros2(&image_topic, image_type, "frame")?,
             },
-            camera_info: ros2(&format!("/{camera}/camera_info"), &CAMERA_INFO)?,
-            transform: ros2("/tf_static", &TF_MESSAGE)?,
+            camera_info: ros2(
+                &format!("/{camera}/camera_info"),
+                &CAMERA_INFO,
+                "calibration",
+            )?,
+            transform: ros2("/tf_static", &TF_MESSAGE, "calibration")?,
             calibration: own("calibration")?,
             transform_sent: None,
         };
         let depth = Outputs {
             own: own("depth")?,
-            ros2: ros2(&depth_topic, image_type)?,
+            ros2: ros2(&depth_topic, image_type, "depth")?,
         };
         let cloud = Outputs {
             own: own("cloud")?,
-            ros2: ros2(&format!("/{camera}/points"), &POINT_CLOUD2)?,
+            ros2: ros2(&format!("/{camera}/points"), &POINT_CLOUD2, "cloud")?,
         };
 
         let limits = link.limits(DEFAULT_RATES_HZ);
@@ -337,11 +351,23 @@ struct Output {
     unmatched: u64,
 }
 
+/// The Zenoh priority of a stream's samples. Each priority has its own transmission queue, so a
+/// link too slow for the clouds drops clouds, not depth maps: before, a peer that also took the
+/// own profile's clouds missed 35 of 1,542 depth maps (docs/PERFORMANCE.md, "Off the glasses").
+fn priority_of(stream: &str) -> Priority {
+    match stream {
+        "depth" => Priority::DataHigh,
+        "cloud" => Priority::DataLow,
+        _ => Priority::Data,
+    }
+}
+
 impl Output {
-    fn declare(session: &Session, key: &str) -> anyhow::Result<Self> {
+    fn declare(session: &Session, key: &str, priority: Priority) -> anyhow::Result<Self> {
         let publisher = session
             .declare_publisher(key.to_owned())
             .congestion_control(CongestionControl::Drop)
+            .priority(priority)
             .wait()
             .map_err(|e| anyhow::anyhow!("cannot declare a Zenoh publisher on `{key}`: {e}"))?;
         Ok(Self {
@@ -399,6 +425,7 @@ impl RosOutput {
         entity_id: u32,
         topic: &str,
         ros_type: &RosType,
+        priority: Priority,
     ) -> anyhow::Result<Self> {
         let token = node.publisher_token(
             entity_id,
@@ -406,7 +433,11 @@ impl RosOutput {
             ros_type,
             &rmw_zenoh::best_effort_qos(ROS_QOS_DEPTH),
         );
-        let output = Output::declare(session, &rmw_zenoh::data_key(node.domain, topic, ros_type))?;
+        let output = Output::declare(
+            session,
+            &rmw_zenoh::data_key(node.domain, topic, ros_type),
+            priority,
+        )?;
         let gid = rmw_zenoh::gid_of(&token);
         let token = session
             .liveliness()
