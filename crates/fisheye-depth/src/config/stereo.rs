@@ -20,6 +20,9 @@ pub struct RawStereo {
     pub min_confidence: f64,
     /// Weigh the sweep's sample pixels so their depths are distributed like the whole view's.
     pub balance_depths: bool,
+    /// A sample pixel of the sweep needs at least this intensity gradient (grey levels per
+    /// pixel).
+    pub min_gradient: f32,
 }
 
 impl Default for RawStereo {
@@ -29,6 +32,7 @@ impl Default for RawStereo {
             max_pair_gap_ms: settings.max_pair_gap_ns as f64 / 1e6,
             min_confidence: settings.filter.min_confidence,
             balance_depths: settings.sweep.balance_depths,
+            min_gradient: settings.sweep.min_gradient,
         }
     }
 }
@@ -58,11 +62,19 @@ pub(super) fn validate_stereo(
             raw.min_confidence.to_string(),
         ));
     }
+    if !(raw.min_gradient.is_finite() && (0.0..=255.0).contains(&raw.min_gradient)) {
+        return Err(bad(
+            "min-gradient",
+            "0 to 255 grey levels per pixel",
+            raw.min_gradient.to_string(),
+        ));
+    }
     let settings = PairSettings {
         max_pair_gap_ns: (raw.max_pair_gap_ms * 1e6).round() as u64,
         sweep: SweepSettings {
             depth_kind,
             balance_depths: raw.balance_depths,
+            min_gradient: raw.min_gradient,
             ..SweepSettings::default()
         },
         filter: FilterSettings {
@@ -193,8 +205,11 @@ mod tests {
         assert!(message.contains("baseline"), "{message}");
         let bad_gap = pair("cam1", RIGHT) + "[stereo]\nmax-pair-gap-ms = -1.0\n";
         assert!(error(&bad_gap).contains("stereo.max-pair-gap-ms"));
-        let plain = pair("cam1", RIGHT) + "[stereo]\nbalance-depths = false\n";
+        let plain = pair("cam1", RIGHT) + "[stereo]\nbalance-depths = false\nmin-gradient = 6.5\n";
         let config = Config::parse(&plain, Path::new("rig.toml")).expect("valid");
         assert!(!config.stereo.sweep.balance_depths);
+        assert_eq!(config.stereo.sweep.min_gradient, 6.5);
+        let bad_gradient = pair("cam1", RIGHT) + "[stereo]\nmin-gradient = -1.0\n";
+        assert!(error(&bad_gradient).contains("stereo.min-gradient"));
     }
 }
