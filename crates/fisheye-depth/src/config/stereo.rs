@@ -208,7 +208,7 @@ mod tests {
         let plain = pair("cam1", RIGHT) + "[stereo]\nbalance-depths = false\nmin-gradient = 6.5\n";
         let config = Config::parse(&plain, Path::new("rig.toml")).expect("valid");
         assert!(!config.stereo.sweep.balance_depths);
-        assert_eq!(config.stereo.sweep.min_gradient, 6.5);
+        assert!((config.stereo.sweep.min_gradient - 6.5).abs() < 1e-6);
         let bad_gradient = pair("cam1", RIGHT) + "[stereo]\nmin-gradient = -1.0\n";
         assert!(error(&bad_gradient).contains("stereo.min-gradient"));
     }
