@@ -3,7 +3,8 @@
 # (docs/PERFORMANCE.md, "Off the glasses"). Runs on a quiet machine, one phase after another:
 #   1. the daemon alone (its depth rate, the reference);
 #   2. the daemon, the bridge (defaults) and a viewer that counts without decoding;
-#   3. the same with the bridge at `nice -n 10` (the daemon first when the cores are short);
+#   3. the same with `bridge --cpu-priority normal` (the default is SCHED_IDLE: the bridge runs
+#      only on cores the daemon leaves idle);
 #   4. the same with `bridge --raw --rate frame=0 --rate depth=0 --rate cloud=0 --cloud-every 1`
 #      (everything raw, every message: what the bridge sent before);
 #   5. the daemon, the gateway (defaults) and a Zenoh peer counting both profiles for GATEWAY_S
@@ -51,13 +52,12 @@ stop "$daemon"
 echo "{\"phase\": \"daemon alone\", \"depth_per_s\": $(daemon_rate "$work/alone.log")}"
 
 # 2, 3 and 4. The bridge with a viewer.
-for mode in default nice raw; do
+for mode in default normal raw; do
     extra=()
-    niceness=0
     [ "$mode" = raw ] && extra=(--raw --rate frame=0 --rate depth=0 --rate cloud=0 --cloud-every 1)
-    [ "$mode" = nice ] && niceness=10
+    [ "$mode" = normal ] && extra=(--cpu-priority normal)
     start_daemon "$work/bridge-$mode.log"
-    nice -n "$niceness" "$bin" bridge --port 0 --prefix "fd-link-$$" "${extra[@]}" >"$work/bridge.out" 2>/dev/null &
+    "$bin" bridge --port 0 --prefix "fd-link-$$" "${extra[@]}" >"$work/bridge.out" 2>/dev/null &
     bridge=$!
     sleep 2
     url=$(head -1 "$work/bridge.out" | awk '{print $NF}')

@@ -40,7 +40,7 @@ use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform, Poin
 use foxglove::{Channel, ChannelBuilder, PartialMetadata, RawChannel, Schema, WebSocketServer};
 
 use super::common::{capture_time_ns, skip_invalid};
-use super::link::LinkArgs;
+use super::link::{CpuPriority, LinkArgs};
 
 #[derive(Debug, Args)]
 pub struct BridgeArgs {
@@ -61,6 +61,11 @@ pub struct BridgeArgs {
     pub duration_s: Option<f64>,
     #[command(flatten)]
     pub link: LinkArgs,
+    /// `idle` (Linux SCHED_IDLE): the bridge runs only on cores the daemon leaves idle, so a
+    /// viewer never slows the depth down (it gets fewer messages instead); `normal`: the
+    /// scheduler's normal share.
+    #[arg(long, value_enum, default_value_t = CpuPriority::Idle)]
+    pub cpu_priority: CpuPriority,
 }
 
 /// The bridge's rate limits unless `--rate` says otherwise (frame, depth, cloud; Hz): a live
@@ -76,6 +81,10 @@ const VIEWER_BACKLOG: usize = 16;
 const CALIBRATION_EVERY: Duration = Duration::from_secs(1);
 
 pub fn run(args: &BridgeArgs) -> anyhow::Result<ExitCode> {
+    // Before any thread starts: they inherit it.
+    if let Err(error) = args.cpu_priority.apply() {
+        tracing::warn!(%error, priority = ?args.cpu_priority, "cannot set the bridge's CPU priority; it runs at the normal one");
+    }
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))

@@ -6,6 +6,36 @@ use clap::{Args, ValueEnum};
 use fisheye_depth::interop::compress::DEFAULT_JPEG_QUALITY;
 use fisheye_depth::interop::rate::RateLimit;
 
+/// How a link helper's threads compete with the daemon's for the cores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CpuPriority {
+    /// The scheduler's normal policy: the helper takes its share of the cores.
+    Normal,
+    /// Linux's SCHED_IDLE: the helper runs only on cores the daemon leaves idle, so it never
+    /// slows the daemon down; when the cores are short, it falls behind and drops messages
+    /// (counted) instead.
+    Idle,
+}
+
+impl CpuPriority {
+    /// Applies the priority to the calling thread; threads it starts afterwards inherit it, so
+    /// call it before any is started.
+    pub fn apply(self) -> std::io::Result<()> {
+        if self == Self::Normal {
+            return Ok(());
+        }
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: `param` is a valid sched_param for the call's duration; pid 0 is the caller.
+        #[allow(unsafe_code)]
+        let result = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
+        if result == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    }
+}
+
 /// A stream a rate limit applies to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum LimitedStream {

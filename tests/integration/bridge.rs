@@ -34,9 +34,19 @@ fn start(test: &str, extra: &[&str]) -> (Child, Child, String) {
         .stderr(Stdio::inherit())
         .spawn()
         .expect("daemon starts");
+    // The normal CPU priority: under the whole suite's load, the default SCHED_IDLE bridge
+    // could wait for an idle core longer than the tests' deadlines (its own test is below).
     let mut bridge = binary()
         .args([
-            "bridge", "--port", "0", "--prefix", &prefix, "--camera", "cam0",
+            "bridge",
+            "--port",
+            "0",
+            "--prefix",
+            &prefix,
+            "--camera",
+            "cam0",
+            "--cpu-priority",
+            "normal",
         ])
         .args(extra)
         .stdout(Stdio::piped())
@@ -277,4 +287,43 @@ fn check_calibration(messages: &Value) {
     assert_eq!(transform["parent"], "body");
     assert_eq!(transform["child"], "cam0");
     assert_eq!(transform["rotation"], json!([0.0, 0.0, 0.0, 1.0]));
+}
+
+/// The scheduling policy of process `pid` (field 41 of /proc/PID/stat; 5 is SCHED_IDLE).
+fn scheduling_policy(pid: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).expect("stat");
+    // Fields after the command name, which is in parentheses and may hold spaces: field 3 on.
+    let after = &stat[stat.rfind(')').expect("comm") + 2..];
+    after
+        .split(' ')
+        .nth(41 - 3)
+        .expect("policy field")
+        .parse()
+        .expect("a number")
+}
+
+#[test]
+fn the_bridge_runs_at_idle_priority_by_default_and_normal_when_told() {
+    const SCHED_IDLE: u64 = 5;
+    for (extra, expected) in [
+        (&[][..], SCHED_IDLE),
+        (&["--cpu-priority", "normal"][..], 0),
+    ] {
+        let mut bridge = binary()
+            .args(["bridge", "--port", "0", "--prefix", &unique_prefix("idle")])
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("bridge starts");
+        // The address line comes after the priority is set.
+        let mut line = String::new();
+        BufReader::new(bridge.stdout.take().expect("stdout"))
+            .read_line(&mut line)
+            .expect("bridge prints its address");
+        let policy = scheduling_policy(bridge.id());
+        signal(&bridge, "-TERM");
+        let _ = bridge.wait();
+        assert_eq!(policy, expected, "{extra:?}: {line}");
+    }
 }
