@@ -82,9 +82,7 @@ const CALIBRATION_EVERY: Duration = Duration::from_secs(1);
 
 pub fn run(args: &BridgeArgs) -> anyhow::Result<ExitCode> {
     // Before any thread starts: they inherit it.
-    if let Err(error) = args.cpu_priority.apply() {
-        tracing::warn!(%error, priority = ?args.cpu_priority, "cannot set the bridge's CPU priority; it runs at the normal one");
-    }
+    args.cpu_priority.apply_or_warn("bridge");
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))

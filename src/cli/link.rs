@@ -27,11 +27,19 @@ impl CpuPriority {
         let param = libc::sched_param { sched_priority: 0 };
         // SAFETY: `param` is a valid sched_param for the call's duration; pid 0 is the caller.
         #[allow(unsafe_code)]
-        let result = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
+        let result = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &raw const param) };
         if result == 0 {
             Ok(())
         } else {
             Err(std::io::Error::last_os_error())
+        }
+    }
+
+    /// [`apply`](Self::apply), warning (naming `helper`) when it cannot be set: the helper then
+    /// runs at the normal priority.
+    pub fn apply_or_warn(self, helper: &str) {
+        if let Err(error) = self.apply() {
+            tracing::warn!(%error, priority = ?self, "cannot set the {helper}'s CPU priority; it runs at the normal one");
         }
     }
 }
