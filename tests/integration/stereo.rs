@@ -183,6 +183,16 @@ fn infer_with_partner(
     infer_with_partner_args(config, data, out, partner, &[])
 }
 
+/// The `scale.csv` an `infer --partner` run wrote into `out`, once the run succeeded.
+fn scale_csv(run: &std::process::Output, out: &Path) -> String {
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    std::fs::read_to_string(out.join("scale.csv")).expect("scale.csv")
+}
+
 /// `infer_with_partner` with more arguments for `infer`.
 fn infer_with_partner_args(
     config: &Path,
@@ -227,12 +237,7 @@ fn infer_with_a_partner_writes_metric_depth_and_its_scales() {
     let out = dir.path().join("out");
     let infer = |partner: &str| infer_with_partner(&config, &data, &out, partner);
     let run = infer("cam1");
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let csv = std::fs::read_to_string(out.join("scale.csv")).expect("scale.csv");
+    let csv = scale_csv(&run, &out);
     let rows: Vec<&str> = csv.lines().skip(1).collect();
     assert_eq!(rows.len(), 3, "{csv}");
     assert!(rows.iter().all(|r| r.contains(",stereo,")), "{csv}");
@@ -322,12 +327,7 @@ fn infer_over_an_mcap_recording_of_both_cameras_finds_the_scale() {
         "cam1",
         &["--topic", "/cam0/image"],
     );
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let csv = std::fs::read_to_string(out.join("scale.csv")).expect("scale.csv");
+    let csv = scale_csv(&run, &out);
     let rows: Vec<&str> = csv.lines().skip(1).collect();
     assert!(rows.len() >= 8, "every recorded frame: {csv}");
     // The synthetic cameras are metric up to the student's own scale, so the partner finds a
@@ -367,12 +367,7 @@ fn a_missing_partner_frame_keeps_the_last_scale_flagged_stale() {
     std::fs::write(&csv_path, kept.join("\n") + "\n").expect("write");
     let out = dir.path().join("out");
     let run = infer_with_partner(&config, &data, &out, "cam1");
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let scales = std::fs::read_to_string(out.join("scale.csv")).expect("scale.csv");
+    let scales = scale_csv(&run, &out);
     let rows: Vec<Vec<&str>> = scales
         .lines()
         .skip(1)

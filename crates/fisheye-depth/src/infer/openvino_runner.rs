@@ -144,10 +144,10 @@ impl OpenvinoRunner {
             &threads.to_string(),
         )
         .map_err(configure)?;
-        // The service places its workers itself (`pipeline::placement`). Pinned by the plugin,
-        // two one-thread workers of two cameras ran on the same core (23.4 depth maps per
-        // second per camera on 2 cores, against 40-44 each on its own); one camera is the same
-        // either way.
+        // The service shares the cores between its cameras' workers itself
+        // (`pipeline::threads_per_worker`). Pinned by the plugin, two one-thread workers of two
+        // cameras ran on the same core (23.4 depth maps per second per camera on 2 cores,
+        // against 37-47 unpinned); one camera is the same either way.
         core.set_property(&cpu, &RwPropertyKey::HintEnableCpuPinning, "NO")
             .map_err(configure)?;
         let path_text = path.to_str().ok_or_else(|| ModelError::Runtime {
