@@ -84,6 +84,9 @@ class Settings:
     loss_scales: tuple[int, ...] = SCALES
     # Vary the network's input (augment.py): exposure, gamma, noise, blur, vignetting, flips.
     augment: bool = False
+    # The depth network's weights and input in channels-last layout: the same function, about
+    # 1.3x faster a step on CPU (oneDNN's convolutions prefer it; ResNet18, batch 4, 320x192).
+    channels_last: bool = False
 
 
 POSE_SOURCES = ("dataset", "posenet")
@@ -161,6 +164,8 @@ class Trainer:
             raise FrozenBatchNormError(
                 "--freeze-bn needs trained BatchNorm statistics and gains: start from a trained "
                 "checkpoint with --init (from scratch every residual branch's gain is 0)")
+        if settings.channels_last:
+            self.depth.to(memory_format=torch.channels_last)
         self.warp = ViewSynthesis(camera, settings.route)
         self.depth_model: torch.nn.Module = self.depth
         self.pose_model: torch.nn.Module = self.pose
@@ -190,12 +195,13 @@ class Trainer:
     def losses(self, batch: Batch) -> dict[str, torch.Tensor]:
         s = self.settings
         h, w = batch.target.shape[2:]
+        layout = torch.channels_last if s.channels_last else torch.contiguous_format
         if s.augment:
             net_input, flipped = augment(batch.target, self.augment_rng)
-            disparities = {k: unflip(v, flipped)
-                           for k, v in self.depth_model(net_input).items()}
+            disparities = {k: unflip(v, flipped) for k, v in self.depth_model(
+                net_input.contiguous(memory_format=layout)).items()}
         else:
-            disparities = self.depth_model(batch.target)
+            disparities = self.depth_model(batch.target.contiguous(memory_format=layout))
         if s.poses == "dataset":
             if batch.poses is None:
                 raise ValueError("poses = dataset but the batch carries no poses")
@@ -364,6 +370,9 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
     p.add_argument("--augment", action="store_true",
                    help="vary the network's input: exposure, gamma, noise, blur, vignetting, "
                    "flips (augment.py)")
+    p.add_argument("--channels-last", action="store_true",
+                   help="the depth network in channels-last layout (the same function, faster "
+                   "on CPU)")
     p.add_argument("--lr", type=float, default=d.lr)
     p.add_argument("--lr-drop-at", type=float, default=0.8,
                    help="share of the run after which the learning rate is a tenth "
@@ -380,7 +389,7 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
         lr=a.lr, batch=a.batch,
         seed=a.seed, poses=a.poses, initial_depth_m=a.initial_depth,
         gradient_weight=a.gradient_weight, augment=a.augment, near_emphasis=a.near_emphasis,
-        match_teacher_gamma=a.match_teacher_gamma,
+        match_teacher_gamma=a.match_teacher_gamma, channels_last=a.channels_last,
         loss_scales=_parse_scales(a.loss_scales, p))
     return a, settings
 

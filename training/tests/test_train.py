@@ -121,3 +121,27 @@ def test_ordinal_loss_does_not_depend_on_the_depth_scale():
     small = losses.ordinal_loss(losses.median_normalised(0.2 * depth), teacher)
     large = losses.ordinal_loss(losses.median_normalised(5.0 * depth), teacher)
     assert torch.allclose(small, large, atol=1e-5)
+
+
+def test_channels_last_is_the_same_step():
+    """The channels-last layout changes the speed, not the function: the same losses and the
+    same gradients, to float rounding."""
+    camera, batch = tiny_batch()
+    runs = []
+    for channels_last in (False, True):
+        torch.manual_seed(0)
+        trainer = Trainer(Settings(width_px=96, height_px=64, poses="posenet",
+                                   channels_last=channels_last), camera)
+        trainer.train_mode()
+        parts = trainer.losses(batch)
+        parts["total"].backward()
+        runs.append(({k: float(v) for k, v in parts.items()},
+                     {n: p.grad for n, p in trainer.depth.named_parameters()},
+                     trainer.depth.encoder.encoder.conv1.weight))
+    (plain, plain_grads, _), (last, last_grads, weight) = runs
+    assert weight.is_contiguous(memory_format=torch.channels_last)
+    for key in ("ph", "sm", "sd", "total"):
+        assert abs(plain[key] - last[key]) <= 1e-4 * max(1.0, abs(plain[key])), key
+    for name, grad in plain_grads.items():
+        error = float((last_grads[name] - grad).norm())
+        assert error <= 1e-3 * float(grad.norm()) + 1e-9, name
