@@ -194,17 +194,28 @@ def gamma_matched_teacher(student_disparity: torch.Tensor, teacher: torch.Tensor
     return out
 
 
+SID_PENALTIES = ("mae", "mse")
+
+
 def scale_invariant_loss(student_disparity: torch.Tensor, teacher: torch.Tensor,
-                         near_emphasis: float = 0.0) -> torch.Tensor:
-    """L_sd = mean |norm(d_student) - norm(teacher)| over pixels where the teacher is finite.
+                         near_emphasis: float = 0.0, penalty: str = "mae") -> torch.Tensor:
+    """L_sd = mean |norm(d_student) - norm(teacher)| over pixels where the teacher is finite
+    (MiDaS's ssimae), or with `penalty = "mse"` the mean of the squared differences (MiDaS's
+    ssimse): every pixel then pulls in proportion to its error instead of equally, so the few
+    pixels far off (an arm the student puts at the wall behind it, a table's edge) weigh more
+    than the many nearly right ones of the room's faces.
     With `near_emphasis` k > 0 it is a weighted mean, each pixel weighing 1 + k max(0, t) with
     t = norm(teacher): the pixels the teacher sees nearer than the image's median (furniture,
     arms, the near floor and walls) count up to several times more than the far room, which
     otherwise holds most pixels and most of the loss."""
+    if penalty not in SID_PENALTIES:
+        raise ValueError(f"penalty must be one of {SID_PENALTIES}, found {penalty!r}")
     valid = torch.isfinite(teacher)
     s = median_mad_normalise(student_disparity, valid)
     t = median_mad_normalise(torch.nan_to_num(teacher), valid)
     error = (s - t).abs()[valid]
+    if penalty == "mse":
+        error = error * error
     if near_emphasis <= 0.0:
         return error.mean()
     weight = 1.0 + near_emphasis * t[valid].clamp_min(0.0)

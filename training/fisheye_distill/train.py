@@ -87,6 +87,8 @@ class Settings:
     # The depth network's weights and input in channels-last layout: the same function, about
     # 1.3x faster a step on CPU (oneDNN's convolutions prefer it; ResNet18, batch 4, 320x192).
     channels_last: bool = False
+    # L_sd's penalty on the normalised differences: "mae" (MiDaS's ssimae) or "mse" (ssimse).
+    sid_penalty: str = "mae"
 
 
 POSE_SOURCES = ("dataset", "posenet")
@@ -238,7 +240,7 @@ class Trainer:
                        else batch.teacher)
             if s.scale_invariant:
                 parts["sd"] = parts["sd"] + losses.scale_invariant_loss(
-                    student_disparity, teacher, s.near_emphasis)
+                    student_disparity, teacher, s.near_emphasis, s.sid_penalty)
             if s.gradient_weight > 0:
                 parts["gm"] = parts["gm"] + losses.gradient_matching_loss(
                     student_disparity, teacher)
@@ -370,6 +372,9 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
     p.add_argument("--augment", action="store_true",
                    help="vary the network's input: exposure, gamma, noise, blur, vignetting, "
                    "flips (augment.py)")
+    p.add_argument("--sid-penalty", choices=losses.SID_PENALTIES, default=d.sid_penalty,
+                   help="the scale-invariant distillation's penalty: mean absolute (ssimae) or "
+                   "squared (ssimse) difference of the normalised disparities")
     p.add_argument("--channels-last", action="store_true",
                    help="the depth network in channels-last layout (the same function, faster "
                    "on CPU)")
@@ -390,6 +395,7 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, Settings]:
         seed=a.seed, poses=a.poses, initial_depth_m=a.initial_depth,
         gradient_weight=a.gradient_weight, augment=a.augment, near_emphasis=a.near_emphasis,
         match_teacher_gamma=a.match_teacher_gamma, channels_last=a.channels_last,
+        sid_penalty=a.sid_penalty,
         loss_scales=_parse_scales(a.loss_scales, p))
     return a, settings
 

@@ -128,3 +128,33 @@ def test_gamma_matched_teacher_undoes_a_bent_range():
     bent = losses.scale_invariant_loss(student, teacher).item()
     fixed = losses.scale_invariant_loss(student, matched).item()
     assert bent > 0.1 and fixed < 0.25 * bent
+
+
+def test_squared_scale_invariant_loss_weighs_large_errors():
+    """ssimse: the mean of the squared normalised differences; zero for a teacher that is the
+    student up to scale and shift; one pixel far off pulls harder than under ssimae."""
+    torch.manual_seed(0)
+    student = torch.rand(2, 1, 8, 8) + 0.5
+    same = 3.0 * student - 0.2
+    assert float(losses.scale_invariant_loss(student, same, penalty="mse")) < 1e-10
+    teacher = torch.rand(2, 1, 8, 8)
+    valid = torch.isfinite(teacher)
+    diff = (losses.median_mad_normalise(student, valid)
+            - losses.median_mad_normalise(teacher, valid))
+    torch.testing.assert_close(losses.scale_invariant_loss(student, teacher, penalty="mse"),
+                               (diff * diff).mean())
+    # One pixel of the student pushed far off: its gradient share grows with its error.
+    far = student.clone()
+    far[0, 0, 3, 3] = 20.0
+    shares = {}
+    for penalty in ("mae", "mse"):
+        x = far.clone().requires_grad_(True)
+        losses.scale_invariant_loss(x, teacher, penalty=penalty).backward()
+        g = x.grad.abs()
+        shares[penalty] = float(g[0, 0, 3, 3] / g.sum())
+    assert shares["mse"] > 2 * shares["mae"]
+    try:
+        losses.scale_invariant_loss(student, teacher, penalty="huber")
+    except ValueError:
+        return
+    raise AssertionError("an unknown penalty was accepted")
