@@ -5,15 +5,17 @@
 # median of truth / prediction.
 #   training/scripts/eval_stereo.sh BINARY OUT [infer options, e.g. --model M.onnx]
 # CONFIG=other.toml runs infer with that config (the same rig, e.g. other [stereo] settings); the
-# sequences are always rendered with configs/glasses.toml.
+# sequences are always rendered with configs/glasses.toml. SEEDS="105 106 107 108" renders and
+# scores other rooms instead (the validation rooms settings are chosen on; seed i gets condition
+# (i - 101) mod 4), so that the held-out rooms 101..104 only report.
 set -euo pipefail
 bin=${1:?fisheye-depth binary}; out=${2:?output}; shift 2
 repo=$(cd "$(dirname "$0")/../.." && pwd)
 config=${CONFIG:-$repo/configs/glasses.toml}
 conds=(normal low-light over-exposed textureless)
 pairs=()
-for i in 101 102 103 104; do
-  c=${conds[$((i - 101))]}
+for i in ${SEEDS:-101 102 103 104}; do
+  c=${conds[$(((i - 101) % 4))]}
   seq=$out/data/s$i-$c
   [ -f "$seq/dataset.toml" ] || "$bin" synth --config "$repo/configs/glasses.toml" --stereo \
     --out "$seq" --frames 60 --seed "$i" --room "$i" --condition "$c" > /dev/null 2>&1
