@@ -30,4 +30,4 @@ esac
     --out "$runs/$name" --steps "$steps" --width 320 --height 192 --frame-offset 6 \
     --init "$init" "$bn" --no-ord --distill-weight 1.0 --gradient-weight 1.0 \
     --decay-period $((steps / 6)) --augment --loss-scales 0 --lr 1e-4 \
-    --eval-every 250 --eval-frames-every 15 "$@"
+    --eval-every 250 --eval-frames-every 15 --channels-last "$@"
