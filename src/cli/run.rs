@@ -458,6 +458,7 @@ fn inference_worker(
         gate,
         progress,
         stereo,
+        cloud_depth: Vec::new(),
     })
 }
 
