@@ -184,7 +184,6 @@ fn depth_and_cloud_path(test: &str, source: Box<dyn FrameSource>, lock_stepped: 
         gate: worker_gate,
         progress: Progress::default(),
         stereo: None,
-        cloud_depth: Vec::new(),
     };
     let mut frames = worker.subscribe().expect("frame subscriber");
     let client = Client::new(&prefix).expect("client");

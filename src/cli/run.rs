@@ -458,7 +458,6 @@ fn inference_worker(
         gate,
         progress,
         stereo,
-        cloud_depth: Vec::new(),
     })
 }
 

@@ -100,7 +100,6 @@ pub fn camera_pipeline(
         progress: Progress::default(),
         // Set once every camera's streams exist (`bench::run`).
         stereo: None,
-        cloud_depth: Vec::new(),
     };
     let capture = CaptureLoop {
         camera: camera.name.clone(),

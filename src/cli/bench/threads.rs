@@ -416,7 +416,6 @@ mod tests {
             gate: None,
             progress: Progress::default(),
             stereo: None,
-            cloud_depth: Vec::new(),
         };
         let mut frames = worker.subscribe().expect("frame subscriber");
         let synthetic = SyntheticSource::new(&camera.model, SynthSettings::default(), None);

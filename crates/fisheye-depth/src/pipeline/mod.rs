@@ -1,6 +1,6 @@
 //! The daemon's threads: per camera a capture loop (source -> loaned frame sample -> send) and an
-//! inference worker (newest frame -> depth written into a loaned depth sample -> sent -> cloud
-//! written into a loaned cloud sample -> sent). Capture never waits for inference: the worker always
+//! inference worker (newest frame -> depth written into a loaned depth sample -> cloud written
+//! into a loaned cloud sample -> send). Capture never waits for inference: the worker always
 //! takes the newest frame and the skipped ones are counted. The exception is lock-step
 //! ([`lock_step`]), for benchmarks and replays where every frame is wanted: there the capture
 //! loop sends a frame only when the worker asks for one.
@@ -336,9 +336,6 @@ pub struct InferenceWorker {
     pub progress: Progress,
     /// The metric scale from a stereo partner (`None`: depth up to the student's scale).
     pub stereo: Option<StereoStage>,
-    /// The depth map kept for the cloud once the depth sample is sent (sized on the first
-    /// frame; start it empty).
-    pub cloud_depth: Vec<f32>,
 }
 
 /// What one worker step did.
@@ -508,17 +505,22 @@ impl InferenceWorker {
         let metric = scale.source() != Some(ScaleSource::None);
         let depth_kind = self.estimator.settings().depth_kind;
         let model_id = self.estimator.runner().model_id();
-        // The depth goes out before the cloud is made from it, so a depth subscriber does not
-        // wait for the cloud: the cloud is unprojected from a copy (one memcpy, no allocation
-        // after the first frame).
-        self.cloud_depth.resize(depth.payload().len(), f32::NAN);
-        self.cloud_depth.copy_from_slice(depth.payload());
-        // Everything after the network: the depth map and its scale (the cloud's header adds
-        // the cloud).
-        let depth_postprocess = timings.postprocess + pairing_time + scale_time;
+        let cloud_started = Instant::now();
+        let mut cloud = self.cloud.loan()?;
+        unproject_depth(
+            depth.payload(),
+            &self.rays,
+            depth_kind,
+            self.cloud_stride,
+            cloud.payload_mut(),
+        )?;
+        let cloud_time = cloud_started.elapsed();
+        // Everything after the network: the depth map, its scale and the cloud.
+        let postprocess_ns =
+            (timings.postprocess + pairing_time + scale_time + cloud_time).as_nanos() as u64;
         // Depth and cloud headers share these fields by name.
         macro_rules! stamp {
-            ($header:expr, $postprocess:expr) => {{
+            ($header:expr) => {{
                 let h = $header;
                 h.frame_sequence = frame_header.sequence;
                 h.capture_timestamp_monotonic_ns = frame_header.capture_timestamp_monotonic_ns;
@@ -533,27 +535,15 @@ impl InferenceWorker {
                 h.capture_to_inference_start_ns =
                     inference_start_ns.saturating_sub(frame_header.capture_timestamp_monotonic_ns);
                 h.inference_ns = timings.inference.as_nanos() as u64;
-                h.postprocess_ns = $postprocess.as_nanos() as u64;
+                h.postprocess_ns = postprocess_ns;
             }};
         }
-        stamp!(depth.header_mut(), depth_postprocess);
+        stamp!(depth.header_mut());
+        stamp!(cloud.header_mut());
         depth.header_mut().non_finite_outputs =
             u32::try_from(stats.non_finite_outputs).unwrap_or(u32::MAX);
-        let depth_send_started = Instant::now();
+        let publish_started = Instant::now();
         depth.send()?;
-        let depth_send_time = depth_send_started.elapsed();
-        let cloud_started = Instant::now();
-        let mut cloud = self.cloud.loan()?;
-        unproject_depth(
-            &self.cloud_depth,
-            &self.rays,
-            depth_kind,
-            self.cloud_stride,
-            cloud.payload_mut(),
-        )?;
-        let cloud_time = cloud_started.elapsed();
-        stamp!(cloud.header_mut(), depth_postprocess + cloud_time);
-        let cloud_send_started = Instant::now();
         cloud.send()?;
         stages.preprocess.push(timings.preprocess);
         stages.inference.push(timings.inference);
@@ -563,9 +553,7 @@ impl InferenceWorker {
             stages.scale.push(scale_time);
         }
         stages.cloud.push(cloud_time);
-        stages
-            .publish
-            .push(depth_send_time + cloud_send_started.elapsed());
+        stages.publish.push(publish_started.elapsed());
         Ok(stats.non_finite_outputs)
     }
 }
