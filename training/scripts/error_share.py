@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Where a student's distillation error lies: on training frames of varied rooms, the per-pixel
 |norm(student) - norm(teacher bent to it)| of L_sd (losses.scale_invariant_loss with
-gamma_matched_teacher), by surface class and by distance from the image centre, beside the same
-for the ground truth's own inverse depth (the floor the teacher's blur and noise leave).
+gamma_matched_teacher), by surface class (`evaluate.class_masks`, the classes `eval` scores)
+and by distance from the image centre, beside the same for the ground truth's own inverse depth
+(the floor the teacher's blur and noise leave).
 
   python training/scripts/error_share.py --model models/student-r18-320x192.onnx \
       --data 'DATA-varied3/train/*' --sequences 8 --every 40
@@ -19,10 +20,7 @@ import torch
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 from fisheye_distill import losses  # noqa: E402
-from fisheye_distill.evaluate import OnnxStudent  # noqa: E402
-
-# docs/dataset.md: 1..6 the room's faces, 7.. furniture, 40000.. structure, 60000.. body parts.
-CLASSES = {"room faces": (1, 7), "furniture": (7, 40000), "body": (60000, 1 << 16)}
+from fisheye_distill.evaluate import OnnxStudent, class_masks  # noqa: E402
 
 
 def main() -> int:
@@ -51,7 +49,7 @@ def main() -> int:
             radius = np.hypot((xx - w / 2) / (w / 2), (yy - h / 2) / (h / 2))
             masks = {"all": np.ones_like(radius, bool), "centre (r < 0.5)": radius < 0.5,
                      "rim (r > 0.8)": radius > 0.8}
-            masks.update({k: (labels >= lo) & (labels < hi) for k, (lo, hi) in CLASSES.items()})
+            masks.update(class_masks(labels))
             student = torch.from_numpy((1.0 / model.depth(image)).astype(np.float32))[None, None]
             truth_d = torch.from_numpy((1.0 / truth).astype(np.float32))[None, None]
             both = torch.isfinite(teacher) & torch.isfinite(truth_d)
@@ -70,7 +68,7 @@ def main() -> int:
     total_error, total_pixels = sums[("student", "all")]
     print("| pixels | share of pixels | student L_sd | truth's L_sd | share of the student's error |")
     print("|---|---|---|---|---|")
-    for name in ("all", "room faces", "furniture", "body", "centre (r < 0.5)", "rim (r > 0.8)"):
+    for name in ("all", "room", "furniture", "body", "centre (r < 0.5)", "rim (r > 0.8)"):
         s_err, n = sums[("student", name)]
         t_err, tn = sums[("truth", name)]
         print(f"| {name} | {n / total_pixels:.3f} | {s_err / max(n, 1):.3f} | "
