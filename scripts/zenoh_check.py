@@ -2,7 +2,8 @@
 what came, as JSON.
 
     python scripts/zenoh_check.py --connect tcp/127.0.0.1:7448 [--prefix fisheye-depth]
-        [--camera cam0] [--domain 0] [--count 3] [--timeout-s 30] [--raw]
+        [--camera cam0] [--domain 0] [--count 3] [--timeout-s 30] [--raw] [--profile own,ros2]
+        [--stall-s S] [--follow-s T]
 
 The own profile (`<prefix>/<camera>/<stream>`) is checked as the SDK checks shared memory: the
 header's version, sizes and payload length, read with a mirror of docs/wire.md. The ros2 profile
@@ -12,8 +13,17 @@ deserializes the CDR and computes each type's RIHS01 hash, which must equal the 
 liveliness tokens under `@ros2_lv/<domain>` are listed. Compressed images
 (`sensor_msgs/CompressedImage`: JPEG frames, compressedDepth PNGs) are decoded with OpenCV. The
 ros2 topics waited for are the gateway's defaults (`image_raw/compressed`,
-`depth/compressedDepth`) or, with `--raw`, `image_raw` and `depth`. Exits non-zero when something
-does not decode or check.
+`depth/compressedDepth`) or, with `--raw`, `image_raw` and `depth`; `--profile ros2` waits for
+the ros2 profile alone (the gateway's default). Exits non-zero when something does not decode or
+check.
+
+Two behaviours for the back-pressure tests: `--stall-s S` is a remote that stalls (its first
+sample's callback blocks Zenoh's receiving thread for S seconds; the counts then start again, so
+the run completes only with samples that came after the stall, and the report gives the stall's
+CLOCK_MONOTONIC window); `--follow-s T` stays subscribed for T seconds whatever came and reports
+the ros2 depth topic's arrival times (CLOCK_MONOTONIC, comparable with another process's on the
+same host) and how often its publisher's sequence number started again (a gateway restarted
+under this subscriber).
 """
 
 from __future__ import annotations
@@ -164,7 +174,14 @@ def main() -> int:
     parser.add_argument("--timeout-s", type=float, default=30.0)
     parser.add_argument("--raw", action="store_true",
                         help="wait for the raw image topics (gateway --raw), not the compressed")
+    parser.add_argument("--profile", default="own,ros2",
+                        help="the profiles to wait for, comma-separated (own, ros2)")
+    parser.add_argument("--stall-s", type=float, default=0.0,
+                        help="block the first sample's callback this long, then count afresh")
+    parser.add_argument("--follow-s", type=float, default=0.0,
+                        help="stay subscribed this long and report the depth topic's arrivals")
     args = parser.parse_args()
+    profiles = set(args.profile.split(","))
 
     store = get_typestore(Stores.ROS2_JAZZY)
     config = zenoh.Config()
@@ -177,8 +194,24 @@ def main() -> int:
     own: dict[str, dict] = {}
     ros: dict[str, dict] = {}
     errors: list[str] = []
+    stall: dict[str, float] = {}
+    depth_topic = f"/{args.camera}/{'depth' if args.raw else 'depth/compressedDepth'}"
+    arrivals: list[float] = []
+    resets = [0]
+
+    def stall_once() -> None:
+        """The first sample blocks this callback (Zenoh's receiving thread) for --stall-s."""
+        if args.stall_s <= 0 or stall:
+            return
+        stall["start"] = time.monotonic()
+        time.sleep(args.stall_s)
+        with lock:
+            stall["end"] = time.monotonic()
+            own.clear()
+            ros.clear()
 
     def on_own(sample) -> None:
+        stall_once()
         stream = str(sample.key_expr).rsplit("/", 1)[-1]
         try:
             summary = own_message(stream, sample.payload.to_bytes())
@@ -192,6 +225,8 @@ def main() -> int:
             entry["last"] = summary
 
     def on_ros(sample) -> None:
+        stall_once()
+        arrived = time.monotonic()
         key = str(sample.key_expr)
         parts = key.split("/")
         domain, type_part, hash_part = parts[0], parts[-2], parts[-1]
@@ -210,8 +245,13 @@ def main() -> int:
                                            "hash_matches": True, "sequence_gaps": 0})
             entry["hash_matches"] &= hash_part == expected_hash
             previous = entry.get("last")
-            if previous is not None and summary["sequence"] != previous["sequence"] + 1:
+            if previous is not None and summary["sequence"] <= previous["sequence"]:
+                if topic == depth_topic:
+                    resets[0] += 1  # a new publisher: the gateway was restarted
+            elif previous is not None and summary["sequence"] != previous["sequence"] + 1:
                 entry["sequence_gaps"] += 1
+            if topic == depth_topic:
+                arrivals.append(arrived)
             entry["count"] += 1
             entry["last"] = summary
 
@@ -220,22 +260,33 @@ def main() -> int:
         session.declare_subscriber(f"{args.domain}/{args.camera}/**", on_ros),
         session.declare_subscriber(f"{args.domain}/tf_static/**", on_ros),
     ]
-    own_wanted = ["frame", "depth", "cloud", "calibration"]
+    own_wanted = ["frame", "depth", "cloud", "calibration"] if "own" in profiles else []
     images = (["image_raw", "depth"] if args.raw
               else ["image_raw/compressed", "depth/compressedDepth"])
     ros_wanted = [f"/{args.camera}/{topic}" for topic in images] + [
         f"/{args.camera}/points", f"/{args.camera}/camera_info", "/tf_static"]
-    deadline = time.monotonic() + args.timeout_s
+    if "ros2" not in profiles:
+        ros_wanted = []
+    started = time.monotonic()
+    deadline = started + max(args.timeout_s, args.follow_s + 1.0)
     complete = False
     while time.monotonic() < deadline:
+        if args.follow_s > 0:
+            # Following: stay for the whole time; complete once each key came.
+            time.sleep(0.05)
+            if time.monotonic() - started < args.follow_s:
+                continue
         with lock:
             # The calibration comes once per subscription (history) and again on changes.
             complete = (all(own.get(s, {}).get("count", 0) >= (1 if s == "calibration" else args.count)
                             for s in own_wanted)
                         and all(ros.get(t, {}).get("count", 0) >= args.count for t in ros_wanted))
-        if complete:
+        if complete and (args.stall_s <= 0 or "end" in stall):
             break
-        time.sleep(0.05)
+        if args.follow_s <= 0:
+            time.sleep(0.05)
+        else:
+            break
     tokens = []
     for reply in session.liveliness().get(f"@ros2_lv/{args.domain}/**", timeout=5):
         if reply.ok is not None:
@@ -246,6 +297,11 @@ def main() -> int:
     with lock:
         report = {"complete": complete, "own": own, "ros2": ros, "tokens": sorted(tokens),
                   "errors": errors}
+        if args.stall_s > 0:
+            report["stall"] = stall
+        if args.follow_s > 0:
+            report["follow"] = {"topic": depth_topic, "arrivals": arrivals,
+                                "sequence_restarts": resets[0]}
     json.dump(report, sys.stdout, indent=1)
     print()
     return 0 if complete and not errors else 1

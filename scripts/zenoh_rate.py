@@ -4,6 +4,9 @@ keys (`.../depth`) it also reads the wire header's sequence and times: depth map
 between the first and the last received (sequence gaps), and the latency the gateway adds, from
 the moment the daemon had the depth map (capture + capture-to-inference + inference +
 postprocess, CLOCK_MONOTONIC) to its arrival here (the same clock: run it on the same host).
+For the ros2 profile's depth keys (`<domain>/<camera>/depth/...`) it reads rmw_zenoh's
+attachment: the publisher's sequence number (gaps: samples lost between the gateway and here)
+and the source time, the frame's capture stamp (CLOCK_REALTIME), so capture -> here.
 
     python scripts/zenoh_rate.py --connect tcp/127.0.0.1:7448 --keys 'fisheye-depth/cam0/*' \
         --keys '0/cam0/**' [--seconds 30]
@@ -25,6 +28,8 @@ import zenoh
 DEPTH_SEQUENCE = struct.Struct("<Q")
 DEPTH_CAPTURE = struct.Struct("<Q")
 DEPTH_STAGES = struct.Struct("<QQQ")
+# rmw_zenoh's attachment (Jazzy 0.2.4 and later): sequence number and source time, i64 each.
+ROS_ATTACHMENT = struct.Struct("<qq")
 
 
 def percentile(values: list[float], q: float) -> float | None:
@@ -70,6 +75,17 @@ def main() -> int:
                 stats["received"] += 1
                 stats["added_ms"].append((received_ns - ready) / 1e6)
                 stats["end_to_end_ms"].append((received_ns - captured) / 1e6)
+            elif "/depth/" in key and sample.attachment is not None:
+                attachment = sample.attachment.to_bytes()
+                if len(attachment) >= ROS_ATTACHMENT.size:
+                    sequence, stamp = ROS_ATTACHMENT.unpack_from(attachment)
+                    stats = depth.setdefault(key, {"first": sequence, "last": sequence,
+                                                   "received": 0, "added_ms": [],
+                                                   "end_to_end_ms": []})
+                    stats["first"] = min(stats["first"], sequence)
+                    stats["last"] = max(stats["last"], sequence)
+                    stats["received"] += 1
+                    stats["end_to_end_ms"].append((time.time_ns() - stamp) / 1e6)
 
     subscribers = [session.declare_subscriber(key, on_sample) for key in args.keys]
     time.sleep(args.seconds)
@@ -91,7 +107,7 @@ def main() -> int:
                 "missing": span - stats["received"],
                 "added_latency_ms": {"p50": percentile(stats["added_ms"], 50),
                                      "p99": percentile(stats["added_ms"], 99),
-                                     "max": max(stats["added_ms"])},
+                                     "max": max(stats["added_ms"], default=None)},
                 "capture_to_remote_ms": {"p50": percentile(stats["end_to_end_ms"], 50),
                                          "p99": percentile(stats["end_to_end_ms"], 99)},
             }

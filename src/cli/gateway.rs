@@ -1,6 +1,7 @@
 //! `gateway`: the daemon's streams on Zenoh, off the host. A client of the daemon like `bridge`
 //! and `record` (the SDK's subscribers, one thread per stream); per camera it republishes the
-//! frames, depth, clouds and calibration in up to two key-expression profiles:
+//! frames, depth, clouds and calibration in up to two key-expression profiles (`--profile`; by
+//! default ros2 alone, which fits a headset's wireless link):
 //!
 //! - **own** (`<zenoh-prefix>/<camera>/<stream>`): each message's header bytes and then its
 //!   payload, exactly the shared-memory wire format (docs/wire.md), so the far side validates it
@@ -15,7 +16,8 @@
 //! ROS's compressedDepth layout (16-bit PNG of millimetres) on `/<camera>/depth/compressedDepth`,
 //! as image_transport names them (`--raw`: `sensor_msgs/Image` on `image_raw` and `depth`), the
 //! clouds keep every 4th point in both directions; in both profiles the clouds go out at most 5
-//! times a second (`--rate`). The own profile stays the exact wire format.
+//! times a second (`--rate`). The own profile stays the exact wire format (about 40 MB/s per
+//! camera at 30 Hz: for a wired link or the same host), so it is published only when asked for.
 //!
 //! Nothing is encoded for a key no subscriber matches (Zenoh's matching status). A slow or
 //! absent remote never holds up the daemon: Zenoh drops what it cannot send (congestion control
@@ -57,8 +59,9 @@ pub struct GatewayArgs {
     /// The daemon's service-name prefix.
     #[arg(long, default_value = fisheye_depth_wire::SERVICE_PREFIX)]
     pub prefix: String,
-    /// Key-expression profiles to publish (repeat, or comma-separated).
-    #[arg(long = "profile", value_enum, value_delimiter = ',', default_values_t = [KeyProfile::Own, KeyProfile::Ros2])]
+    /// Key-expression profiles to publish (repeat, or comma-separated). The default, ros2, is
+    /// compressed for a wireless link; `own` adds the exact wire format (about 40 MB/s a camera).
+    #[arg(long = "profile", value_enum, value_delimiter = ',', default_values_t = DEFAULT_PROFILES)]
     pub profiles: Vec<KeyProfile>,
     /// The own profile's first key chunk: `<zenoh-prefix>/<camera>/<stream>`.
     #[arg(long, default_value = fisheye_depth_wire::SERVICE_PREFIX)]
@@ -92,6 +95,11 @@ pub struct GatewayArgs {
 /// The gateway's rate limits unless `--rate` says otherwise (frame, depth, cloud; Hz): every
 /// frame and depth map, the clouds (derived from the depth) at 5 Hz.
 const DEFAULT_RATES_HZ: [f64; 3] = [0.0, 0.0, 5.0];
+
+/// The profiles published unless `--profile` says otherwise: ROS 2's, whose compressed images
+/// and decimated clouds send about 9 MB/s a camera at 30 Hz (docs/PERFORMANCE.md, "Off the
+/// glasses"); the own profile's exact wire format would add about 40 MB/s.
+const DEFAULT_PROFILES: [KeyProfile; 1] = [KeyProfile::Ros2];
 
 /// A key-expression profile.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -851,5 +859,34 @@ impl Pump {
         (report.sent, report.bytes, report.unmatched) =
             (counts.sent, counts.bytes, counts.unmatched);
         Ok(report)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::KeyProfile;
+    use crate::cli::{Args, Command};
+
+    fn profiles(argv: &[&str]) -> Vec<KeyProfile> {
+        let args = Args::try_parse_from(argv).expect("the arguments parse");
+        let Command::Gateway(gateway) = args.command else {
+            panic!("not the gateway: {argv:?}");
+        };
+        gateway.profiles
+    }
+
+    #[test]
+    fn the_default_profile_is_ros2_alone_and_own_is_asked_for() {
+        assert_eq!(profiles(&["fisheye-depth", "gateway"]), [KeyProfile::Ros2]);
+        assert_eq!(
+            profiles(&["fisheye-depth", "gateway", "--profile", "own,ros2"]),
+            [KeyProfile::Own, KeyProfile::Ros2]
+        );
+        assert_eq!(
+            profiles(&["fisheye-depth", "gateway", "--profile", "own"]),
+            [KeyProfile::Own]
+        );
     }
 }

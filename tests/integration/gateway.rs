@@ -81,7 +81,9 @@ fn a_remote_zenoh_peer_reads_both_profiles() {
         .stderr(Stdio::inherit())
         .spawn()
         .expect("daemon starts");
-    let mut gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config, &[]);
+    // Both profiles (the default is ros2 alone): the peer checks each.
+    let both = ["--profile", "own,ros2"];
+    let mut gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config, &both);
     let (ok, report) = check(&zenoh_prefix, &endpoint, &[]);
     // Restarted under a running daemon, the gateway serves a new peer again (this time with
     // the raw images).
@@ -90,7 +92,13 @@ fn a_remote_zenoh_peer_reads_both_profiles() {
         gateway.wait().expect("gateway exits").success(),
         "gateway after SIGTERM"
     );
-    gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config, &["--raw"]);
+    gateway = spawn_gateway(
+        &prefix,
+        &zenoh_prefix,
+        &endpoint,
+        &config,
+        &["--profile", "own,ros2", "--raw"],
+    );
     let (ok_again, again) = check(&zenoh_prefix, &endpoint, &["--raw"]);
     signal(&gateway, "-TERM");
     let gateway_status = gateway.wait().expect("gateway exits");
@@ -157,6 +165,123 @@ fn a_remote_zenoh_peer_reads_both_profiles() {
     );
 
     check_tokens(&report, &again);
+}
+
+/// A remote Zenoh peer (scripts/zenoh_check.py) started with `extra`, its stdout kept.
+fn spawn_peer(zenoh_prefix: &str, endpoint: &str, extra: &[&str]) -> Child {
+    Command::new(venv_python())
+        .arg(repo_path("scripts/zenoh_check.py"))
+        .args(["--connect", endpoint, "--prefix", zenoh_prefix])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("the Zenoh peer starts")
+}
+
+fn report_of(peer: Child) -> (bool, Value) {
+    let output = peer.wait_with_output().expect("the Zenoh peer ends");
+    let text = String::from_utf8_lossy(&output.stdout);
+    let report = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}"));
+    (output.status.success(), report)
+}
+
+/// The gateway at its defaults (the ros2 profile alone): a remote that stalls (its receiving
+/// thread blocked for 4 s) holds up neither the daemon nor another remote, and gets fresh
+/// samples once it reads again; a subscriber that stays while the gateway is restarted is
+/// served by the new one (its publisher's sequence number starts again).
+#[test]
+fn a_stalled_remote_holds_up_no_one_and_a_subscriber_outlives_a_gateway_restart() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = dir.path().join("zenoh.json5");
+    std::fs::write(&config, "{ scouting: { multicast: { enabled: false } } }\n").expect("write");
+    let prefix = unique_prefix("gateway-stall");
+    let zenoh_prefix = format!("fd-test-{}", free_port());
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut daemon = binary()
+        .args(["run", "--prefix", &prefix])
+        .arg("--model")
+        .arg(tiny_model())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("daemon starts");
+    let mut gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config, &[]);
+    let ros2 = ["--profile", "ros2"];
+    let follower = spawn_peer(
+        &zenoh_prefix,
+        &endpoint,
+        &[&ros2[..], &["--count", "1", "--follow-s", "30"]].concat(),
+    );
+    let stalled = spawn_peer(
+        &zenoh_prefix,
+        &endpoint,
+        &[
+            &ros2[..],
+            &["--count", "3", "--stall-s", "4", "--timeout-s", "60"],
+        ]
+        .concat(),
+    );
+    let (stalled_ok, stalled) = report_of(stalled);
+    // Restarted under the running follower.
+    signal(&gateway, "-TERM");
+    let first_status = gateway.wait().expect("gateway exits");
+    gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config, &[]);
+    let (follower_ok, follower) = report_of(follower);
+    signal(&gateway, "-TERM");
+    let second_status = gateway.wait().expect("gateway exits");
+    signal(&daemon, "-TERM");
+    assert!(daemon.wait().expect("daemon exits").success());
+    assert!(first_status.success() && second_status.success());
+
+    // The stalled remote read the whole ros2 profile again after its stall.
+    assert!(stalled_ok, "{stalled:#}");
+    assert!(
+        stalled["own"]
+            .as_object()
+            .is_some_and(serde_json::Map::is_empty),
+        "{stalled:#}"
+    );
+    let window = |k: &str| {
+        stalled["stall"][k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{stalled:#}"))
+    };
+    let (start, end) = (window("start"), window("end"));
+    assert!(end - start >= 4.0, "{stalled:#}");
+
+    // The other remote was served while it stalled: depth maps came all through the stall.
+    assert!(follower_ok, "{follower:#}");
+    let arrivals: Vec<f64> = follower["follow"]["arrivals"]
+        .as_array()
+        .expect("arrivals")
+        .iter()
+        .filter_map(Value::as_f64)
+        .collect();
+    let during: Vec<f64> = arrivals
+        .iter()
+        .copied()
+        .filter(|t| (start..=end).contains(t))
+        .collect();
+    assert!(
+        during.len() >= 3,
+        "{} depth maps during the other's 4 s stall: {follower:#}",
+        during.len()
+    );
+    let mut edges = vec![start];
+    edges.extend(&during);
+    edges.push(end);
+    let longest = edges.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
+    assert!(
+        longest < 2.0,
+        "a {longest:.2} s gap during the other's stall: {follower:#}"
+    );
+    // ... and by the restarted gateway afterwards.
+    assert!(
+        follower["follow"]["sequence_restarts"].as_u64() >= Some(1),
+        "{follower:#}"
+    );
+    assert!(arrivals.iter().any(|&t| t > end + 1.0), "{follower:#}");
 }
 
 /// Each of `images` and the topics every run has: the key's type and hash, enough samples, and
