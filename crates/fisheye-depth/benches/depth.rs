@@ -46,6 +46,11 @@ fn pre_and_post(c: &mut Criterion) {
     c.bench_function("cloud 640x400 z-depth", |b| {
         b.iter(|| unproject_depth(&depth, &rays, DepthKind::Z, 1, &mut points).expect("runs"));
     });
+    // The real-time configs' cloud: every 2nd pixel of every 2nd row.
+    let mut points = vec![0.0; 3 * 320 * 200];
+    c.bench_function("cloud 640x400 z-depth stride 2", |b| {
+        b.iter(|| unproject_depth(&depth, &rays, DepthKind::Z, 2, &mut points).expect("runs"));
+    });
 }
 
 /// A 640x400 camera of another lens than the students' (wider: fx 230 against 294).

@@ -41,10 +41,20 @@ enum Mapping {
         /// 0 for a valid sensor pixel, NaN for an invalid one: added to the depth, it makes
         /// the vertical pass branch-free.
         invalid: Vec<f32>,
+        /// Per sensor row, where its valid pixels are one run `start..end` (the lens's image
+        /// circle): the vertical pass then fills the rest with NaN and reads `zeros` as the
+        /// run's mask, which stays in cache, instead of the row's 2.5 KB of `invalid`. `None`:
+        /// the row's valid pixels are not one run, and `invalid` is read.
+        runs: Vec<Option<(usize, usize)>>,
+        /// One sensor row of 0.0.
+        zeros: Vec<f32>,
         /// Every network row interpolated to the sensor's columns (network height x sensor
         /// width), once per frame: each output row then blends two of these, so the horizontal
         /// taps are applied once per network row instead of twice per sensor pixel.
         widened: Vec<f32>,
+        /// The columns' two weights when they are an exact 2x widening (`twice_wide`): the
+        /// horizontal pass then runs without per-column taps.
+        twice: Option<(f32, f32)>,
     },
     /// Lens resampling: a bilinear tap per sensor pixel (`OUTSIDE` for invalid pixels too).
     Gather(Vec<PointTap>),
@@ -91,6 +101,7 @@ impl Postprocessor {
                 )
             }
         };
+        let twice = twice_wide(&columns, network_width as usize);
         Ok(Self {
             sensor_width: sw,
             sensor_height: sh,
@@ -98,9 +109,16 @@ impl Postprocessor {
             network_height,
             bounds,
             mapping: Mapping::Separable {
+                twice,
                 rows,
                 columns,
                 invalid: nan_if_invalid(sensor_rays.valid()),
+                runs: sensor_rays
+                    .valid()
+                    .chunks_exact(sw as usize)
+                    .map(valid_run)
+                    .collect(),
+                zeros: vec![0.0; sw as usize],
                 widened: vec![0.0; network_height as usize * sw as usize],
             },
         })
@@ -159,21 +177,18 @@ impl Postprocessor {
                 rows,
                 columns,
                 invalid,
+                runs,
+                zeros,
                 widened,
+                twice,
             } => {
                 // Horizontal pass: each network row at the sensor's columns (NaN outside a crop).
                 for (network_row, widened) in
                     disparity.chunks_exact(nw).zip(widened.chunks_exact_mut(sw))
                 {
-                    for (out, column) in widened.iter_mut().zip(columns.iter()) {
-                        *out = match column {
-                            Some(c) => {
-                                let (c0, c1) = (c.first as usize, c.second as usize);
-                                let (left, right) = (network_row[c0], network_row[c1]);
-                                left + c.second_weight * (right - left)
-                            }
-                            None => f32::NAN,
-                        };
+                    match *twice {
+                        Some(weights) => widen_twice(network_row, widened, columns, weights),
+                        None => widen(network_row, widened, columns),
                     }
                 }
                 // Vertical pass and D = 1 / (a s + b); NaN stays NaN, invalid pixels are NaN.
@@ -186,12 +201,17 @@ impl Postprocessor {
                     };
                     let top = &widened[row_tap.first as usize * sw..][..sw];
                     let bottom = &widened[row_tap.second as usize * sw..][..sw];
-                    let invalid_row = &invalid[v * sw..][..sw];
+                    let (start, end, mask) = match runs[v] {
+                        Some((start, end)) => (start, end, &zeros[start..end]),
+                        None => (0, sw, &invalid[v * sw..][..sw]),
+                    };
+                    out_row[..start].fill(f32::NAN);
+                    out_row[end..].fill(f32::NAN);
                     valid_pixels += vertical_row(
-                        out_row,
-                        top,
-                        bottom,
-                        invalid_row,
+                        &mut out_row[start..end],
+                        &top[start..end],
+                        &bottom[start..end],
+                        mask,
                         row_tap.second_weight,
                         scale,
                         offset,
@@ -207,6 +227,66 @@ impl Postprocessor {
 /// The lens-resampled depth: each sensor pixel's bilinear tap into the disparity (`lens`).
 /// Returns the valid pixels written. Two passes: the taps (scalar gathers) write the disparity
 /// into `depth`, then `disparity_to_depth` turns it into depth in vector lanes.
+/// One network row at the sensor's columns through their taps (NaN outside a crop).
+fn widen(network_row: &[f32], widened: &mut [f32], columns: &[Option<Tap>]) {
+    for (out, column) in widened.iter_mut().zip(columns) {
+        *out = match column {
+            Some(c) => {
+                let (left, right) = (
+                    network_row[c.first as usize],
+                    network_row[c.second as usize],
+                );
+                left + c.second_weight * (right - left)
+            }
+            None => f32::NAN,
+        };
+    }
+}
+
+/// `widen` for an exact 2x widening (`twice_wide`): the same blends, by position instead of
+/// through a tap per column, so the loop has no gathers; the two columns at each edge go
+/// through their taps.
+fn widen_twice(
+    network_row: &[f32],
+    widened: &mut [f32],
+    columns: &[Option<Tap>],
+    (even, odd): (f32, f32),
+) {
+    let n = network_row.len();
+    for (pair, w) in widened[2..2 * n - 2]
+        .chunks_exact_mut(2)
+        .zip(network_row.windows(3))
+    {
+        let (left, centre, right) = (w[0], w[1], w[2]);
+        pair[0] = left + even * (centre - left);
+        pair[1] = centre + odd * (right - centre);
+    }
+    for u in [0, 1, 2 * n - 2, 2 * n - 1] {
+        widen(network_row, &mut widened[u..=u], &columns[u..=u]);
+    }
+}
+
+/// The two weights of an exact 2x widening: sensor column 2i blends network columns i - 1 and
+/// i, column 2i + 1 blends i and i + 1, each with one weight for every i in 1..n - 1 (a resize
+/// to twice the width). `None` for any other layout (a crop, another ratio).
+fn twice_wide(columns: &[Option<Tap>], network_width: usize) -> Option<(f32, f32)> {
+    if network_width < 3 || columns.len() != 2 * network_width {
+        return None;
+    }
+    let (even, odd) = (columns[2]?.second_weight, columns[3]?.second_weight);
+    for i in 1..network_width - 1 {
+        let (e, o) = (columns[2 * i]?, columns[2 * i + 1]?);
+        let fits = (e.first as usize, e.second as usize) == (i - 1, i)
+            && (o.first as usize, o.second as usize) == (i, i + 1)
+            && e.second_weight.to_bits() == even.to_bits()
+            && o.second_weight.to_bits() == odd.to_bits();
+        if !fits {
+            return None;
+        }
+    }
+    Some((even, odd))
+}
+
 fn gather(
     taps: &[PointTap],
     disparity: &[f32],
@@ -250,6 +330,16 @@ fn disparity_to_depth(values: &mut [f32], scale: f32, offset: f32) -> usize {
         valid += keep as usize;
     }
     valid
+}
+
+/// Where a row's valid pixels are one run `start..end` (`(0, 0)` for none); `None` when they
+/// are not.
+fn valid_run(row: &[bool]) -> Option<(usize, usize)> {
+    let Some(start) = row.iter().position(|&v| v) else {
+        return Some((0, 0));
+    };
+    let end = row.iter().rposition(|&v| v).map_or(start, |last| last + 1);
+    row[start..end].iter().all(|&v| v).then_some((start, end))
 }
 
 fn nan_if_invalid(valid: &[bool]) -> Vec<f32> {
@@ -347,5 +437,65 @@ mod tests {
         assert!(depth[..8 * 640].iter().all(|d| d.is_nan()));
         assert!(depth[8 * 640].is_nan(), "the NaN output's pixel");
         assert!(depth[8 * 640 + 1].is_finite());
+    }
+
+    fn twice_of(post: &mut Postprocessor) -> &mut Option<(f32, f32)> {
+        match &mut post.mapping {
+            Mapping::Separable { twice, .. } => twice,
+            Mapping::Gather(_) => panic!("not separable"),
+        }
+    }
+
+    fn runs_of(post: &mut Postprocessor) -> &mut Vec<Option<(usize, usize)>> {
+        match &mut post.mapping {
+            Mapping::Separable { runs, .. } => runs,
+            Mapping::Gather(_) => panic!("not separable"),
+        }
+    }
+
+    #[test]
+    fn valid_runs_are_found_per_row() {
+        assert_eq!(valid_run(&[false, true, true, false]), Some((1, 3)));
+        assert_eq!(valid_run(&[true, true]), Some((0, 2)));
+        assert_eq!(valid_run(&[false, false]), Some((0, 0)));
+        assert_eq!(valid_run(&[true, false, true]), None);
+        // The synthetic lens: every row's valid pixels are one run.
+        let mut post = Postprocessor::new(
+            &rays(),
+            320,
+            192,
+            FrameFit::Resize,
+            DepthBounds::from_range(0.1, 100.0),
+        )
+        .expect("ok");
+        assert!(runs_of(&mut post).iter().all(Option::is_some));
+    }
+
+    #[test]
+    fn the_2x_widening_and_the_valid_runs_match_the_taps_and_the_mask_bit_for_bit() {
+        let bounds = DepthBounds::from_range(0.1, 100.0);
+        let resized = |w, h, fit| Postprocessor::new(&rays(), w, h, fit, bounds).expect("ok");
+        let mut post = resized(320, 192, FrameFit::Resize);
+        assert_eq!(*twice_of(&mut post), Some((0.75, 0.25)));
+        assert_eq!(*twice_of(&mut resized(640, 384, FrameFit::Resize)), None);
+        assert_eq!(*twice_of(&mut resized(320, 192, FrameFit::Crop)), None);
+        assert_eq!(*twice_of(&mut resized(256, 160, FrameFit::Resize)), None);
+        // A disparity with structure at every column, NaNs included.
+        let mut disparity: Vec<f32> = (0..320 * 192u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) % 1000) as f32 / 1000.0)
+            .collect();
+        disparity[5 * 320 + 7] = f32::NAN;
+        let mut fast = vec![0.0; 640 * 400];
+        let fast_stats = post.run(&disparity, &mut fast).expect("runs");
+        // The plain path: the taps of every column and the mask of every pixel.
+        *twice_of(&mut post) = None;
+        runs_of(&mut post).fill(None);
+        let mut plain = vec![0.0; 640 * 400];
+        let plain_stats = post.run(&disparity, &mut plain).expect("runs");
+        assert_eq!(fast_stats, plain_stats);
+        assert!(fast
+            .iter()
+            .zip(&plain)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 }
