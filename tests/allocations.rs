@@ -15,6 +15,7 @@ use fisheye_depth::capture::pacing::{Paced, Pacing, PacingSpeed};
 use fisheye_depth::capture::retry::RetrySettings;
 use fisheye_depth::capture::synthetic::SyntheticSource;
 use fisheye_depth::capture::FrameSource;
+use fisheye_depth::cloud::Unprojector;
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::{AllocationCountedRunner, DepthEstimator, TractRunner};
 use fisheye_depth::pipeline::{
@@ -176,10 +177,9 @@ fn depth_and_cloud_path(test: &str, source: Box<dyn FrameSource>, lock_stepped: 
         camera: "cam0".into(),
         node: Arc::clone(&node),
         estimator,
-        rays,
+        unprojector: Unprojector::new(&rays, DepthKind::Z, 1).expect("stride"),
         depth: publishers.depth,
         cloud: publishers.cloud,
-        cloud_stride: 1,
         max_frames: None,
         gate: worker_gate,
         progress: Progress::default(),

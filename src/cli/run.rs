@@ -15,6 +15,7 @@ use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::memory::MemoryLoop;
 use fisheye_depth::capture::pacing::{Paced, Pacing, PacingSpeed, SharedAnchor};
 use fisheye_depth::capture::retry::RetrySettings;
+use fisheye_depth::cloud::Unprojector;
 use fisheye_depth::config::{CameraSource, Config};
 use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::pipeline::{
@@ -450,10 +451,9 @@ fn inference_worker(
         camera: camera.name.clone(),
         node: Arc::clone(node),
         estimator,
-        rays,
+        unprojector: Unprojector::new(&rays, config.model.depth_kind, config.cloud_stride)?,
         depth: publishers.depth,
         cloud: publishers.cloud,
-        cloud_stride: config.cloud_stride,
         max_frames,
         gate,
         progress,

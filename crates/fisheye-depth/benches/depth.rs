@@ -7,7 +7,7 @@ use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use fisheye_depth::camera::{KannalaBrandt, KannalaBrandtParams, RayTable};
-use fisheye_depth::cloud::unproject_depth;
+use fisheye_depth::cloud::Unprojector;
 use fisheye_depth::config::synthetic_camera_params;
 use fisheye_depth::infer::{
     DepthBounds, DepthKind, DepthRunner, FrameFit, InputChannels, Postprocessor, Preprocessor,
@@ -43,13 +43,15 @@ fn pre_and_post(c: &mut Criterion) {
         b.iter(|| post.run(&disparity, &mut depth).expect("runs"));
     });
     let mut points = vec![0.0; 3 * 640 * 400];
+    let full = Unprojector::new(&rays, DepthKind::Z, 1).expect("stride");
     c.bench_function("cloud 640x400 z-depth", |b| {
-        b.iter(|| unproject_depth(&depth, &rays, DepthKind::Z, 1, &mut points).expect("runs"));
+        b.iter(|| full.run(&depth, &mut points).expect("runs"));
     });
     // The real-time configs' cloud: every 2nd pixel of every 2nd row.
     let mut points = vec![0.0; 3 * 320 * 200];
+    let half = Unprojector::new(&rays, DepthKind::Z, 2).expect("stride");
     c.bench_function("cloud 640x400 z-depth stride 2", |b| {
-        b.iter(|| unproject_depth(&depth, &rays, DepthKind::Z, 2, &mut points).expect("runs"));
+        b.iter(|| half.run(&depth, &mut points).expect("runs"));
     });
 }
 

@@ -10,6 +10,7 @@ use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::memory::MemoryLoop;
 use fisheye_depth::capture::pacing::{Paced, Pacing, PacingSpeed};
 use fisheye_depth::capture::FrameSource;
+use fisheye_depth::cloud::Unprojector;
 use fisheye_depth::config::Config;
 use fisheye_depth::infer::{
     load_runner, AllocationCountedRunner, DepthEstimator, DepthRunner, ModelSettings,
@@ -91,10 +92,9 @@ pub fn camera_pipeline(
         camera: camera.name.clone(),
         node: Arc::clone(node),
         estimator,
-        rays,
+        unprojector: Unprojector::new(&rays, config.model.depth_kind, config.cloud_stride)?,
         depth: depth_publishers.depth,
         cloud: depth_publishers.cloud,
-        cloud_stride: config.cloud_stride,
         max_frames: None,
         gate: worker_gate,
         progress: Progress::default(),

@@ -335,6 +335,7 @@ mod tests {
     use fisheye_depth::capture::pacing::{Paced, Pacing, PacingSpeed};
     use fisheye_depth::capture::retry::RetrySettings;
     use fisheye_depth::capture::synthetic::SyntheticSource;
+    use fisheye_depth::cloud::Unprojector;
     use fisheye_depth::config::Config;
     use fisheye_depth::infer::{DepthEstimator, DepthRunner, InferError, InputChannels};
     use fisheye_depth::pipeline::{calibration_message, Progress};
@@ -408,10 +409,9 @@ mod tests {
             camera: camera.name.clone(),
             node: Arc::clone(&node),
             estimator,
-            rays,
+            unprojector: Unprojector::new(&rays, DepthKind::Z, 4).expect("stride"),
             depth: depth.depth,
             cloud: depth.cloud,
-            cloud_stride: 4,
             max_frames: None,
             gate: None,
             progress: Progress::default(),

@@ -36,7 +36,8 @@ pub fn cloud_size(width: u32, height: u32, stride: u32) -> (u32, u32) {
 
 /// Writes the organised cloud of `depth` into `points` (x, y, z per point, row-major, of the
 /// pixels (u, v) with u, v multiples of `stride`). z-depth: P = D (x/z, y/z, 1); range: P = D ray.
-/// Returns the number of valid points.
+/// Returns the number of valid points. For a stream of depth maps, build an [`Unprojector`]
+/// once instead.
 pub fn unproject_depth(
     depth: &[f32],
     rays: &RayTable,
@@ -44,53 +45,92 @@ pub fn unproject_depth(
     stride: u32,
     points: &mut [f32],
 ) -> Result<usize, CloudError> {
-    let (width, height) = (rays.width(), rays.height());
-    let pixels = width as usize * height as usize;
-    if depth.len() != pixels {
-        return Err(CloudError::DepthSize {
-            expected: pixels,
-            found: depth.len(),
+    Unprojector::new(rays, kind, stride)?.run(depth, points)
+}
+
+/// One camera's unprojection at one decimation: the rays of the cloud's grid, taken from the
+/// ray table once (z-plane rays for z-depth, unit rays for range), so that each frame reads
+/// them in order: at stride 2, 768 KB instead of every other ray of every other row of the
+/// 3 MB table.
+#[derive(Clone, Debug)]
+pub struct Unprojector {
+    width: u32,
+    height: u32,
+    stride: u32,
+    /// Row-major, `cloud_size` columns by rows.
+    rays: Vec<[f32; 3]>,
+}
+
+impl Unprojector {
+    pub fn new(rays: &RayTable, kind: DepthKind, stride: u32) -> Result<Self, CloudError> {
+        if stride == 0 {
+            return Err(CloudError::ZeroStride);
+        }
+        let table = match kind {
+            DepthKind::Z => rays.z_plane_rays(),
+            DepthKind::Range => rays.unit_rays(),
+        };
+        let (width, height) = (rays.width(), rays.height());
+        let (w, step) = (width as usize, stride as usize);
+        let grid = (0..height as usize)
+            .step_by(step)
+            .flat_map(|v| table[v * w..][..w].iter().step_by(step).copied())
+            .collect();
+        Ok(Self {
             width,
             height,
-        });
+            stride,
+            rays: grid,
+        })
     }
-    if stride == 0 {
-        return Err(CloudError::ZeroStride);
+
+    /// Columns and rows of the clouds it makes.
+    pub fn cloud_size(&self) -> (u32, u32) {
+        cloud_size(self.width, self.height, self.stride)
     }
-    let (columns, rows) = cloud_size(width, height, stride);
-    let expected = 3 * columns as usize * rows as usize;
-    if points.len() != expected {
-        return Err(CloudError::CloudSize {
-            expected,
-            found: points.len(),
-            columns,
-            rows,
-        });
-    }
-    let table = match kind {
-        DepthKind::Z => rays.z_plane_rays(),
-        DepthKind::Range => rays.unit_rays(),
-    };
-    let w = width as usize;
-    let step = stride as usize;
-    let mut valid = 0;
-    let mut out = points.chunks_exact_mut(3);
-    for v in (0..height as usize).step_by(step) {
-        let depth_row = &depth[v * w..][..w];
-        let ray_row = &table[v * w..][..w];
-        for (d, ray) in depth_row.iter().zip(ray_row).step_by(step) {
-            let Some(point) = out.next() else { break };
-            // Invalid rays are NaN, so an invalid pixel gives NaN whatever its depth.
-            let x = d * ray[0];
-            let y = d * ray[1];
-            let z = d * ray[2];
-            point[0] = x;
-            point[1] = y;
-            point[2] = z;
-            valid += usize::from(z.is_finite());
+
+    /// Writes the organised cloud of `depth` (the camera's size) into `points` (3 floats per
+    /// point of `cloud_size`); the number of valid points.
+    pub fn run(&self, depth: &[f32], points: &mut [f32]) -> Result<usize, CloudError> {
+        let (width, height) = (self.width, self.height);
+        let pixels = width as usize * height as usize;
+        if depth.len() != pixels {
+            return Err(CloudError::DepthSize {
+                expected: pixels,
+                found: depth.len(),
+                width,
+                height,
+            });
         }
+        let (columns, rows) = self.cloud_size();
+        let expected = 3 * columns as usize * rows as usize;
+        if points.len() != expected {
+            return Err(CloudError::CloudSize {
+                expected,
+                found: points.len(),
+                columns,
+                rows,
+            });
+        }
+        let (w, step, columns) = (width as usize, self.stride as usize, columns as usize);
+        let mut valid = 0;
+        let rows = (0..height as usize)
+            .step_by(step)
+            .zip(self.rays.chunks_exact(columns))
+            .zip(points.chunks_exact_mut(3 * columns));
+        for ((v, ray_row), point_row) in rows {
+            let depth_row = depth[v * w..][..w].iter().step_by(step);
+            for ((d, ray), point) in depth_row.zip(ray_row).zip(point_row.chunks_exact_mut(3)) {
+                // Invalid rays are NaN, so an invalid pixel gives NaN whatever its depth.
+                let z = d * ray[2];
+                point[0] = d * ray[0];
+                point[1] = d * ray[1];
+                point[2] = z;
+                valid += usize::from(z.is_finite());
+            }
+        }
+        Ok(valid)
     }
-    Ok(valid)
 }
 
 #[cfg(test)]
@@ -130,5 +170,45 @@ mod tests {
         assert_eq!(&points[3 * 215..3 * 215 + 3], &ray[..]);
         let error = unproject_depth(&depth, &rays, DepthKind::Z, 1, &mut points).expect_err("size");
         assert!(matches!(error, CloudError::CloudSize { .. }));
+    }
+
+    #[test]
+    fn a_decimated_cloud_is_the_full_cloud_s_grid_points() {
+        let rays = RayTable::new(&KannalaBrandt::new(synthetic_camera_params()).expect("ok"));
+        let depth: Vec<f32> = (0..640 * 400)
+            .map(|i| 0.5 + (i % 113) as f32 / 20.0)
+            .collect();
+        let mut full = vec![0.0; 3 * 640 * 400];
+        let full_valid = Unprojector::new(&rays, DepthKind::Range, 1)
+            .expect("ok")
+            .run(&depth, &mut full)
+            .expect("runs");
+        let half = Unprojector::new(&rays, DepthKind::Range, 2).expect("ok");
+        assert_eq!(half.cloud_size(), (320, 200));
+        let mut points = vec![0.0; 3 * 320 * 200];
+        let valid = half.run(&depth, &mut points).expect("runs");
+        assert!(valid > 0 && valid < full_valid);
+        for (k, point) in points.chunks_exact(3).enumerate() {
+            let (u, v) = (2 * (k % 320), 2 * (k / 320));
+            let expected = &full[3 * (v * 640 + u)..][..3];
+            let same = point
+                .iter()
+                .zip(expected)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "point {k}: {point:?} against {expected:?}");
+        }
+        assert_eq!(
+            half.run(&depth[1..], &mut points),
+            Err(CloudError::DepthSize {
+                expected: 640 * 400,
+                found: 640 * 400 - 1,
+                width: 640,
+                height: 400
+            })
+        );
+        assert_eq!(
+            Unprojector::new(&rays, DepthKind::Z, 0).err(),
+            Some(CloudError::ZeroStride)
+        );
     }
 }

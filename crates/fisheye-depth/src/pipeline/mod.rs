@@ -16,11 +16,10 @@ use std::time::{Duration, Instant};
 use fisheye_depth_wire::{Calibration, FrameHeader, ScaleInfo, ScaleSource};
 
 use crate::calibration::RigCamera;
-use crate::camera::RayTable;
 use crate::capture::pacing::{sleep_unless_stopped, Paced};
 use crate::capture::retry::{Backoff, RetrySettings};
 use crate::capture::{FrameSource, Next};
-use crate::cloud::unproject_depth;
+use crate::cloud::Unprojector;
 use crate::infer::DepthEstimator;
 use crate::publish::{
     CalibrationPublisher, CloudPublisher, DepthPublisher, FramePublisher, StreamNode,
@@ -323,10 +322,10 @@ pub struct InferenceWorker {
     pub camera: String,
     pub node: Arc<StreamNode>,
     pub estimator: DepthEstimator,
-    pub rays: RayTable,
     pub depth: DepthPublisher,
     pub cloud: CloudPublisher,
-    pub cloud_stride: u32,
+    /// The camera's clouds (their decimation and depth kind): `Unprojector::new(rays, ...)`.
+    pub unprojector: Unprojector,
     /// Stop after this many depth maps (`None`: until `stop`).
     pub max_frames: Option<u64>,
     /// Lock-step with the capture loop: the worker asks for each frame and takes every frame in
@@ -507,13 +506,7 @@ impl InferenceWorker {
         let model_id = self.estimator.runner().model_id();
         let cloud_started = Instant::now();
         let mut cloud = self.cloud.loan()?;
-        unproject_depth(
-            depth.payload(),
-            &self.rays,
-            depth_kind,
-            self.cloud_stride,
-            cloud.payload_mut(),
-        )?;
+        self.unprojector.run(depth.payload(), cloud.payload_mut())?;
         let cloud_time = cloud_started.elapsed();
         // Everything after the network: the depth map, its scale and the cloud.
         let postprocess_ns =
