@@ -6,7 +6,7 @@ use crate::camera::KannalaBrandt;
 
 use super::contract::InputChannels;
 use super::lens::{self, PointTap, OUTSIDE};
-use super::resample::{is_identity, resize_taps, Tap};
+use super::resample::{halving_weight, is_identity, resize_taps, Tap};
 use super::{FrameFit, InferError, ModelError};
 
 /// Turns frames into network inputs; all tables are built once.
@@ -29,6 +29,9 @@ enum Mapping {
         rows: Vec<Tap>,
         columns: Vec<Tap>,
         columns_identity: bool,
+        /// The columns' weight when they halve the width (`resample::halving_weight`): the
+        /// horizontal pass then blends each pair by position, without per-column taps.
+        columns_halving: Option<f32>,
         /// One blended source row, reused every frame.
         row_scratch: Vec<f32>,
     },
@@ -76,6 +79,7 @@ impl Preprocessor {
             network_camera,
             mapping: Mapping::Separable {
                 columns_identity: is_identity(&columns),
+                columns_halving: halving_weight(&columns),
                 rows,
                 columns,
                 row_scratch: vec![0.0; sw as usize],
@@ -152,6 +156,7 @@ impl Preprocessor {
                 rows,
                 columns,
                 columns_identity,
+                columns_halving,
                 row_scratch,
             } => {
                 for (out_row, tap) in first_plane.chunks_exact_mut(nw).zip(rows.iter()) {
@@ -163,6 +168,10 @@ impl Preprocessor {
                     }
                     if *columns_identity {
                         out_row.copy_from_slice(&row_scratch[..nw]);
+                    } else if let Some(w) = *columns_halving {
+                        for (o, pair) in out_row.iter_mut().zip(row_scratch.chunks_exact(2)) {
+                            *o = pair[0] + w * (pair[1] - pair[0]);
+                        }
                     } else {
                         for (o, c) in out_row.iter_mut().zip(columns.iter()) {
                             let pa = row_scratch[c.first as usize];
@@ -287,5 +296,31 @@ mod tests {
         let mut input = vec![0.0; pre.input_len()];
         let error = pre.run(&[0; 100], &mut input).expect_err("too small");
         assert!(error.to_string().contains("256000"), "{error}");
+    }
+
+    #[test]
+    fn halving_the_width_by_position_matches_the_taps_bit_for_bit() {
+        let camera = KannalaBrandt::new(synthetic_camera_params()).expect("valid");
+        let mut pre = Preprocessor::new(&camera, 320, 192, FrameFit::Resize, InputChannels::Gray3)
+            .expect("fits");
+        let frame: Vec<u8> = (0..640 * 400u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8)
+            .collect();
+        let mut fast = vec![0.0; pre.input_len()];
+        pre.run(&frame, &mut fast).expect("runs");
+        let Mapping::Separable {
+            columns_halving, ..
+        } = &mut pre.mapping
+        else {
+            panic!("separable")
+        };
+        assert_eq!(*columns_halving, Some(0.5));
+        *columns_halving = None;
+        let mut plain = vec![0.0; pre.input_len()];
+        pre.run(&frame, &mut plain).expect("runs");
+        assert!(fast
+            .iter()
+            .zip(&plain)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 }

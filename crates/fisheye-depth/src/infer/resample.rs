@@ -36,9 +36,30 @@ pub fn is_identity(taps: &[Tap]) -> bool {
         .all(|(i, t)| t.first as usize == i && t.second_weight == 0.0)
 }
 
+/// The one weight of taps that halve: destination sample u blends source samples 2u and 2u + 1,
+/// with the same weight for every u (a resize to half the size). `None` for any other taps.
+pub fn halving_weight(taps: &[Tap]) -> Option<f32> {
+    let weight = taps.first()?.second_weight;
+    taps.iter()
+        .enumerate()
+        .all(|(u, t)| {
+            (t.first as usize, t.second as usize) == (2 * u, 2 * u + 1)
+                && t.second_weight.to_bits() == weight.to_bits()
+        })
+        .then_some(weight)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_taps_to_half_the_size_halve() {
+        assert_eq!(halving_weight(&resize_taps(640, 320)), Some(0.5));
+        assert_eq!(halving_weight(&resize_taps(640, 640)), None);
+        assert_eq!(halving_weight(&resize_taps(640, 384)), None);
+        assert_eq!(halving_weight(&[]), None);
+    }
 
     #[test]
     fn same_size_is_identity() {
