@@ -44,43 +44,58 @@ fn spawn_gateway(
 }
 
 fn check(zenoh_prefix: &str, endpoint: &str, extra: &[&str]) -> (bool, Value) {
-    let output = Command::new(venv_python())
-        .arg(repo_path("scripts/zenoh_check.py"))
-        .args([
-            "--connect",
-            endpoint,
-            "--prefix",
-            zenoh_prefix,
-            "--count",
-            "3",
-        ])
-        .args(["--timeout-s", "60"])
-        .args(extra)
-        .output()
-        .expect("the Zenoh peer runs");
-    let text = String::from_utf8_lossy(&output.stdout);
-    let report = serde_json::from_str(&text)
-        .unwrap_or_else(|e| panic!("{e}: {text}\n{}", String::from_utf8_lossy(&output.stderr)));
-    (output.status.success(), report)
+    let args = [&["--count", "3", "--timeout-s", "60"][..], extra].concat();
+    report_of(spawn_peer(zenoh_prefix, endpoint, &args))
+}
+
+/// A daemon on the tiny student and what a gateway and its peers need to meet on loopback.
+struct Loopback {
+    _dir: tempfile::TempDir,
+    /// A Zenoh config without multicast scouting: the peers meet on `endpoint` only (tests
+    /// run side by side).
+    config: std::path::PathBuf,
+    prefix: String,
+    zenoh_prefix: String,
+    endpoint: String,
+    daemon: Child,
+}
+
+impl Loopback {
+    fn start(name: &str) -> Self {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let config = dir.path().join("zenoh.json5");
+        std::fs::write(&config, "{ scouting: { multicast: { enabled: false } } }\n")
+            .expect("write");
+        let prefix = unique_prefix(name);
+        let daemon = binary()
+            .args(["run", "--prefix", &prefix])
+            .arg("--model")
+            .arg(tiny_model())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("daemon starts");
+        Self {
+            _dir: dir,
+            config,
+            prefix,
+            zenoh_prefix: format!("fd-test-{}", free_port()),
+            endpoint: format!("tcp/127.0.0.1:{}", free_port()),
+            daemon,
+        }
+    }
 }
 
 #[test]
 fn a_remote_zenoh_peer_reads_both_profiles() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    // No multicast scouting: the peers meet on the given endpoint only (tests run side by side).
-    let config = dir.path().join("zenoh.json5");
-    std::fs::write(&config, "{ scouting: { multicast: { enabled: false } } }\n").expect("write");
-    let prefix = unique_prefix("gateway");
-    let zenoh_prefix = format!("fd-test-{}", free_port());
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let mut daemon = binary()
-        .args(["run", "--prefix", &prefix])
-        .arg("--model")
-        .arg(tiny_model())
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("daemon starts");
+    let Loopback {
+        _dir,
+        config,
+        prefix,
+        zenoh_prefix,
+        endpoint,
+        mut daemon,
+    } = Loopback::start("gateway");
     // Both profiles (the default is ros2 alone): the peer checks each.
     let both = ["--profile", "own,ros2"];
     let mut gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config, &both);
@@ -192,20 +207,14 @@ fn report_of(peer: Child) -> (bool, Value) {
 /// served by the new one (its publisher's sequence number starts again).
 #[test]
 fn a_stalled_remote_holds_up_no_one_and_a_subscriber_outlives_a_gateway_restart() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let config = dir.path().join("zenoh.json5");
-    std::fs::write(&config, "{ scouting: { multicast: { enabled: false } } }\n").expect("write");
-    let prefix = unique_prefix("gateway-stall");
-    let zenoh_prefix = format!("fd-test-{}", free_port());
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let mut daemon = binary()
-        .args(["run", "--prefix", &prefix])
-        .arg("--model")
-        .arg(tiny_model())
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("daemon starts");
+    let Loopback {
+        _dir,
+        config,
+        prefix,
+        zenoh_prefix,
+        endpoint,
+        mut daemon,
+    } = Loopback::start("gateway-stall");
     let mut gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config, &[]);
     let ros2 = ["--profile", "ros2"];
     let follower = spawn_peer(
