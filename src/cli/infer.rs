@@ -7,7 +7,7 @@ use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use fisheye_depth::camera::RayTable;
 use fisheye_depth::capture::Next;
-use fisheye_depth::cloud::{cloud_size, unproject_depth};
+use fisheye_depth::cloud::Unprojector;
 use fisheye_depth::infer::DepthEstimator;
 use fisheye_depth::{npy, output};
 
@@ -139,7 +139,8 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
     let pixels = width as usize * height as usize;
     let mut frame = vec![0u8; pixels];
     let mut depth = vec![0.0f32; pixels];
-    let (columns, rows) = cloud_size(width, height, args.stride);
+    let unprojector = Unprojector::new(&rays, config.model.depth_kind, args.stride)?;
+    let (columns, rows) = unprojector.cloud_size();
     let mut points = vec![0.0f32; 3 * columns as usize * rows as usize];
     let mut rgb = vec![0u8; 3 * pixels];
     let mut intensity = Vec::with_capacity(points.len() / 3);
@@ -181,13 +182,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
             },
         )?;
         if let Some(dir) = &dirs.cloud {
-            unproject_depth(
-                &depth,
-                &rays,
-                config.model.depth_kind,
-                args.stride,
-                &mut points,
-            )?;
+            unprojector.run(&depth, &mut points)?;
             intensity.clear();
             intensity.extend(
                 frame

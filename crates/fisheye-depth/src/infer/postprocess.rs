@@ -224,9 +224,6 @@ impl Postprocessor {
     }
 }
 
-/// The lens-resampled depth: each sensor pixel's bilinear tap into the disparity (`lens`).
-/// Returns the valid pixels written. Two passes: the taps (scalar gathers) write the disparity
-/// into `depth`, then `disparity_to_depth` turns it into depth in vector lanes.
 /// One network row at the sensor's columns through their taps (NaN outside a crop).
 fn widen(network_row: &[f32], widened: &mut [f32], columns: &[Option<Tap>]) {
     for (out, column) in widened.iter_mut().zip(columns) {
@@ -287,6 +284,9 @@ fn twice_wide(columns: &[Option<Tap>], network_width: usize) -> Option<(f32, f32
     Some((even, odd))
 }
 
+/// The lens-resampled depth: each sensor pixel's bilinear tap into the disparity (`lens`).
+/// Returns the valid pixels written. Two passes: the taps (scalar gathers) write the disparity
+/// into `depth`, then `disparity_to_depth` turns it into depth in vector lanes.
 fn gather(
     taps: &[PointTap],
     disparity: &[f32],
