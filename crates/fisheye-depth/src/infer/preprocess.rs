@@ -143,15 +143,7 @@ impl Preprocessor {
         let plane = nw * self.network_height as usize;
         let (first_plane, other_planes) = input.split_at_mut(plane);
         match &mut self.mapping {
-            Mapping::Gather(taps) => {
-                for (out, &tap) in first_plane.iter_mut().zip(taps.iter()) {
-                    *out = if tap.index == OUTSIDE {
-                        0.0
-                    } else {
-                        lens::sample_u8(frame, sw, tap) * INV_255
-                    };
-                }
-            }
+            Mapping::Gather(taps) => gather_u8(taps, frame, sw, first_plane),
             Mapping::Separable {
                 rows,
                 columns,
@@ -187,6 +179,47 @@ impl Preprocessor {
             channel.copy_from_slice(first_plane);
         }
         Ok(())
+    }
+}
+
+/// Pixels gathered in one batch by `gather_u8`.
+const LANES: usize = 8;
+
+/// The lens-resampled input: each network pixel's bilinear sample of the frame
+/// (`lens::sample_u8`, 0 where the frame does not see its ray), over 255. In batches of `LANES`:
+/// the taps' corners are fetched one pixel at a time (scalar loads), then blended in vector
+/// lanes, the same arithmetic as `lens::sample_u8` in the same order.
+fn gather_u8(taps: &[PointTap], frame: &[u8], width: usize, out: &mut [f32]) {
+    let mut outs = out.chunks_exact_mut(LANES);
+    let mut batches = taps.chunks_exact(LANES);
+    for (out, batch) in (&mut outs).zip(&mut batches) {
+        let mut corners = [[0.0f32; LANES]; 4];
+        let (mut wx, mut wy) = ([0.0f32; LANES], [0.0f32; LANES]);
+        for (k, tap) in batch.iter().enumerate() {
+            if tap.index == OUTSIDE {
+                continue; // all zero: blends to 0
+            }
+            let i = tap.index as usize;
+            let (top, bottom) = (&frame[i..i + 2], &frame[i + width..i + width + 2]);
+            corners[0][k] = f32::from(top[0]);
+            corners[1][k] = f32::from(top[1]);
+            corners[2][k] = f32::from(bottom[0]);
+            corners[3][k] = f32::from(bottom[1]);
+            (wx[k], wy[k]) = (tap.wx, tap.wy);
+        }
+        let [a, b, c, d] = corners;
+        for k in 0..LANES {
+            let upper = a[k] + wx[k] * (b[k] - a[k]);
+            let lower = c[k] + wx[k] * (d[k] - c[k]);
+            out[k] = (upper + wy[k] * (lower - upper)).clamp(0.0, 255.0) * INV_255;
+        }
+    }
+    for (out, &tap) in outs.into_remainder().iter_mut().zip(batches.remainder()) {
+        *out = if tap.index == OUTSIDE {
+            0.0
+        } else {
+            lens::sample_u8(frame, width, tap) * INV_255
+        };
     }
 }
 
@@ -322,5 +355,43 @@ mod tests {
             .iter()
             .zip(&plain)
             .all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
+    #[test]
+    fn the_batched_gather_matches_the_per_pixel_sample_bit_for_bit() {
+        let sensor = KannalaBrandt::new(synthetic_camera_params()).expect("valid");
+        // A training camera that sees wider than the sensor: some of its rays fall outside.
+        let mut params = synthetic_camera_params();
+        params.fx *= 0.6;
+        params.fy *= 0.6;
+        let training = KannalaBrandt::new(params).expect("valid");
+        let pre = Preprocessor::resampled(
+            &sensor,
+            &training,
+            320,
+            192,
+            FrameFit::Resize,
+            InputChannels::Gray3,
+        )
+        .expect("fits");
+        let Mapping::Gather(taps) = &pre.mapping else {
+            panic!("lens-resampled")
+        };
+        assert!(taps.iter().any(|t| t.index == OUTSIDE));
+        let frame: Vec<u8> = (0..640 * 400u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8)
+            .collect();
+        // An odd length leaves a remainder for the scalar tail.
+        let taps = &taps[..taps.len() - 3];
+        let mut batched = vec![0.0; taps.len()];
+        gather_u8(taps, &frame, 640, &mut batched);
+        for (k, (&tap, got)) in taps.iter().zip(&batched).enumerate() {
+            let expected = if tap.index == OUTSIDE {
+                0.0
+            } else {
+                lens::sample_u8(&frame, 640, tap) * INV_255
+            };
+            assert_eq!(got.to_bits(), expected.to_bits(), "pixel {k}");
+        }
     }
 }
