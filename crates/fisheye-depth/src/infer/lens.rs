@@ -97,9 +97,17 @@ fn neighbour(position: f64, size: u32) -> (u32, f32) {
 pub fn sample(source: &[f32], width: usize, tap: PointTap) -> f32 {
     let i = tap.index as usize;
     let (top, bottom) = (&source[i..i + 2], &source[i + width..i + width + 2]);
-    let upper = top[0] + tap.wx * (top[1] - top[0]);
-    let lower = bottom[0] + tap.wx * (bottom[1] - bottom[0]);
-    upper + tap.wy * (lower - upper)
+    blend([top[0], top[1], bottom[0], bottom[1]], tap.wx, tap.wy)
+}
+
+/// The bilinear blend of a tap's four pixels (top left, top right, bottom left, bottom right)
+/// at its weights: every sampler here uses this one arithmetic, so batched and per-pixel
+/// samplers agree bit for bit.
+#[inline]
+pub fn blend([a, b, c, d]: [f32; 4], wx: f32, wy: f32) -> f32 {
+    let upper = a + wx * (b - a);
+    let lower = c + wx * (d - c);
+    upper + wy * (lower - upper)
 }
 
 /// Bilinear sample of an 8-bit `source` at `tap` (as [`sample`]), kept in 0..=255.
@@ -107,11 +115,8 @@ pub fn sample(source: &[f32], width: usize, tap: PointTap) -> f32 {
 pub fn sample_u8(source: &[u8], width: usize, tap: PointTap) -> f32 {
     let i = tap.index as usize;
     let (top, bottom) = (&source[i..i + 2], &source[i + width..i + width + 2]);
-    let (a, b) = (f32::from(top[0]), f32::from(top[1]));
-    let (c, d) = (f32::from(bottom[0]), f32::from(bottom[1]));
-    let upper = a + tap.wx * (b - a);
-    let lower = c + tap.wx * (d - c);
-    (upper + tap.wy * (lower - upper)).clamp(0.0, 255.0)
+    let corners = [top[0], top[1], bottom[0], bottom[1]].map(f32::from);
+    blend(corners, tap.wx, tap.wy).clamp(0.0, 255.0)
 }
 
 /// The training camera of a model file, from its `training_camera` metadata: `None` when the

@@ -28,15 +28,37 @@ enum Mapping {
     Separable {
         rows: Vec<Tap>,
         columns: Vec<Tap>,
-        columns_identity: bool,
-        /// The columns' weight when they halve the width (`resample::halving_weight`): the
-        /// horizontal pass then blends each pair by position, without per-column taps.
-        columns_halving: Option<f32>,
+        /// How the horizontal pass applies `columns`.
+        column_pass: ColumnPass,
         /// One blended source row, reused every frame.
         row_scratch: Vec<f32>,
     },
     /// Lens resampling: where each network pixel samples the frame.
     Gather(Vec<PointTap>),
+}
+
+/// The horizontal pass of a resize or crop, by the shape of its column taps.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum ColumnPass {
+    /// The same width: a copy.
+    Identity,
+    /// Half the width (`resample::halving_weight`): each pair of source columns blended by
+    /// position with this weight, without per-column taps.
+    Halving(f32),
+    /// Any other: a tap per column.
+    Taps,
+}
+
+impl ColumnPass {
+    fn of(columns: &[Tap]) -> Self {
+        if is_identity(columns) {
+            Self::Identity
+        } else if let Some(weight) = halving_weight(columns) {
+            Self::Halving(weight)
+        } else {
+            Self::Taps
+        }
+    }
 }
 
 const INV_255: f32 = 1.0 / 255.0;
@@ -78,8 +100,7 @@ impl Preprocessor {
             channels,
             network_camera,
             mapping: Mapping::Separable {
-                columns_identity: is_identity(&columns),
-                columns_halving: halving_weight(&columns),
+                column_pass: ColumnPass::of(&columns),
                 rows,
                 columns,
                 row_scratch: vec![0.0; sw as usize],
@@ -147,8 +168,7 @@ impl Preprocessor {
             Mapping::Separable {
                 rows,
                 columns,
-                columns_identity,
-                columns_halving,
+                column_pass,
                 row_scratch,
             } => {
                 for (out_row, tap) in first_plane.chunks_exact_mut(nw).zip(rows.iter()) {
@@ -158,17 +178,19 @@ impl Preprocessor {
                     for ((s, &pa), &pb) in row_scratch.iter_mut().zip(a).zip(b) {
                         *s = (f32::from(pa) + w * (f32::from(pb) - f32::from(pa))) * INV_255;
                     }
-                    if *columns_identity {
-                        out_row.copy_from_slice(&row_scratch[..nw]);
-                    } else if let Some(w) = *columns_halving {
-                        for (o, pair) in out_row.iter_mut().zip(row_scratch.chunks_exact(2)) {
-                            *o = pair[0] + w * (pair[1] - pair[0]);
+                    match *column_pass {
+                        ColumnPass::Identity => out_row.copy_from_slice(&row_scratch[..nw]),
+                        ColumnPass::Halving(w) => {
+                            for (o, pair) in out_row.iter_mut().zip(row_scratch.chunks_exact(2)) {
+                                *o = pair[0] + w * (pair[1] - pair[0]);
+                            }
                         }
-                    } else {
-                        for (o, c) in out_row.iter_mut().zip(columns.iter()) {
-                            let pa = row_scratch[c.first as usize];
-                            let pb = row_scratch[c.second as usize];
-                            *o = pa + c.second_weight * (pb - pa);
+                        ColumnPass::Taps => {
+                            for (o, c) in out_row.iter_mut().zip(columns.iter()) {
+                                let pa = row_scratch[c.first as usize];
+                                let pb = row_scratch[c.second as usize];
+                                *o = pa + c.second_weight * (pb - pa);
+                            }
                         }
                     }
                 }
@@ -187,12 +209,14 @@ const LANES: usize = 8;
 
 /// The lens-resampled input: each network pixel's bilinear sample of the frame
 /// (`lens::sample_u8`, 0 where the frame does not see its ray), over 255. In batches of `LANES`:
-/// the taps' corners are fetched one pixel at a time (scalar loads), then blended in vector
-/// lanes, the same arithmetic as `lens::sample_u8` in the same order.
+/// the taps' corners are fetched one pixel at a time (scalar loads), then blended together
+/// (`lens::blend`, as `lens::sample_u8` blends), which the compiler puts in vector lanes.
 fn gather_u8(taps: &[PointTap], frame: &[u8], width: usize, out: &mut [f32]) {
     let mut outs = out.chunks_exact_mut(LANES);
     let mut batches = taps.chunks_exact(LANES);
     for (out, batch) in (&mut outs).zip(&mut batches) {
+        // One array per corner (top left, top right, bottom left, bottom right), so that the
+        // blend reads each in order.
         let mut corners = [[0.0f32; LANES]; 4];
         let (mut wx, mut wy) = ([0.0f32; LANES], [0.0f32; LANES]);
         for (k, tap) in batch.iter().enumerate() {
@@ -209,9 +233,8 @@ fn gather_u8(taps: &[PointTap], frame: &[u8], width: usize, out: &mut [f32]) {
         }
         let [a, b, c, d] = corners;
         for k in 0..LANES {
-            let upper = a[k] + wx[k] * (b[k] - a[k]);
-            let lower = c[k] + wx[k] * (d[k] - c[k]);
-            out[k] = (upper + wy[k] * (lower - upper)).clamp(0.0, 255.0) * INV_255;
+            let corners = [a[k], b[k], c[k], d[k]];
+            out[k] = lens::blend(corners, wx[k], wy[k]).clamp(0.0, 255.0) * INV_255;
         }
     }
     for (out, &tap) in outs.into_remainder().iter_mut().zip(batches.remainder()) {
@@ -341,14 +364,11 @@ mod tests {
             .collect();
         let mut fast = vec![0.0; pre.input_len()];
         pre.run(&frame, &mut fast).expect("runs");
-        let Mapping::Separable {
-            columns_halving, ..
-        } = &mut pre.mapping
-        else {
+        let Mapping::Separable { column_pass, .. } = &mut pre.mapping else {
             panic!("separable")
         };
-        assert_eq!(*columns_halving, Some(0.5));
-        *columns_halving = None;
+        assert_eq!(*column_pass, ColumnPass::Halving(0.5));
+        *column_pass = ColumnPass::Taps;
         let mut plain = vec![0.0; pre.input_len()];
         pre.run(&frame, &mut plain).expect("runs");
         assert!(fast
