@@ -7,7 +7,7 @@ use crate::camera::RayTable;
 
 use super::lens::{self, PointTap, OUTSIDE};
 use super::preprocess::crop_origin;
-use super::resample::{resize_taps, Tap};
+use super::resample::{doubling_weights, resize_taps, Tap};
 use super::{DepthBounds, FrameFit, InferError, ModelError};
 
 /// What post-processing saw in one frame.
@@ -52,8 +52,9 @@ enum Mapping {
         /// width), once per frame: each output row then blends two of these, so the horizontal
         /// taps are applied once per network row instead of twice per sensor pixel.
         widened: Vec<f32>,
-        /// The columns' two weights when they are an exact 2x widening (`twice_wide`): the
-        /// horizontal pass then runs without per-column taps.
+        /// The columns' two weights when they are an exact 2x widening
+        /// (`resample::doubling_weights`): the horizontal pass then runs without per-column
+        /// taps.
         twice: Option<(f32, f32)>,
     },
     /// Lens resampling: a bilinear tap per sensor pixel (`OUTSIDE` for invalid pixels too).
@@ -69,19 +70,21 @@ impl Postprocessor {
         bounds: DepthBounds,
     ) -> Result<Self, ModelError> {
         let (sw, sh) = (sensor_rays.width(), sensor_rays.height());
-        let (rows, columns) = match fit {
+        let (rows, columns, twice) = match fit {
             // The inverse of the input resize: sensor pixel u samples the output at
             // (u + 0.5) * network / sensor - 0.5.
-            FrameFit::Resize => (
-                resize_taps(network_height, sh)
-                    .into_iter()
-                    .map(Some)
-                    .collect(),
-                resize_taps(network_width, sw)
-                    .into_iter()
-                    .map(Some)
-                    .collect(),
-            ),
+            FrameFit::Resize => {
+                let columns = resize_taps(network_width, sw);
+                let twice = doubling_weights(&columns);
+                (
+                    resize_taps(network_height, sh)
+                        .into_iter()
+                        .map(Some)
+                        .collect(),
+                    columns.into_iter().map(Some).collect(),
+                    twice,
+                )
+            }
             FrameFit::Crop => {
                 let (left, top) = crop_origin(sw, sh, network_width, network_height)?;
                 let inside = |start: u32, count: u32, sensor: u32| {
@@ -98,10 +101,10 @@ impl Postprocessor {
                 (
                     inside(top, network_height, sh),
                     inside(left, network_width, sw),
+                    None,
                 )
             }
         };
-        let twice = twice_wide(&columns, network_width as usize);
         Ok(Self {
             sensor_width: sw,
             sensor_height: sh,
@@ -240,7 +243,7 @@ fn widen(network_row: &[f32], widened: &mut [f32], columns: &[Option<Tap>]) {
     }
 }
 
-/// `widen` for an exact 2x widening (`twice_wide`): the same blends, by position instead of
+/// `widen` for an exact 2x widening (`resample::doubling_weights`): the same blends, by position instead of
 /// through a tap per column, so the loop has no gathers; the two columns at each edge go
 /// through their taps.
 fn widen_twice(
@@ -261,27 +264,6 @@ fn widen_twice(
     for u in [0, 1, 2 * n - 2, 2 * n - 1] {
         widen(network_row, &mut widened[u..=u], &columns[u..=u]);
     }
-}
-
-/// The two weights of an exact 2x widening: sensor column 2i blends network columns i - 1 and
-/// i, column 2i + 1 blends i and i + 1, each with one weight for every i in 1..n - 1 (a resize
-/// to twice the width). `None` for any other layout (a crop, another ratio).
-fn twice_wide(columns: &[Option<Tap>], network_width: usize) -> Option<(f32, f32)> {
-    if network_width < 3 || columns.len() != 2 * network_width {
-        return None;
-    }
-    let (even, odd) = (columns[2]?.second_weight, columns[3]?.second_weight);
-    for i in 1..network_width - 1 {
-        let (e, o) = (columns[2 * i]?, columns[2 * i + 1]?);
-        let fits = (e.first as usize, e.second as usize) == (i - 1, i)
-            && (o.first as usize, o.second as usize) == (i, i + 1)
-            && e.second_weight.to_bits() == even.to_bits()
-            && o.second_weight.to_bits() == odd.to_bits();
-        if !fits {
-            return None;
-        }
-    }
-    Some((even, odd))
 }
 
 /// The lens-resampled depth: each sensor pixel's bilinear tap into the disparity (`lens`).

@@ -49,9 +49,37 @@ pub fn halving_weight(taps: &[Tap]) -> Option<f32> {
         .then_some(weight)
 }
 
+/// The two weights of taps that double: destination sample 2i blends source samples i - 1 and
+/// i, sample 2i + 1 blends i and i + 1, each with one weight for every i in 1..n - 1 (a resize
+/// to twice the size; the two samples at each edge may be clamped). `None` for any other taps.
+pub fn doubling_weights(taps: &[Tap]) -> Option<(f32, f32)> {
+    let n = taps.len() / 2;
+    if n < 3 || taps.len() != 2 * n {
+        return None;
+    }
+    let (even, odd) = (taps[2].second_weight, taps[3].second_weight);
+    (1..n - 1)
+        .all(|i| {
+            let (e, o) = (taps[2 * i], taps[2 * i + 1]);
+            (e.first as usize, e.second as usize) == (i - 1, i)
+                && (o.first as usize, o.second as usize) == (i, i + 1)
+                && e.second_weight.to_bits() == even.to_bits()
+                && o.second_weight.to_bits() == odd.to_bits()
+        })
+        .then_some((even, odd))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_taps_to_twice_the_size_double() {
+        assert_eq!(doubling_weights(&resize_taps(320, 640)), Some((0.75, 0.25)));
+        assert_eq!(doubling_weights(&resize_taps(640, 640)), None);
+        assert_eq!(doubling_weights(&resize_taps(192, 400)), None);
+        assert_eq!(doubling_weights(&resize_taps(2, 4)), None);
+    }
 
     #[test]
     fn only_taps_to_half_the_size_halve() {
