@@ -19,35 +19,6 @@ fn free_port() -> u16 {
         .port()
 }
 
-fn spawn_gateway(
-    prefix: &str,
-    zenoh_prefix: &str,
-    endpoint: &str,
-    config: &std::path::Path,
-    extra: &[&str],
-) -> Child {
-    binary()
-        .args([
-            "gateway",
-            "--prefix",
-            prefix,
-            "--zenoh-prefix",
-            zenoh_prefix,
-        ])
-        .args(["--listen", endpoint])
-        .arg("--zenoh-config")
-        .arg(config)
-        .args(extra)
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("gateway starts")
-}
-
-fn check(zenoh_prefix: &str, endpoint: &str, extra: &[&str]) -> (bool, Value) {
-    let args = [&["--count", "3", "--timeout-s", "60"][..], extra].concat();
-    report_of(spawn_peer(zenoh_prefix, endpoint, &args))
-}
-
 /// A daemon on the tiny student and what a gateway and its peers need to meet on loopback.
 struct Loopback {
     _dir: tempfile::TempDir,
@@ -84,22 +55,52 @@ impl Loopback {
             daemon,
         }
     }
+
+    /// `gateway` from the daemon onto the loopback endpoint, with `extra` arguments.
+    fn gateway(&self, extra: &[&str]) -> Child {
+        binary()
+            .args(["gateway", "--prefix", &self.prefix])
+            .args(["--zenoh-prefix", &self.zenoh_prefix])
+            .args(["--listen", &self.endpoint])
+            .arg("--zenoh-config")
+            .arg(&self.config)
+            .args(extra)
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("gateway starts")
+    }
+
+    /// A remote Zenoh peer (scripts/zenoh_check.py) started with `extra`, its stdout kept.
+    fn peer(&self, extra: &[&str]) -> Child {
+        Command::new(venv_python())
+            .arg(repo_path("scripts/zenoh_check.py"))
+            .args(["--connect", &self.endpoint, "--prefix", &self.zenoh_prefix])
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("the Zenoh peer starts")
+    }
+
+    /// A peer that waits for 3 messages of every key, and its report.
+    fn check(&self, extra: &[&str]) -> (bool, Value) {
+        report_of(self.peer(&[&["--count", "3", "--timeout-s", "60"][..], extra].concat()))
+    }
+
+    /// Stops the daemon; whether it exited cleanly.
+    fn stop(mut self) -> bool {
+        signal(&self.daemon, "-TERM");
+        self.daemon.wait().expect("daemon exits").success()
+    }
 }
 
 #[test]
 fn a_remote_zenoh_peer_reads_both_profiles() {
-    let Loopback {
-        _dir,
-        config,
-        prefix,
-        zenoh_prefix,
-        endpoint,
-        mut daemon,
-    } = Loopback::start("gateway");
+    let net = Loopback::start("gateway");
     // Both profiles (the default is ros2 alone): the peer checks each.
     let both = ["--profile", "own,ros2"];
-    let mut gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config, &both);
-    let (ok, report) = check(&zenoh_prefix, &endpoint, &[]);
+    let mut gateway = net.gateway(&both);
+    let (ok, report) = net.check(&[]);
     // Restarted under a running daemon, the gateway serves a new peer again (this time with
     // the raw images).
     signal(&gateway, "-TERM");
@@ -107,18 +108,11 @@ fn a_remote_zenoh_peer_reads_both_profiles() {
         gateway.wait().expect("gateway exits").success(),
         "gateway after SIGTERM"
     );
-    gateway = spawn_gateway(
-        &prefix,
-        &zenoh_prefix,
-        &endpoint,
-        &config,
-        &["--profile", "own,ros2", "--raw"],
-    );
-    let (ok_again, again) = check(&zenoh_prefix, &endpoint, &["--raw"]);
+    gateway = net.gateway(&["--profile", "own,ros2", "--raw"]);
+    let (ok_again, again) = net.check(&["--raw"]);
     signal(&gateway, "-TERM");
     let gateway_status = gateway.wait().expect("gateway exits");
-    signal(&daemon, "-TERM");
-    assert!(daemon.wait().expect("daemon exits").success());
+    assert!(net.stop(), "daemon after SIGTERM");
     assert!(ok, "{report:#}");
     assert!(ok_again, "after a restart: {again:#}");
     assert!(gateway_status.success());
@@ -182,18 +176,6 @@ fn a_remote_zenoh_peer_reads_both_profiles() {
     check_tokens(&report, &again);
 }
 
-/// A remote Zenoh peer (scripts/zenoh_check.py) started with `extra`, its stdout kept.
-fn spawn_peer(zenoh_prefix: &str, endpoint: &str, extra: &[&str]) -> Child {
-    Command::new(venv_python())
-        .arg(repo_path("scripts/zenoh_check.py"))
-        .args(["--connect", endpoint, "--prefix", zenoh_prefix])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("the Zenoh peer starts")
-}
-
 fn report_of(peer: Child) -> (bool, Value) {
     let output = peer.wait_with_output().expect("the Zenoh peer ends");
     let text = String::from_utf8_lossy(&output.stdout);
@@ -207,24 +189,11 @@ fn report_of(peer: Child) -> (bool, Value) {
 /// served by the new one (its publisher's sequence number starts again).
 #[test]
 fn a_stalled_remote_holds_up_no_one_and_a_subscriber_outlives_a_gateway_restart() {
-    let Loopback {
-        _dir,
-        config,
-        prefix,
-        zenoh_prefix,
-        endpoint,
-        mut daemon,
-    } = Loopback::start("gateway-stall");
-    let mut gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config, &[]);
+    let net = Loopback::start("gateway-stall");
+    let mut gateway = net.gateway(&[]);
     let ros2 = ["--profile", "ros2"];
-    let follower = spawn_peer(
-        &zenoh_prefix,
-        &endpoint,
-        &[&ros2[..], &["--count", "1", "--follow-s", "30"]].concat(),
-    );
-    let stalled = spawn_peer(
-        &zenoh_prefix,
-        &endpoint,
+    let follower = net.peer(&[&ros2[..], &["--count", "1", "--follow-s", "30"]].concat());
+    let stalled = net.peer(
         &[
             &ros2[..],
             &["--count", "3", "--stall-s", "4", "--timeout-s", "60"],
@@ -235,12 +204,11 @@ fn a_stalled_remote_holds_up_no_one_and_a_subscriber_outlives_a_gateway_restart(
     // Restarted under the running follower.
     signal(&gateway, "-TERM");
     let first_status = gateway.wait().expect("gateway exits");
-    gateway = spawn_gateway(&prefix, &zenoh_prefix, &endpoint, &config, &[]);
+    gateway = net.gateway(&[]);
     let (follower_ok, follower) = report_of(follower);
     signal(&gateway, "-TERM");
     let second_status = gateway.wait().expect("gateway exits");
-    signal(&daemon, "-TERM");
-    assert!(daemon.wait().expect("daemon exits").success());
+    assert!(net.stop(), "daemon after SIGTERM");
     assert!(first_status.success() && second_status.success());
 
     // The stalled remote read the whole ros2 profile again after its stall.
