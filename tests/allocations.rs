@@ -173,11 +173,12 @@ fn depth_and_cloud_path(test: &str, source: Box<dyn FrameSource>, lock_stepped: 
     let estimator = DepthEstimator::with_runner(&camera.model, &rays, &settings, Box::new(runner))
         .expect("estimator");
     let publishers = node.depth_publishers(&spec).expect("depth services");
+    let unprojector = Unprojector::new(&rays, estimator.settings().depth_kind, 1).expect("stride");
     let mut worker = InferenceWorker {
         camera: "cam0".into(),
         node: Arc::clone(&node),
         estimator,
-        unprojector: Unprojector::new(&rays, DepthKind::Z, 1).expect("stride"),
+        unprojector,
         depth: publishers.depth,
         cloud: publishers.cloud,
         max_frames: None,

@@ -447,11 +447,13 @@ fn inference_worker(
     let rays = RayTable::new(&camera.model);
     let estimator = DepthEstimator::new(&camera.model, &rays, &config.model)
         .with_context(|| format!("camera `{}`: cannot load the depth model", camera.name))?;
+    let unprojector =
+        Unprojector::new(&rays, estimator.settings().depth_kind, config.cloud_stride)?;
     Ok(InferenceWorker {
         camera: camera.name.clone(),
         node: Arc::clone(node),
         estimator,
-        unprojector: Unprojector::new(&rays, config.model.depth_kind, config.cloud_stride)?,
+        unprojector,
         depth: publishers.depth,
         cloud: publishers.cloud,
         max_frames,

@@ -88,11 +88,13 @@ pub fn camera_pipeline(
     let (model_id, backend) = (runner.model_id().to_owned(), runner.backend());
     let estimator = DepthEstimator::with_runner(&camera.model, &rays, model, Box::new(runner))
         .with_context(|| format!("camera `{}`", camera.name))?;
+    let unprojector =
+        Unprojector::new(&rays, estimator.settings().depth_kind, config.cloud_stride)?;
     let worker = InferenceWorker {
         camera: camera.name.clone(),
         node: Arc::clone(node),
         estimator,
-        unprojector: Unprojector::new(&rays, config.model.depth_kind, config.cloud_stride)?,
+        unprojector,
         depth: depth_publishers.depth,
         cloud: depth_publishers.cloud,
         max_frames: None,

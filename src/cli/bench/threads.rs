@@ -405,11 +405,13 @@ mod tests {
             DepthEstimator::with_runner(&camera.model, &rays, &settings, Box::new(runner))
                 .expect("estimator");
         let depth = node.depth_publishers(&spec).expect("depth services");
+        let unprojector =
+            Unprojector::new(&rays, estimator.settings().depth_kind, 4).expect("stride");
         let mut worker = InferenceWorker {
             camera: camera.name.clone(),
             node: Arc::clone(&node),
             estimator,
-            unprojector: Unprojector::new(&rays, DepthKind::Z, 4).expect("stride"),
+            unprojector,
             depth: depth.depth,
             cloud: depth.cloud,
             max_frames: None,

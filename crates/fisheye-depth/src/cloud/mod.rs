@@ -57,6 +57,7 @@ pub struct Unprojector {
     width: u32,
     height: u32,
     stride: u32,
+    kind: DepthKind,
     /// Row-major, `cloud_size` columns by rows.
     rays: Vec<[f32; 3]>,
 }
@@ -80,8 +81,14 @@ impl Unprojector {
             width,
             height,
             stride,
+            kind,
             rays: grid,
         })
+    }
+
+    /// What the depth maps it unprojects must hold.
+    pub fn kind(&self) -> DepthKind {
+        self.kind
     }
 
     /// Columns and rows of the clouds it makes.

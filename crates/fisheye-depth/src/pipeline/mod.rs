@@ -324,7 +324,8 @@ pub struct InferenceWorker {
     pub estimator: DepthEstimator,
     pub depth: DepthPublisher,
     pub cloud: CloudPublisher,
-    /// The camera's clouds (their decimation and depth kind): `Unprojector::new(rays, ...)`.
+    /// The camera's clouds at their decimation: `Unprojector::new(rays,
+    /// estimator.settings().depth_kind, stride)`, the kind the depth maps hold.
     pub unprojector: Unprojector,
     /// Stop after this many depth maps (`None`: until `stop`).
     pub max_frames: Option<u64>,
@@ -503,6 +504,11 @@ impl InferenceWorker {
         let scale_time = scale_started.elapsed();
         let metric = scale.source() != Some(ScaleSource::None);
         let depth_kind = self.estimator.settings().depth_kind;
+        debug_assert_eq!(
+            self.unprojector.kind(),
+            depth_kind,
+            "the worker's Unprojector must take the estimator's depth kind"
+        );
         let model_id = self.estimator.runner().model_id();
         let cloud_started = Instant::now();
         let mut cloud = self.cloud.loan()?;
