@@ -19,5 +19,6 @@ pub mod npy;
 pub mod output;
 pub mod pipeline;
 pub mod publish;
+pub mod simd;
 pub mod stereo;
 pub mod synth;

@@ -34,31 +34,35 @@ pub struct Postprocessor {
 #[derive(Clone, Debug)]
 enum Mapping {
     /// The inverse of the input's resize or crop: a tap per sensor row and column.
-    Separable {
-        /// For each sensor row/column: where it samples the output (`None`: outside a crop).
-        rows: Vec<Option<Tap>>,
-        columns: Vec<Option<Tap>>,
-        /// 0 for a valid sensor pixel, NaN for an invalid one: added to the depth, it makes
-        /// the vertical pass branch-free.
-        invalid: Vec<f32>,
-        /// Per sensor row, where its valid pixels are one run `start..end` (the lens's image
-        /// circle): the vertical pass then fills the rest with NaN and reads `zeros` as the
-        /// run's mask, which stays in cache, instead of the row's 2.5 KB of `invalid`. `None`:
-        /// the row's valid pixels are not one run, and `invalid` is read.
-        runs: Vec<Option<(usize, usize)>>,
-        /// One sensor row of 0.0.
-        zeros: Vec<f32>,
-        /// Every network row interpolated to the sensor's columns (network height x sensor
-        /// width), once per frame: each output row then blends two of these, so the horizontal
-        /// taps are applied once per network row instead of twice per sensor pixel.
-        widened: Vec<f32>,
-        /// The columns' two weights when they are an exact 2x widening
-        /// (`resample::doubling_weights`): the horizontal pass then runs without per-column
-        /// taps.
-        twice: Option<(f32, f32)>,
-    },
+    Separable(Separable),
     /// Lens resampling: a bilinear tap per sensor pixel (`OUTSIDE` for invalid pixels too).
     Gather(Vec<PointTap>),
+}
+
+/// The tables of a resize or crop's inverse.
+#[derive(Clone, Debug)]
+struct Separable {
+    /// For each sensor row/column: where it samples the output (`None`: outside a crop).
+    rows: Vec<Option<Tap>>,
+    columns: Vec<Option<Tap>>,
+    /// 0 for a valid sensor pixel, NaN for an invalid one: added to the depth, it makes
+    /// the vertical pass branch-free.
+    invalid: Vec<f32>,
+    /// Per sensor row, where its valid pixels are one run `start..end` (the lens's image
+    /// circle): the vertical pass then fills the rest with NaN and reads `zeros` as the
+    /// run's mask, which stays in cache, instead of the row's 2.5 KB of `invalid`. `None`:
+    /// the row's valid pixels are not one run, and `invalid` is read.
+    runs: Vec<Option<(usize, usize)>>,
+    /// One sensor row of 0.0.
+    zeros: Vec<f32>,
+    /// Every network row interpolated to the sensor's columns (network height x sensor
+    /// width), once per frame: each output row then blends two of these, so the horizontal
+    /// taps are applied once per network row instead of twice per sensor pixel.
+    widened: Vec<f32>,
+    /// The columns' two weights when they are an exact 2x widening
+    /// (`resample::doubling_weights`): the horizontal pass then runs without per-column
+    /// taps.
+    twice: Option<(f32, f32)>,
 }
 
 impl Postprocessor {
@@ -111,7 +115,7 @@ impl Postprocessor {
             network_width,
             network_height,
             bounds,
-            mapping: Mapping::Separable {
+            mapping: Mapping::Separable(Separable {
                 twice,
                 rows,
                 columns,
@@ -123,7 +127,7 @@ impl Postprocessor {
                     .collect(),
                 zeros: vec![0.0; sw as usize],
                 widened: vec![0.0; network_height as usize * sw as usize],
-            },
+            }),
         })
     }
 
@@ -176,58 +180,74 @@ impl Postprocessor {
         let DepthBounds { scale, offset } = self.bounds;
         stats.valid_pixels = match &mut self.mapping {
             Mapping::Gather(taps) => gather(taps, disparity, nw, scale, offset, depth),
-            Mapping::Separable {
-                rows,
-                columns,
-                invalid,
-                runs,
-                zeros,
-                widened,
-                twice,
-            } => {
-                // Horizontal pass: each network row at the sensor's columns (NaN outside a crop).
-                for (network_row, widened) in
-                    disparity.chunks_exact(nw).zip(widened.chunks_exact_mut(sw))
-                {
-                    match *twice {
-                        Some(weights) => widen_twice(network_row, widened, columns, weights),
-                        None => widen(network_row, widened, columns),
-                    }
-                }
-                // Vertical pass and D = 1 / (a s + b); NaN stays NaN, invalid pixels are NaN.
-                let mut valid_pixels = 0;
-                for (v, row_tap) in rows.iter().enumerate() {
-                    let out_row = &mut depth[v * sw..][..sw];
-                    let Some(row_tap) = row_tap else {
-                        out_row.fill(f32::NAN);
-                        continue;
-                    };
-                    let top = &widened[row_tap.first as usize * sw..][..sw];
-                    let bottom = &widened[row_tap.second as usize * sw..][..sw];
-                    let (start, end, mask) = match runs[v] {
-                        Some((start, end)) => (start, end, &zeros[start..end]),
-                        None => (0, sw, &invalid[v * sw..][..sw]),
-                    };
-                    out_row[..start].fill(f32::NAN);
-                    out_row[end..].fill(f32::NAN);
-                    valid_pixels += vertical_row(
-                        &mut out_row[start..end],
-                        &top[start..end],
-                        &bottom[start..end],
-                        mask,
-                        row_tap.second_weight,
-                        scale,
-                        offset,
-                    );
-                }
-                valid_pixels
-            }
+            Mapping::Separable(tables) => separable(tables, disparity, depth, nw, sw, self.bounds),
         };
         Ok(stats)
     }
 }
 
+crate::simd::kernel! {
+    /// The resize or crop's inverse: the horizontal pass into `widened`, then the vertical pass
+    /// and `D = 1 / (a s + b)` into `depth`; the valid pixels written.
+    fn separable(
+        tables: &mut Separable,
+        disparity: &[f32],
+        depth: &mut [f32],
+        nw: usize,
+        sw: usize,
+        bounds: DepthBounds,
+    ) -> usize {
+        let Separable {
+            rows,
+            columns,
+            invalid,
+            runs,
+            zeros,
+            widened,
+            twice,
+        } = tables;
+        let DepthBounds { scale, offset } = bounds;
+        // Horizontal pass: each network row at the sensor's columns (NaN outside a crop).
+        for (network_row, widened) in
+            disparity.chunks_exact(nw).zip(widened.chunks_exact_mut(sw))
+        {
+            match *twice {
+                Some(weights) => widen_twice(network_row, widened, columns, weights),
+                None => widen(network_row, widened, columns),
+            }
+        }
+        // Vertical pass and D = 1 / (a s + b); NaN stays NaN, invalid pixels are NaN.
+        let mut valid_pixels = 0;
+        for (v, row_tap) in rows.iter().enumerate() {
+            let out_row = &mut depth[v * sw..][..sw];
+            let Some(row_tap) = row_tap else {
+                out_row.fill(f32::NAN);
+                continue;
+            };
+            let top = &widened[row_tap.first as usize * sw..][..sw];
+            let bottom = &widened[row_tap.second as usize * sw..][..sw];
+            let (start, end, mask) = match runs[v] {
+                Some((start, end)) => (start, end, &zeros[start..end]),
+                None => (0, sw, &invalid[v * sw..][..sw]),
+            };
+            out_row[..start].fill(f32::NAN);
+            out_row[end..].fill(f32::NAN);
+            valid_pixels += vertical_row(
+                &mut out_row[start..end],
+                &top[start..end],
+                &bottom[start..end],
+                mask,
+                row_tap.second_weight,
+                scale,
+                offset,
+            );
+        }
+        valid_pixels
+    }
+}
+
 /// One network row at the sensor's columns through their taps (NaN outside a crop).
+#[inline(always)]
 fn widen(network_row: &[f32], widened: &mut [f32], columns: &[Option<Tap>]) {
     for (out, column) in widened.iter_mut().zip(columns) {
         *out = match column {
@@ -246,6 +266,7 @@ fn widen(network_row: &[f32], widened: &mut [f32], columns: &[Option<Tap>]) {
 /// `widen` for an exact 2x widening (`resample::doubling_weights`): the same blends, by position instead of
 /// through a tap per column, so the loop has no gathers; the two columns at each edge go
 /// through their taps.
+#[inline(always)]
 fn widen_twice(
     network_row: &[f32],
     widened: &mut [f32],
@@ -266,30 +287,33 @@ fn widen_twice(
     }
 }
 
-/// The lens-resampled depth: each sensor pixel's bilinear tap into the disparity (`lens`).
-/// Returns the valid pixels written. Two passes: the taps (scalar gathers) write the disparity
-/// into `depth`, then `disparity_to_depth` turns it into depth in vector lanes.
-fn gather(
-    taps: &[PointTap],
-    disparity: &[f32],
-    network_width: usize,
-    scale: f32,
-    offset: f32,
-    depth: &mut [f32],
-) -> usize {
-    for (out, &tap) in depth.iter_mut().zip(taps) {
-        *out = if tap.index == OUTSIDE {
-            f32::NAN
-        } else {
-            // Extrapolated at the border (`lens::PointTap`): clamped back to a sigmoid below.
-            lens::sample(disparity, network_width, tap)
-        };
+crate::simd::kernel! {
+    /// The lens-resampled depth: each sensor pixel's bilinear tap into the disparity (`lens`).
+    /// Returns the valid pixels written. Two passes: the taps (scalar gathers) write the disparity
+    /// into `depth`, then `disparity_to_depth` turns it into depth in vector lanes.
+    fn gather(
+        taps: &[PointTap],
+        disparity: &[f32],
+        network_width: usize,
+        scale: f32,
+        offset: f32,
+        depth: &mut [f32],
+    ) -> usize {
+        for (out, &tap) in depth.iter_mut().zip(taps) {
+            *out = if tap.index == OUTSIDE {
+                f32::NAN
+            } else {
+                // Extrapolated at the border (`lens::PointTap`): clamped back to a sigmoid below.
+                lens::sample(disparity, network_width, tap)
+            };
+        }
+        disparity_to_depth(depth, scale, offset)
     }
-    disparity_to_depth(depth, scale, offset)
 }
 
 /// `D = 1 / (a clamp(s, 0, 1) + b)` in place, NaN where `s` is NaN or the depth is not finite.
 /// Returns the valid pixels written. Branch-free over fixed chunks, so it vectorizes.
+#[inline(always)]
 fn disparity_to_depth(values: &mut [f32], scale: f32, offset: f32) -> usize {
     let pixel = |s: f32| {
         let d = 1.0 / (scale * s.clamp(0.0, 1.0) + offset);
@@ -337,6 +361,7 @@ const LANES: usize = 8;
 /// One output row of the vertical pass: `D = 1 / (a s + b)` of the two widened rows blended by
 /// `wy`, NaN where the pixel is invalid (`invalid` NaN) or the depth is not finite. Returns the
 /// valid pixels written. Branch-free over fixed chunks, so it vectorizes.
+#[inline(always)]
 fn vertical_row(
     out: &mut [f32],
     top: &[f32],
@@ -423,14 +448,14 @@ mod tests {
 
     fn twice_of(post: &mut Postprocessor) -> &mut Option<(f32, f32)> {
         match &mut post.mapping {
-            Mapping::Separable { twice, .. } => twice,
+            Mapping::Separable(tables) => &mut tables.twice,
             Mapping::Gather(_) => panic!("not separable"),
         }
     }
 
     fn runs_of(post: &mut Postprocessor) -> &mut Vec<Option<(usize, usize)>> {
         match &mut post.mapping {
-            Mapping::Separable { runs, .. } => runs,
+            Mapping::Separable(tables) => &mut tables.runs,
             Mapping::Gather(_) => panic!("not separable"),
         }
     }
@@ -479,5 +504,56 @@ mod tests {
             .iter()
             .zip(&plain)
             .all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
+    #[test]
+    fn the_vector_copies_give_the_same_bits() {
+        let bounds = DepthBounds::from_range(0.1, 100.0);
+        let sensor = rays();
+        // A training camera that sees wider than the sensor, for the lens-resampled path.
+        let mut params = synthetic_camera_params();
+        params.fx *= 0.6;
+        params.fy *= 0.6;
+        let training = KannalaBrandt::new(params)
+            .and_then(|camera| camera.resized(320, 192))
+            .expect("valid");
+        let mut disparity: Vec<f32> = (0..320 * 192u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) % 1000) as f32 / 1000.0)
+            .collect();
+        disparity[5 * 320 + 7] = f32::NAN;
+        disparity[100 * 320 + 160] = f32::INFINITY;
+        for (name, mut post) in [
+            (
+                "2x widening",
+                Postprocessor::new(&sensor, 320, 192, FrameFit::Resize, bounds).expect("ok"),
+            ),
+            (
+                "column taps",
+                Postprocessor::new(&sensor, 256, 160, FrameFit::Resize, bounds).expect("ok"),
+            ),
+            (
+                "crop",
+                Postprocessor::new(&sensor, 320, 192, FrameFit::Crop, bounds).expect("ok"),
+            ),
+            (
+                "lens-resampled",
+                Postprocessor::resampled(&sensor, &training, bounds),
+            ),
+        ] {
+            let len = (post.network_width * post.network_height) as usize;
+            let disparity = &disparity[..len];
+            let mut wide = vec![0.0; 640 * 400];
+            let wide_stats = post.run(disparity, &mut wide).expect("runs");
+            let mut narrow = vec![0.0; 640 * 400];
+            let narrow_stats =
+                crate::simd::baseline(|| post.run(disparity, &mut narrow)).expect("runs");
+            assert_eq!(wide_stats, narrow_stats, "{name}");
+            assert!(
+                wide.iter()
+                    .zip(&narrow)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{name}"
+            );
+        }
     }
 }

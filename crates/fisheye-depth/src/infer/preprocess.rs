@@ -25,16 +25,20 @@ pub struct Preprocessor {
 #[derive(Clone, Debug)]
 enum Mapping {
     /// Resize or crop: a tap per network row and column.
-    Separable {
-        rows: Vec<Tap>,
-        columns: Vec<Tap>,
-        /// How the horizontal pass applies `columns`.
-        column_pass: ColumnPass,
-        /// One blended source row, reused every frame.
-        row_scratch: Vec<f32>,
-    },
+    Separable(Separable),
     /// Lens resampling: where each network pixel samples the frame.
     Gather(Vec<PointTap>),
+}
+
+/// The tables of a resize or crop.
+#[derive(Clone, Debug)]
+struct Separable {
+    rows: Vec<Tap>,
+    columns: Vec<Tap>,
+    /// How the horizontal pass applies `columns`.
+    column_pass: ColumnPass,
+    /// One blended source row, reused every frame.
+    row_scratch: Vec<f32>,
 }
 
 /// The horizontal pass of a resize or crop, by the shape of its column taps.
@@ -99,12 +103,12 @@ impl Preprocessor {
             network_height,
             channels,
             network_camera,
-            mapping: Mapping::Separable {
+            mapping: Mapping::Separable(Separable {
                 column_pass: ColumnPass::of(&columns),
                 rows,
                 columns,
                 row_scratch: vec![0.0; sw as usize],
-            },
+            }),
         })
     }
 
@@ -165,42 +169,49 @@ impl Preprocessor {
         let (first_plane, other_planes) = input.split_at_mut(plane);
         match &mut self.mapping {
             Mapping::Gather(taps) => gather_u8(taps, frame, sw, first_plane),
-            Mapping::Separable {
-                rows,
-                columns,
-                column_pass,
-                row_scratch,
-            } => {
-                for (out_row, tap) in first_plane.chunks_exact_mut(nw).zip(rows.iter()) {
-                    let a = &frame[tap.first as usize * sw..][..sw];
-                    let b = &frame[tap.second as usize * sw..][..sw];
-                    let w = tap.second_weight;
-                    for ((s, &pa), &pb) in row_scratch.iter_mut().zip(a).zip(b) {
-                        *s = (f32::from(pa) + w * (f32::from(pb) - f32::from(pa))) * INV_255;
-                    }
-                    match *column_pass {
-                        ColumnPass::Identity => out_row.copy_from_slice(&row_scratch[..nw]),
-                        ColumnPass::Halving(w) => {
-                            for (o, pair) in out_row.iter_mut().zip(row_scratch.chunks_exact(2)) {
-                                *o = pair[0] + w * (pair[1] - pair[0]);
-                            }
-                        }
-                        ColumnPass::Taps => {
-                            for (o, c) in out_row.iter_mut().zip(columns.iter()) {
-                                let pa = row_scratch[c.first as usize];
-                                let pb = row_scratch[c.second as usize];
-                                *o = pa + c.second_weight * (pb - pa);
-                            }
-                        }
-                    }
-                }
-            }
+            Mapping::Separable(tables) => resize(tables, frame, sw, nw, first_plane),
         }
         // The gray frame replicated to every further channel.
         for channel in other_planes.chunks_exact_mut(plane) {
             channel.copy_from_slice(first_plane);
         }
         Ok(())
+    }
+}
+
+crate::simd::kernel! {
+    /// The resize or crop of `frame` (`sw` wide) into the first plane of the input (`nw` wide):
+    /// each network row blends two frame rows, then its columns.
+    fn resize(tables: &mut Separable, frame: &[u8], sw: usize, nw: usize, first_plane: &mut [f32]) {
+        let Separable {
+            rows,
+            columns,
+            column_pass,
+            row_scratch,
+        } = tables;
+        for (out_row, tap) in first_plane.chunks_exact_mut(nw).zip(rows.iter()) {
+            let a = &frame[tap.first as usize * sw..][..sw];
+            let b = &frame[tap.second as usize * sw..][..sw];
+            let w = tap.second_weight;
+            for ((s, &pa), &pb) in row_scratch.iter_mut().zip(a).zip(b) {
+                *s = (f32::from(pa) + w * (f32::from(pb) - f32::from(pa))) * INV_255;
+            }
+            match *column_pass {
+                ColumnPass::Identity => out_row.copy_from_slice(&row_scratch[..nw]),
+                ColumnPass::Halving(w) => {
+                    for (o, pair) in out_row.iter_mut().zip(row_scratch.chunks_exact(2)) {
+                        *o = pair[0] + w * (pair[1] - pair[0]);
+                    }
+                }
+                ColumnPass::Taps => {
+                    for (o, c) in out_row.iter_mut().zip(columns.iter()) {
+                        let pa = row_scratch[c.first as usize];
+                        let pb = row_scratch[c.second as usize];
+                        *o = pa + c.second_weight * (pb - pa);
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -364,7 +375,7 @@ mod tests {
             .collect();
         let mut fast = vec![0.0; pre.input_len()];
         pre.run(&frame, &mut fast).expect("runs");
-        let Mapping::Separable { column_pass, .. } = &mut pre.mapping else {
+        let Mapping::Separable(Separable { column_pass, .. }) = &mut pre.mapping else {
             panic!("separable")
         };
         assert_eq!(*column_pass, ColumnPass::Halving(0.5));
@@ -375,6 +386,33 @@ mod tests {
             .iter()
             .zip(&plain)
             .all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
+    #[test]
+    fn the_vector_copies_of_the_resize_give_the_same_bits() {
+        let camera = KannalaBrandt::new(synthetic_camera_params()).expect("valid");
+        let frame: Vec<u8> = (0..640 * 400u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8)
+            .collect();
+        // Halving, per-column taps and a crop (identity columns).
+        for (w, h, fit) in [
+            (320, 192, FrameFit::Resize),
+            (256, 160, FrameFit::Resize),
+            (320, 192, FrameFit::Crop),
+        ] {
+            let mut pre =
+                Preprocessor::new(&camera, w, h, fit, InputChannels::Gray3).expect("fits");
+            let mut wide = vec![0.0; pre.input_len()];
+            pre.run(&frame, &mut wide).expect("runs");
+            let mut narrow = vec![0.0; pre.input_len()];
+            crate::simd::baseline(|| pre.run(&frame, &mut narrow)).expect("runs");
+            assert!(
+                wide.iter()
+                    .zip(&narrow)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{w}x{h} {fit:?}"
+            );
+        }
     }
 
     #[test]
