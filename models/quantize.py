@@ -13,9 +13,13 @@ Steps, all deterministic (the same inputs give the same bytes; the sha256 is pri
 1. float16 weights stored as initialisers behind `Cast(to=float)` nodes, and int8-stored weights
    (`Cast` then `Mul` by their per-channel scale: fisheye_distill.export's `--int8-weights`) are
    folded into float32 initialisers (the quantizer calibrates and quantizes float32 weights only);
-2. onnxruntime's `quant_pre_process` (shape inference, graph optimisation: BatchNorm/constant
+2. the gray input folded (`fold_gray_input`, unless `--keep-channels`): a student that takes the
+   gray frame replicated to 3 channels, normalised by scalars before its first Conv, takes it
+   once ([1,1,H,W]) with that Conv's weights summed over the channels, so the service writes a
+   third of the input and the first Conv does a third of its work;
+3. onnxruntime's `quant_pre_process` (shape inference, graph optimisation: BatchNorm/constant
    folding);
-3. `quantize_static`: QDQ format, int8 weights per output channel, uint8 activations (asymmetric),
+4. `quantize_static`: QDQ format, int8 weights per output channel, uint8 activations (asymmetric),
    MinMax calibration over the frames in sorted order.
 
 Frames are fed as the service feeds them: gray 8-bit, resized (bilinear, half-pixel centres) to
@@ -115,6 +119,64 @@ def fold_constant_muls(model: onnx.ModelProto) -> int:
     for name in [n for n in initializers if n not in used]:
         graph.initializer.remove(initializers[name])
     return len(folded)
+
+
+def fold_gray_input(model: onnx.ModelProto) -> bool:
+    """Makes a model that takes the gray frame replicated to 3 channels take it once, [1,1,H,W]:
+    where the input reaches the first Conv only through elementwise Sub/Div/Mul/Add by scalar
+    initialisers (the student's normalisation), those ops commute with the replication, and the
+    Conv of three equal channels is the Conv of one with its weights summed over the channels
+    (exact up to float summation order). Returns whether the model was folded; a model of
+    another shape is left as it is."""
+    graph = model.graph
+    initializers = {t.name: t for t in graph.initializer}
+    inputs = [i for i in graph.input if i.name not in initializers]
+    if len(inputs) != 1:
+        return False
+    dims = inputs[0].type.tensor_type.shape.dim
+    if len(dims) != 4 or dims[1].dim_value != 3:
+        return False
+    consumers: dict[str, list] = {}
+    for node in graph.node:
+        for name in node.input:
+            consumers.setdefault(name, []).append(node)
+    tensor, chain = inputs[0].name, []
+    while True:
+        users = consumers.get(tensor, [])
+        if len(users) != 1:
+            return False
+        node = users[0]
+        if node.op_type == "Conv":
+            break
+        others = [name for name in node.input if name != tensor]
+        scalar = (
+            len(node.input) == 2 and node.input[0] == tensor and len(others) == 1
+            and others[0] in initializers
+            and numpy_helper.to_array(initializers[others[0]]).size == 1
+        )
+        if node.op_type not in ("Sub", "Div", "Mul", "Add") or not scalar:
+            return False
+        chain.append(node)
+        tensor = node.output[0]
+    conv = node
+    group = next((a.i for a in conv.attribute if a.name == "group"), 1)
+    weight_name = conv.input[1] if len(conv.input) > 1 else ""
+    if conv.input[0] != tensor or group != 1 or weight_name not in initializers:
+        return False
+    if len(consumers.get(weight_name, [])) != 1:
+        return False
+    weight = numpy_helper.to_array(initializers[weight_name])
+    if weight.ndim != 4 or weight.shape[1] != 3:
+        return False
+    summed = weight.astype(np.float32).sum(axis=1, keepdims=True, dtype=np.float32)
+    graph.initializer.remove(initializers[weight_name])
+    graph.initializer.append(numpy_helper.from_array(summed, weight_name))
+    dims[1].dim_value = 1
+    # The shapes recorded for the chain's tensors held 3 channels; shape inference redoes them.
+    stale = {n.output[0] for n in chain}
+    for info in [v for v in graph.value_info if v.name in stale]:
+        graph.value_info.remove(info)
+    return True
 
 
 def condition_of(folder: Path) -> str | None:
@@ -221,6 +283,12 @@ def main(argv: list[str] | None = None) -> int:
         help="accept a calibration set that lacks some of the four conditions",
     )
     parser.add_argument(
+        "--keep-channels",
+        action="store_true",
+        help="keep a 3-channel input as it is (by default a student that takes the gray frame "
+        "replicated to 3 channels is folded to take it once, [1,1,H,W])",
+    )
+    parser.add_argument(
         "--if-stale",
         action="store_true",
         help="do nothing when --out already records this model's sha256 and the same recipe",
@@ -243,6 +311,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         frames_id = f"synth {args.frames_per_condition} per condition from seed {args.seed}"
     recipe = f"qdq per-channel u8/s8 {args.method}, float {args.keep_float}, {frames_id}"
+    if not args.keep_channels:
+        recipe += ", gray input folded"
     if args.if_stale and args.out.is_file():
         have = recorded(args.out)
         if have.get(SOURCE_KEY) == source_sha256 and have.get(RECIPE_KEY) == recipe:
@@ -259,9 +329,10 @@ def main(argv: list[str] | None = None) -> int:
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
     model = onnx.load(str(args.model))
-    name, channels, height, width = input_signature(model)
     folded = fold_float16_casts(model)
     scales = fold_constant_muls(model)
+    gray_folded = not args.keep_channels and fold_gray_input(model)
+    name, channels, height, width = input_signature(model)
 
     with tempfile.TemporaryDirectory(prefix="fisheye-depth-quantize-") as tmp:
         tmp = Path(tmp)
@@ -328,6 +399,7 @@ def main(argv: list[str] | None = None) -> int:
         f"calibration, {len(excluded)} node(s) kept float ({', '.join(excluded) or 'none'}), "
         f"{len(files)} calibration frames ({', '.join(sorted(conditions)) or 'no condition named'}), "
         f"{folded} casts folded, {scales} scales folded, "
+        f"{'gray input folded to 1 channel, ' if gray_folded else ''}"
         f"{args.out.stat().st_size} bytes, sha256 {digest}"
     )
     if args.expect_sha256 and args.expect_sha256 != digest:
