@@ -115,6 +115,7 @@ fn bench_json_holds_every_field_with_plausible_values() {
         "cloud",
         "publish",
         "end_to_end",
+        "cloud_end_to_end",
     ] {
         let numbers: Vec<f64> = ["p50_ms", "p95_ms", "p99_ms"]
             .iter()
@@ -129,11 +130,11 @@ fn bench_json_holds_every_field_with_plausible_values() {
             "{stage}: {numbers:?}"
         );
     }
-    // The end-to-end latency covers inference.
-    assert!(
-        report["stages"]["end_to_end"]["p50_ms"].as_f64()
-            >= report["stages"]["inference"]["p50_ms"].as_f64()
-    );
+    // The end-to-end latency covers inference; the cloud is made after the depth map is sent.
+    let p50 = |stage: &str| report["stages"][stage]["p50_ms"].as_f64().expect("p50");
+    assert!(p50("end_to_end") >= p50("inference"));
+    assert!(p50("cloud_end_to_end") >= p50("end_to_end"));
+    assert!(report["outside_model"]["cloud_share_of_end_to_end"].as_f64() >= Some(0.0));
 }
 
 #[test]

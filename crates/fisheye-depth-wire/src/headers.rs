@@ -204,6 +204,8 @@ pub struct DepthHeader {
     pub model_id: [u8; MODEL_ID_LEN],
     pub capture_to_inference_start_ns: u64,
     pub inference_ns: u64,
+    /// After the network up to this depth map's send: postprocess, the stereo scale, the grid
+    /// kept for the cloud (which is made after the depth map is sent).
     pub postprocess_ns: u64,
     /// The metric scale (version 4).
     pub scale: ScaleInfo,
@@ -281,6 +283,7 @@ pub struct CloudHeader {
     pub model_id: [u8; MODEL_ID_LEN],
     pub capture_to_inference_start_ns: u64,
     pub inference_ns: u64,
+    /// The depth map's `postprocess_ns` plus this cloud's unprojection.
     pub postprocess_ns: u64,
     /// The metric scale (version 4).
     pub scale: ScaleInfo,

@@ -302,6 +302,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             elapsed: run.elapsed,
             source_ns: Vec::new(),
             end_to_end_ns: Vec::new(),
+            cloud_end_to_end_ns: Vec::new(),
             delivered: 0,
             subscriber_lost: 0,
         });
@@ -338,6 +339,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             if sequence >= args.warmup {
                 run.end_to_end_ns.push(end_to_end_ns);
                 run.delivered += 1;
+            }
+        }
+        for (sequence, end_to_end_ns) in received.cloud_samples {
+            if sequence >= args.warmup {
+                run.cloud_end_to_end_ns.push(end_to_end_ns);
             }
         }
     }

@@ -8,7 +8,7 @@ use fisheye_depth::pipeline::quantile_index;
 use super::threads::CameraRun;
 
 /// The stages of the report, in pipeline order.
-pub const STAGES: [&str; 10] = [
+pub const STAGES: [&str; 11] = [
     "source",
     "handoff",
     "preprocess",
@@ -19,6 +19,7 @@ pub const STAGES: [&str; 10] = [
     "cloud",
     "publish",
     "end_to_end",
+    "cloud_end_to_end",
 ];
 
 /// Percentiles of one stage in milliseconds.
@@ -74,12 +75,17 @@ impl CameraSummary {
     }
 }
 
-/// The end-to-end p50 less the inference p50, and the p50s of the stages around the model.
+/// The end-to-end p50 (capture -> depth map received) less the inference p50, and the p50s of
+/// the stages around the model; the same for the cloud, which is made after the depth map is
+/// sent.
 #[derive(Debug, Serialize)]
 pub struct OutsideModel {
     pub ms: f64,
     pub share_of_end_to_end: f64,
     pub stage_sum_ms: f64,
+    /// Capture -> cloud received, p50 less the inference p50 (0 without clouds received).
+    pub cloud_ms: f64,
+    pub cloud_share_of_end_to_end: f64,
 }
 
 /// The service's p50s over the bare runtime's.
@@ -200,9 +206,14 @@ impl Report {
             stage_p50(&stages, "inference"),
         );
         let outside_ms = (end_to_end_ms - inference_ms).max(0.0);
+        let cloud_end_to_end_ms = stage_p50(&stages, "cloud_end_to_end");
+        let cloud_outside_ms = (cloud_end_to_end_ms - inference_ms).max(0.0);
         let outside_model = OutsideModel {
             ms: outside_ms,
             share_of_end_to_end: outside_ms / end_to_end_ms.max(f64::MIN_POSITIVE),
+            cloud_ms: cloud_outside_ms,
+            cloud_share_of_end_to_end: cloud_outside_ms
+                / cloud_end_to_end_ms.max(f64::MIN_POSITIVE),
             stage_sum_ms: [
                 "handoff",
                 "preprocess",
@@ -266,12 +277,12 @@ impl Report {
             self.fps,
         );
         println!(
-            "{:<12} {:>10} {:>10} {:>10}",
+            "{:<16} {:>10} {:>10} {:>10}",
             "stage", "p50 ms", "p95 ms", "p99 ms"
         );
         for (stage, p) in &self.stages {
             println!(
-                "{stage:<12} {:>10.3} {:>10.3} {:>10.3}",
+                "{stage:<16} {:>10.3} {:>10.3} {:>10.3}",
                 p.p50_ms, p.p95_ms, p.p99_ms
             );
         }
@@ -313,10 +324,12 @@ impl Report {
             }
         }
         println!(
-            "outside the model: {:.3} ms of the end-to-end p50 ({:.2} %; stages around it sum to {:.3} ms)",
+            "outside the model: {:.3} ms of the end-to-end p50 ({:.2} %; stages around it sum to {:.3} ms); the cloud: {:.3} ms ({:.2} %)",
             self.outside_model.ms,
             100.0 * self.outside_model.share_of_end_to_end,
             self.outside_model.stage_sum_ms,
+            self.outside_model.cloud_ms,
+            100.0 * self.outside_model.cloud_share_of_end_to_end,
         );
         if let Some(reference) = &self.reference {
             let ratio = &reference.service_over_bare;

@@ -16,6 +16,8 @@ use fisheye_depth_client::{Client, FrameSubscriber};
 
 /// How long a subscriber or worker waits per receive before checking whether the run is over.
 const RECEIVE_WAIT: Duration = Duration::from_millis(100);
+/// Waits of `RECEIVE_WAIT` a subscriber gives a depth map's cloud before it goes on without.
+const CLOUD_WAITS: u32 = 5;
 
 /// The most latency samples a thread reserves room for (8 or 16 bytes each); a longer run
 /// keeps the first ones.
@@ -34,6 +36,8 @@ pub struct CameraRun {
     pub elapsed: Duration,
     pub source_ns: Vec<u64>,
     pub end_to_end_ns: Vec<u64>,
+    /// Capture -> the cloud of the same frame received.
+    pub cloud_end_to_end_ns: Vec<u64>,
     pub delivered: u64,
     pub subscriber_lost: u64,
 }
@@ -45,6 +49,7 @@ impl CameraRun {
         let window = match stage {
             "source" => return self.source_ns.clone(),
             "end_to_end" => return self.end_to_end_ns.clone(),
+            "cloud_end_to_end" => return self.cloud_end_to_end_ns.clone(),
             "handoff" => &stages.handoff,
             "preprocess" => &stages.preprocess,
             "inference" => &stages.inference,
@@ -212,6 +217,8 @@ pub fn run_capture(
 /// and its allocations from the last warm-up depth map on.
 pub struct Received {
     pub samples: Vec<(u64, u64)>,
+    /// (depth sequence, capture -> receive ns) of the cloud of the same frame.
+    pub cloud_samples: Vec<(u64, u64)>,
     pub lost: u64,
     pub allocations: AllocationCounts,
 }
@@ -239,6 +246,7 @@ pub fn subscribe(
     let mut cloud = client.cloud(camera)?;
     tally.connected.fetch_add(1, Ordering::Relaxed);
     let mut samples = Vec::with_capacity(capacity);
+    let mut cloud_samples = Vec::with_capacity(capacity);
     // Counted from the last warm-up depth map to the last depth map received, so the end of the
     // run (services going away, reconnection attempts) is not counted as per-frame work.
     let mut measured_from = None;
@@ -262,14 +270,33 @@ pub fn subscribe(
                 received_ns.saturating_sub(header.capture_timestamp_monotonic_ns),
             ));
         }
-        // The cloud of the same frame follows at once; take it so its queue never overflows.
-        while cloud.try_recv()?.is_some() {}
+        // The cloud of the same frame follows the depth map: wait for it (and take any older
+        // one, so its queue never overflows) and time it too.
+        let mut waited = 0;
+        while waited < CLOUD_WAITS && !stop.load(Ordering::Relaxed) {
+            let Some(message) = cloud.recv(RECEIVE_WAIT)? else {
+                waited += 1;
+                continue;
+            };
+            let cloud_header = *message.header();
+            drop(message);
+            if cloud_header.frame_sequence >= header.frame_sequence {
+                if cloud_samples.len() < cloud_samples.capacity() {
+                    cloud_samples.push((
+                        header.sequence,
+                        monotonic_ns().saturating_sub(cloud_header.capture_timestamp_monotonic_ns),
+                    ));
+                }
+                break;
+            }
+        }
         if measured_from.is_some() {
             measured_to = Some(thread_counts());
         }
     }
     Ok(Received {
         samples,
+        cloud_samples,
         lost: depth.stats().lost,
         allocations: match (measured_from, measured_to) {
             (Some(from), Some(to)) => to.since(from),

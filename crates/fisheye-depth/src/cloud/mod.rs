@@ -60,6 +60,8 @@ pub struct Unprojector {
     kind: DepthKind,
     /// Row-major, `cloud_size` columns by rows.
     rays: Vec<[f32; 3]>,
+    /// The depths of the grid's pixels kept by `keep_grid`, in the order of `rays`.
+    kept: Vec<f32>,
 }
 
 impl Unprojector {
@@ -73,16 +75,18 @@ impl Unprojector {
         };
         let (width, height) = (rays.width(), rays.height());
         let (w, step) = (width as usize, stride as usize);
-        let grid = (0..height as usize)
+        let grid: Vec<[f32; 3]> = (0..height as usize)
             .step_by(step)
             .flat_map(|v| table[v * w..][..w].iter().step_by(step).copied())
             .collect();
+        let kept = vec![f32::NAN; grid.len()];
         Ok(Self {
             width,
             height,
             stride,
             kind,
             rays: grid,
+            kept,
         })
     }
 
@@ -96,19 +100,57 @@ impl Unprojector {
         cloud_size(self.width, self.height, self.stride)
     }
 
-    /// Writes the organised cloud of `depth` (the camera's size) into `points` (3 floats per
-    /// point of `cloud_size`); the number of valid points.
-    pub fn run(&self, depth: &[f32], points: &mut [f32]) -> Result<usize, CloudError> {
-        let (width, height) = (self.width, self.height);
-        let pixels = width as usize * height as usize;
+    /// Keeps the depths of the grid's pixels of `depth` (the camera's size), so that the depth
+    /// map can be published before its cloud is made (`run_kept`): a quarter of the map at
+    /// stride 2.
+    pub fn keep_grid(&mut self, depth: &[f32]) -> Result<(), CloudError> {
+        self.check_depth(depth)?;
+        let (w, step) = (self.width as usize, self.stride as usize);
+        let columns = self.cloud_size().0 as usize;
+        let rows = depth.chunks_exact(w).step_by(step);
+        for (depth_row, kept_row) in rows.zip(self.kept.chunks_exact_mut(columns)) {
+            for (kept, &d) in kept_row.iter_mut().zip(depth_row.iter().step_by(step)) {
+                *kept = d;
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the organised cloud of the depths `keep_grid` kept into `points` (as `run`); the
+    /// number of valid points. The same points as `run` on the depth map, bit for bit.
+    pub fn run_kept(&self, points: &mut [f32]) -> Result<usize, CloudError> {
+        self.check_points(points)?;
+        let mut valid = 0;
+        for ((d, ray), point) in self
+            .kept
+            .iter()
+            .zip(&self.rays)
+            .zip(points.chunks_exact_mut(3))
+        {
+            // Invalid rays are NaN, so an invalid pixel gives NaN whatever its depth.
+            let z = d * ray[2];
+            point[0] = d * ray[0];
+            point[1] = d * ray[1];
+            point[2] = z;
+            valid += usize::from(z.is_finite());
+        }
+        Ok(valid)
+    }
+
+    fn check_depth(&self, depth: &[f32]) -> Result<(), CloudError> {
+        let pixels = self.width as usize * self.height as usize;
         if depth.len() != pixels {
             return Err(CloudError::DepthSize {
                 expected: pixels,
                 found: depth.len(),
-                width,
-                height,
+                width: self.width,
+                height: self.height,
             });
         }
+        Ok(())
+    }
+
+    fn check_points(&self, points: &[f32]) -> Result<(), CloudError> {
         let (columns, rows) = self.cloud_size();
         let expected = 3 * columns as usize * rows as usize;
         if points.len() != expected {
@@ -119,6 +161,16 @@ impl Unprojector {
                 rows,
             });
         }
+        Ok(())
+    }
+
+    /// Writes the organised cloud of `depth` (the camera's size) into `points` (3 floats per
+    /// point of `cloud_size`); the number of valid points.
+    pub fn run(&self, depth: &[f32], points: &mut [f32]) -> Result<usize, CloudError> {
+        self.check_depth(depth)?;
+        self.check_points(points)?;
+        let (width, height) = (self.width, self.height);
+        let columns = self.cloud_size().0;
         let (w, step, columns) = (width as usize, self.stride as usize, columns as usize);
         let mut valid = 0;
         let rows = (0..height as usize)
@@ -177,6 +229,43 @@ mod tests {
         assert_eq!(&points[3 * 215..3 * 215 + 3], &ray[..]);
         let error = unproject_depth(&depth, &rays, DepthKind::Z, 1, &mut points).expect_err("size");
         assert!(matches!(error, CloudError::CloudSize { .. }));
+    }
+
+    #[test]
+    fn the_cloud_of_the_kept_grid_is_the_cloud_of_the_depth_map_bit_for_bit() {
+        let rays = RayTable::new(&KannalaBrandt::new(synthetic_camera_params()).expect("ok"));
+        let mut depth: Vec<f32> = (0..640 * 400)
+            .map(|i| 0.5 + (i % 113) as f32 / 20.0)
+            .collect();
+        depth[2 * 640 + 4] = f32::NAN;
+        for (kind, stride) in [(DepthKind::Z, 1), (DepthKind::Z, 2), (DepthKind::Range, 3)] {
+            let mut unprojector = Unprojector::new(&rays, kind, stride).expect("ok");
+            let (columns, rows) = unprojector.cloud_size();
+            let mut direct = vec![0.0; 3 * (columns * rows) as usize];
+            let valid = unprojector.run(&depth, &mut direct).expect("runs");
+            unprojector.keep_grid(&depth).expect("the camera's size");
+            // The map may change once kept: the cloud is the kept one's.
+            depth.fill(7.0);
+            let mut kept = vec![0.0; direct.len()];
+            assert_eq!(unprojector.run_kept(&mut kept), Ok(valid));
+            assert!(direct
+                .iter()
+                .zip(&kept)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+            depth = (0..640 * 400)
+                .map(|i| 0.5 + (i % 113) as f32 / 20.0)
+                .collect();
+            depth[2 * 640 + 4] = f32::NAN;
+        }
+        let mut unprojector = Unprojector::new(&rays, DepthKind::Z, 2).expect("ok");
+        assert!(matches!(
+            unprojector.keep_grid(&depth[1..]),
+            Err(CloudError::DepthSize { .. })
+        ));
+        assert!(matches!(
+            unprojector.run_kept(&mut [0.0; 5]),
+            Err(CloudError::CloudSize { .. })
+        ));
     }
 
     #[test]

@@ -268,6 +268,13 @@ impl CaptureLoop {
     }
 }
 
+/// What `InferenceWorker::process` made of a frame.
+struct Processed {
+    non_finite_outputs: usize,
+    /// When the depth map was sent (`monotonic_ns`); its cloud follows.
+    depth_sent_ns: u64,
+}
+
 /// Why one frame could not be turned into depth and a cloud; the worker goes on with the next.
 #[derive(Debug, thiserror::Error)]
 pub enum FrameError {
@@ -461,13 +468,20 @@ impl InferenceWorker {
             inference_start_ns,
             &mut report.stages,
         ) {
-            Ok(non_finite) => {
-                report.count_non_finite(&self.camera, non_finite);
+            Ok(processed) => {
+                let cloud_sent_ns = monotonic_ns();
+                report.count_non_finite(&self.camera, processed.non_finite_outputs);
                 report.frames_out += 1;
                 self.progress.tick();
-                let end_to_end =
-                    monotonic_ns().saturating_sub(header.capture_timestamp_monotonic_ns);
-                report.stages.end_to_end.push_ns(end_to_end);
+                let capture_ns = header.capture_timestamp_monotonic_ns;
+                report
+                    .stages
+                    .end_to_end
+                    .push_ns(processed.depth_sent_ns.saturating_sub(capture_ns));
+                report
+                    .stages
+                    .cloud_end_to_end
+                    .push_ns(cloud_sent_ns.saturating_sub(capture_ns));
                 report.stages.handoff.push_ns(
                     inference_start_ns.saturating_sub(header.capture_timestamp_monotonic_ns),
                 );
@@ -487,7 +501,7 @@ impl InferenceWorker {
         pixels: &[u8],
         inference_start_ns: u64,
         stages: &mut StageStats,
-    ) -> Result<usize, FrameError> {
+    ) -> Result<Processed, FrameError> {
         let pairing_started = Instant::now();
         let paired = self
             .stereo
@@ -510,13 +524,15 @@ impl InferenceWorker {
             "the worker's Unprojector must take the estimator's depth kind"
         );
         let model_id = self.estimator.runner().model_id();
-        let cloud_started = Instant::now();
-        let mut cloud = self.cloud.loan()?;
-        self.unprojector.run(depth.payload(), cloud.payload_mut())?;
-        let cloud_time = cloud_started.elapsed();
-        // Everything after the network: the depth map, its scale and the cloud.
+        // The depth map goes out before its cloud is made, so depth subscribers do not wait for
+        // the cloud: the grid's depths are kept first (a quarter of the map at stride 2).
+        let keep_started = Instant::now();
+        self.unprojector.keep_grid(depth.payload())?;
+        let keep_time = keep_started.elapsed();
+        // Everything after the network up to the depth map's send: the depth map, its scale and
+        // the grid kept for the cloud. The cloud's header adds the cloud's own time.
         let postprocess_ns =
-            (timings.postprocess + pairing_time + scale_time + cloud_time).as_nanos() as u64;
+            (timings.postprocess + pairing_time + scale_time + keep_time).as_nanos() as u64;
         // Depth and cloud headers share these fields by name.
         macro_rules! stamp {
             ($header:expr) => {{
@@ -538,11 +554,20 @@ impl InferenceWorker {
             }};
         }
         stamp!(depth.header_mut());
-        stamp!(cloud.header_mut());
         depth.header_mut().non_finite_outputs =
             u32::try_from(stats.non_finite_outputs).unwrap_or(u32::MAX);
         let publish_started = Instant::now();
         depth.send()?;
+        let depth_sent_ns = monotonic_ns();
+        let depth_publish_time = publish_started.elapsed();
+        let cloud_started = Instant::now();
+        let mut cloud = self.cloud.loan()?;
+        self.unprojector.run_kept(cloud.payload_mut())?;
+        let cloud_time = keep_time + cloud_started.elapsed();
+        stamp!(cloud.header_mut());
+        cloud.header_mut().postprocess_ns =
+            postprocess_ns + cloud_started.elapsed().as_nanos() as u64;
+        let cloud_publish_started = Instant::now();
         cloud.send()?;
         stages.preprocess.push(timings.preprocess);
         stages.inference.push(timings.inference);
@@ -552,7 +577,12 @@ impl InferenceWorker {
             stages.scale.push(scale_time);
         }
         stages.cloud.push(cloud_time);
-        stages.publish.push(publish_started.elapsed());
-        Ok(stats.non_finite_outputs)
+        stages
+            .publish
+            .push(depth_publish_time + cloud_publish_started.elapsed());
+        Ok(Processed {
+            non_finite_outputs: stats.non_finite_outputs,
+            depth_sent_ns,
+        })
     }
 }

@@ -84,7 +84,10 @@ pub struct StageStats {
     pub scale: LatencyWindow,
     pub cloud: LatencyWindow,
     pub publish: LatencyWindow,
+    /// Capture to the depth map sent (the cloud is made after it).
     pub end_to_end: LatencyWindow,
+    /// Capture to the cloud sent.
+    pub cloud_end_to_end: LatencyWindow,
 }
 
 impl StageStats {
@@ -101,6 +104,7 @@ impl StageStats {
             ("cloud", &mut self.cloud),
             ("publish", &mut self.publish),
             ("end_to_end", &mut self.end_to_end),
+            ("cloud_end_to_end", &mut self.cloud_end_to_end),
         ] {
             if let (Some(p50), Some(p99)) = (window.quantile_ms(0.5), window.quantile_ms(0.99)) {
                 parts.push(format!("{name} {p50:.2}/{p99:.2}"));
