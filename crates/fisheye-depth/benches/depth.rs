@@ -53,6 +53,14 @@ fn pre_and_post(c: &mut Criterion) {
     c.bench_function("cloud 640x400 z-depth stride 2", |b| {
         b.iter(|| half.run(&depth, &mut points).expect("runs"));
     });
+    // The worker's split: the grid's depths kept before the depth map is sent, the cloud after.
+    let mut half = half;
+    c.bench_function("cloud stride 2: keep the grid", |b| {
+        b.iter(|| half.keep_grid(&depth).expect("runs"));
+    });
+    c.bench_function("cloud stride 2: from the kept grid", |b| {
+        b.iter(|| half.run_kept(&mut points).expect("runs"));
+    });
 }
 
 /// A 640x400 camera of another lens than the students' (wider: fx 230 against 294).

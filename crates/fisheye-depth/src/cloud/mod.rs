@@ -106,13 +106,7 @@ impl Unprojector {
     pub fn keep_grid(&mut self, depth: &[f32]) -> Result<(), CloudError> {
         self.check_depth(depth)?;
         let (w, step) = (self.width as usize, self.stride as usize);
-        let columns = self.cloud_size().0 as usize;
-        let rows = depth.chunks_exact(w).step_by(step);
-        for (depth_row, kept_row) in rows.zip(self.kept.chunks_exact_mut(columns)) {
-            for (kept, &d) in kept_row.iter_mut().zip(depth_row.iter().step_by(step)) {
-                *kept = d;
-            }
-        }
+        keep_rows(depth, w, step, &mut self.kept);
         Ok(())
     }
 
@@ -189,6 +183,29 @@ impl Unprojector {
             }
         }
         Ok(valid)
+    }
+}
+
+crate::simd::kernel! {
+    /// Every `step`-th pixel of every `step`-th row of `depth` (`w` wide) into `kept`.
+    fn keep_rows(depth: &[f32], w: usize, step: usize, kept: &mut [f32]) {
+        let columns = w.div_ceil(step);
+        let rows = depth.chunks_exact(w).step_by(step);
+        for (depth_row, kept_row) in rows.zip(kept.chunks_exact_mut(columns)) {
+            if step == 2 {
+                // By pairs: a loop the compiler vectorizes, where `step_by` is not.
+                for (kept, pair) in kept_row.iter_mut().zip(depth_row.chunks_exact(2)) {
+                    *kept = pair[0];
+                }
+                if w % 2 == 1 {
+                    kept_row[columns - 1] = depth_row[w - 1];
+                }
+            } else {
+                for (kept, &d) in kept_row.iter_mut().zip(depth_row.iter().step_by(step)) {
+                    *kept = d;
+                }
+            }
+        }
     }
 }
 
