@@ -76,12 +76,22 @@ fn relative_error(reference: &[f32], other: &[f32]) -> f32 {
     worst / scale
 }
 
-/// Runs the model of `config` on a gradient input and returns the disparity.
+/// Pixels of the input plane of the tiny student (640x384).
+const PLANE: usize = 640 * 384;
+
+/// Runs the model of `config` on a gradient gray input (one plane, replicated to every channel
+/// the model takes: the int8 file takes one) and returns the disparity.
 fn disparity(config: &Config) -> (String, String, Vec<f32>) {
     let mut runner = load_runner(&config.model).unwrap_or_else(|error| panic!("{error}"));
-    let len = runner.input_mut().len();
-    for (i, v) in runner.input_mut().iter_mut().enumerate() {
-        *v = (i % 1000) as f32 / 1000.0 * (i as f32 / len as f32);
+    let input = runner.input_mut();
+    assert_eq!(
+        input.len() % PLANE,
+        0,
+        "the input is whole {PLANE}-pixel planes"
+    );
+    for (i, v) in input.iter_mut().enumerate() {
+        let i = i % PLANE;
+        *v = (i % 1000) as f32 / 1000.0 * (i as f32 / PLANE as f32);
     }
     let output = runner.run().expect("runs").to_vec();
     (

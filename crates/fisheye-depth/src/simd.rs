@@ -41,7 +41,7 @@ pub(crate) use kernel;
 
 /// Whether kernels run their AVX2 copy: the CPU has AVX2 (and, in tests, no [`baseline`] is
 /// in force on this thread).
-#[inline(always)]
+#[inline]
 pub fn use_avx2() -> bool {
     #[cfg(target_arch = "x86_64")]
     {

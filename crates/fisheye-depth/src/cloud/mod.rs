@@ -121,12 +121,7 @@ impl Unprojector {
             .zip(&self.rays)
             .zip(points.chunks_exact_mut(3))
         {
-            // Invalid rays are NaN, so an invalid pixel gives NaN whatever its depth.
-            let z = d * ray[2];
-            point[0] = d * ray[0];
-            point[1] = d * ray[1];
-            point[2] = z;
-            valid += usize::from(z.is_finite());
+            valid += unproject_point(*d, ray, point);
         }
         Ok(valid)
     }
@@ -174,16 +169,26 @@ impl Unprojector {
         for ((v, ray_row), point_row) in rows {
             let depth_row = depth[v * w..][..w].iter().step_by(step);
             for ((d, ray), point) in depth_row.zip(ray_row).zip(point_row.chunks_exact_mut(3)) {
-                // Invalid rays are NaN, so an invalid pixel gives NaN whatever its depth.
-                let z = d * ray[2];
-                point[0] = d * ray[0];
-                point[1] = d * ray[1];
-                point[2] = z;
-                valid += usize::from(z.is_finite());
+                valid += unproject_point(*d, ray, point);
             }
         }
         Ok(valid)
     }
+}
+
+/// The point `d ray` into `point` (x, y, z); 1 when it is valid. Invalid rays are NaN, so an
+/// invalid pixel gives NaN whatever its depth.
+#[allow(
+    clippy::inline_always,
+    reason = "compiled inside each copy of the kernels that call it (simd::kernel!)"
+)]
+#[inline(always)]
+fn unproject_point(d: f32, ray: &[f32; 3], point: &mut [f32]) -> usize {
+    let z = d * ray[2];
+    point[0] = d * ray[0];
+    point[1] = d * ray[1];
+    point[2] = z;
+    usize::from(z.is_finite())
 }
 
 crate::simd::kernel! {
