@@ -139,7 +139,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<ExitCode> {
     let pixels = width as usize * height as usize;
     let mut frame = vec![0u8; pixels];
     let mut depth = vec![0.0f32; pixels];
-    let unprojector = Unprojector::new(&rays, config.model.depth_kind, args.stride)?;
+    let mut unprojector = Unprojector::new(&rays, config.model.depth_kind, args.stride)?;
     let (columns, rows) = unprojector.cloud_size();
     let mut points = vec![0.0f32; 3 * columns as usize * rows as usize];
     let mut rgb = vec![0u8; 3 * pixels];

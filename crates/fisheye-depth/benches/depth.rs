@@ -43,18 +43,17 @@ fn pre_and_post(c: &mut Criterion) {
         b.iter(|| post.run(&disparity, &mut depth).expect("runs"));
     });
     let mut points = vec![0.0; 3 * 640 * 400];
-    let full = Unprojector::new(&rays, DepthKind::Z, 1).expect("stride");
+    let mut full = Unprojector::new(&rays, DepthKind::Z, 1).expect("stride");
     c.bench_function("cloud 640x400 z-depth", |b| {
         b.iter(|| full.run(&depth, &mut points).expect("runs"));
     });
     // The real-time configs' cloud: every 2nd pixel of every 2nd row.
     let mut points = vec![0.0; 3 * 320 * 200];
-    let half = Unprojector::new(&rays, DepthKind::Z, 2).expect("stride");
+    let mut half = Unprojector::new(&rays, DepthKind::Z, 2).expect("stride");
     c.bench_function("cloud 640x400 z-depth stride 2", |b| {
         b.iter(|| half.run(&depth, &mut points).expect("runs"));
     });
     // The worker's split: the grid's depths kept before the depth map is sent, the cloud after.
-    let mut half = half;
     c.bench_function("cloud stride 2: keep the grid", |b| {
         b.iter(|| half.keep_grid(&depth).expect("runs"));
     });

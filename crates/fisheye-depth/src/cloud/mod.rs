@@ -154,34 +154,15 @@ impl Unprojector {
     }
 
     /// Writes the organised cloud of `depth` (the camera's size) into `points` (3 floats per
-    /// point of `cloud_size`); the number of valid points.
-    pub fn run(&self, depth: &[f32], points: &mut [f32]) -> Result<usize, CloudError> {
-        self.check_depth(depth)?;
-        self.check_points(points)?;
-        let (width, height) = (self.width, self.height);
-        let columns = self.cloud_size().0;
-        let (w, step, columns) = (width as usize, self.stride as usize, columns as usize);
-        let mut valid = 0;
-        let rows = (0..height as usize)
-            .step_by(step)
-            .zip(self.rays.chunks_exact(columns))
-            .zip(points.chunks_exact_mut(3 * columns));
-        for ((v, ray_row), point_row) in rows {
-            let depth_row = depth[v * w..][..w].iter().step_by(step);
-            for ((d, ray), point) in depth_row.zip(ray_row).zip(point_row.chunks_exact_mut(3)) {
-                valid += unproject_point(*d, ray, point);
-            }
-        }
-        Ok(valid)
+    /// point of `cloud_size`); the number of valid points. `keep_grid` then `run_kept`.
+    pub fn run(&mut self, depth: &[f32], points: &mut [f32]) -> Result<usize, CloudError> {
+        self.keep_grid(depth)?;
+        self.run_kept(points)
     }
 }
 
 /// The point `d ray` into `point` (x, y, z); 1 when it is valid. Invalid rays are NaN, so an
 /// invalid pixel gives NaN whatever its depth.
-#[allow(
-    clippy::inline_always,
-    reason = "compiled inside each copy of the kernels that call it (simd::kernel!)"
-)]
 #[inline(always)]
 fn unproject_point(d: f32, ray: &[f32; 3], point: &mut [f32]) -> usize {
     let z = d * ray[2];
@@ -254,31 +235,47 @@ mod tests {
     }
 
     #[test]
-    fn the_cloud_of_the_kept_grid_is_the_cloud_of_the_depth_map_bit_for_bit() {
+    fn the_cloud_of_the_kept_grid_is_each_grid_pixel_s_depth_times_its_ray_bit_for_bit() {
         let rays = RayTable::new(&KannalaBrandt::new(synthetic_camera_params()).expect("ok"));
-        let mut depth: Vec<f32> = (0..640 * 400)
-            .map(|i| 0.5 + (i % 113) as f32 / 20.0)
-            .collect();
-        depth[2 * 640 + 4] = f32::NAN;
-        for (kind, stride) in [(DepthKind::Z, 1), (DepthKind::Z, 2), (DepthKind::Range, 3)] {
-            let mut unprojector = Unprojector::new(&rays, kind, stride).expect("ok");
-            let (columns, rows) = unprojector.cloud_size();
-            let mut direct = vec![0.0; 3 * (columns * rows) as usize];
-            let valid = unprojector.run(&depth, &mut direct).expect("runs");
-            unprojector.keep_grid(&depth).expect("the camera's size");
-            // The map may change once kept: the cloud is the kept one's.
-            depth.fill(7.0);
-            let mut kept = vec![0.0; direct.len()];
-            assert_eq!(unprojector.run_kept(&mut kept), Ok(valid));
-            assert!(direct
-                .iter()
-                .zip(&kept)
-                .all(|(a, b)| a.to_bits() == b.to_bits()));
-            depth = (0..640 * 400)
+        let pattern = || {
+            let mut depth: Vec<f32> = (0..640 * 400)
                 .map(|i| 0.5 + (i % 113) as f32 / 20.0)
                 .collect();
             depth[2 * 640 + 4] = f32::NAN;
+            depth
+        };
+        for (kind, stride) in [(DepthKind::Z, 1), (DepthKind::Z, 2), (DepthKind::Range, 3)] {
+            let mut depth = pattern();
+            let table = match kind {
+                DepthKind::Z => rays.z_plane_rays(),
+                DepthKind::Range => rays.unit_rays(),
+            };
+            // The plain reference: every stride-th pixel of every stride-th row, D ray.
+            let step = stride as usize;
+            let expected: Vec<f32> = (0..400)
+                .step_by(step)
+                .flat_map(|v| (0..640).step_by(step).map(move |u| v * 640 + u))
+                .flat_map(|i| table[i].map(|r| depth[i] * r))
+                .collect();
+            let mut unprojector = Unprojector::new(&rays, kind, stride).expect("ok");
+            unprojector.keep_grid(&depth).expect("the camera's size");
+            // The map may change once kept: the cloud is the kept one's.
+            depth.fill(7.0);
+            let mut kept = vec![0.0; expected.len()];
+            let valid = unprojector.run_kept(&mut kept).expect("sized");
+            assert_eq!(
+                valid,
+                expected
+                    .chunks_exact(3)
+                    .filter(|p| p[2].is_finite())
+                    .count()
+            );
+            assert!(expected
+                .iter()
+                .zip(&kept)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
         }
+        let depth = pattern();
         let mut unprojector = Unprojector::new(&rays, DepthKind::Z, 2).expect("ok");
         assert!(matches!(
             unprojector.keep_grid(&depth[1..]),
@@ -301,7 +298,7 @@ mod tests {
             .expect("ok")
             .run(&depth, &mut full)
             .expect("runs");
-        let half = Unprojector::new(&rays, DepthKind::Range, 2).expect("ok");
+        let mut half = Unprojector::new(&rays, DepthKind::Range, 2).expect("ok");
         assert_eq!(half.cloud_size(), (320, 200));
         let mut points = vec![0.0; 3 * 320 * 200];
         let valid = half.run(&depth, &mut points).expect("runs");

@@ -93,10 +93,6 @@ fn neighbour(position: f64, size: u32) -> (u32, f32) {
 
 /// Bilinear sample of `source` (row-major, `width` wide) at `tap`, which must come from
 /// [`point_taps`] for this source and not be `OUTSIDE` (its four pixels are then inside).
-#[allow(
-    clippy::inline_always,
-    reason = "compiled inside each copy of the kernels that call it (simd::kernel!)"
-)]
 #[inline(always)]
 pub fn sample(source: &[f32], width: usize, tap: PointTap) -> f32 {
     let i = tap.index as usize;
@@ -107,10 +103,6 @@ pub fn sample(source: &[f32], width: usize, tap: PointTap) -> f32 {
 /// The bilinear blend of a tap's four pixels (top left, top right, bottom left, bottom right)
 /// at its weights: every sampler here uses this one arithmetic, so batched and per-pixel
 /// samplers agree bit for bit.
-#[allow(
-    clippy::inline_always,
-    reason = "compiled inside each copy of the kernels that call it (simd::kernel!)"
-)]
 #[inline(always)]
 pub fn blend([a, b, c, d]: [f32; 4], wx: f32, wy: f32) -> f32 {
     let upper = a + wx * (b - a);

@@ -247,10 +247,6 @@ crate::simd::kernel! {
 }
 
 /// One network row at the sensor's columns through their taps (NaN outside a crop).
-#[allow(
-    clippy::inline_always,
-    reason = "compiled inside each copy of the kernels that call it (simd::kernel!)"
-)]
 #[inline(always)]
 fn widen(network_row: &[f32], widened: &mut [f32], columns: &[Option<Tap>]) {
     for (out, column) in widened.iter_mut().zip(columns) {
@@ -270,10 +266,6 @@ fn widen(network_row: &[f32], widened: &mut [f32], columns: &[Option<Tap>]) {
 /// `widen` for an exact 2x widening (`resample::doubling_weights`): the same blends, by position instead of
 /// through a tap per column, so the loop has no gathers; the two columns at each edge go
 /// through their taps.
-#[allow(
-    clippy::inline_always,
-    reason = "compiled inside each copy of the kernels that call it (simd::kernel!)"
-)]
 #[inline(always)]
 fn widen_twice(
     network_row: &[f32],
@@ -321,10 +313,6 @@ crate::simd::kernel! {
 
 /// `D = 1 / (a clamp(s, 0, 1) + b)` in place, NaN where `s` is NaN or the depth is not finite.
 /// Returns the valid pixels written. Branch-free over fixed chunks, so it vectorizes.
-#[allow(
-    clippy::inline_always,
-    reason = "compiled inside each copy of the kernels that call it (simd::kernel!)"
-)]
 #[inline(always)]
 fn disparity_to_depth(values: &mut [f32], scale: f32, offset: f32) -> usize {
     let pixel = |s: f32| {
@@ -373,10 +361,6 @@ const LANES: usize = 8;
 /// One output row of the vertical pass: `D = 1 / (a s + b)` of the two widened rows blended by
 /// `wy`, NaN where the pixel is invalid (`invalid` NaN) or the depth is not finite. Returns the
 /// valid pixels written. Branch-free over fixed chunks, so it vectorizes.
-#[allow(
-    clippy::inline_always,
-    reason = "compiled inside each copy of the kernels that call it (simd::kernel!)"
-)]
 #[inline(always)]
 fn vertical_row(
     out: &mut [f32],

@@ -482,9 +482,10 @@ impl InferenceWorker {
                     .stages
                     .cloud_end_to_end
                     .push_ns(cloud_sent_ns.saturating_sub(capture_ns));
-                report.stages.handoff.push_ns(
-                    inference_start_ns.saturating_sub(header.capture_timestamp_monotonic_ns),
-                );
+                report
+                    .stages
+                    .handoff
+                    .push_ns(inference_start_ns.saturating_sub(capture_ns));
                 WorkerStep::Processed
             }
             Err(error) => {
@@ -563,10 +564,10 @@ impl InferenceWorker {
         let cloud_started = Instant::now();
         let mut cloud = self.cloud.loan()?;
         self.unprojector.run_kept(cloud.payload_mut())?;
-        let cloud_time = keep_time + cloud_started.elapsed();
+        let unproject_time = cloud_started.elapsed();
+        let cloud_time = keep_time + unproject_time;
         stamp!(cloud.header_mut());
-        cloud.header_mut().postprocess_ns =
-            postprocess_ns + cloud_started.elapsed().as_nanos() as u64;
+        cloud.header_mut().postprocess_ns = postprocess_ns + unproject_time.as_nanos() as u64;
         let cloud_publish_started = Instant::now();
         cloud.send()?;
         stages.preprocess.push(timings.preprocess);
